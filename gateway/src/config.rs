@@ -1,0 +1,549 @@
+//! One set-up in one TOML file: arm, plant truth, controller estimates and gains,
+//! field, limits, trial. Loading refuses unknown fields; validation refuses what
+//! cannot work, listing every problem with the file, line and field.
+
+use crate::control::{CircleField, Controller, Gains, InnerLoop};
+use arm::{ArmParams, DahlParams, FrictionModel, Mat2, Vec2};
+use serde::{Deserialize, Serialize};
+use sim_drive::PlantConfig;
+use std::path::Path;
+
+/// The whole set-up.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Setup {
+    /// A human name for the set-up, shown in logs and reports.
+    pub name: String,
+    /// Control period T, s (the SYNC period on the bus).
+    pub period: f64,
+    /// The arm model (shared by the plant and the controller).
+    pub arm: ArmParams,
+    /// The emulated plant's truth.
+    pub plant: PlantConfig,
+    /// The controller's gains and friction estimates.
+    pub control: ControlSection,
+    /// The desired velocity field.
+    pub field: CircleField,
+    /// Joint and workspace limits.
+    pub limits: Limits,
+    /// Defaults for a trial.
+    pub trial: TrialSection,
+}
+
+/// `[control]`: what the controller uses.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSection {
+    /// K, Ki, Kv.
+    pub gains: Gains,
+    /// The controller's friction estimates (Fv, fC, Σ0), not the plant's truth.
+    pub friction: DahlParams,
+}
+
+/// `[limits]`: where the arm may be.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// Lowest joint angles, degrees.
+    pub q_min_deg: [f64; 2],
+    /// Highest joint angles, degrees.
+    pub q_max_deg: [f64; 2],
+    /// Lower corner of the allowed tip box, m.
+    pub workspace_min: [f64; 2],
+    /// Upper corner of the allowed tip box, m.
+    pub workspace_max: [f64; 2],
+    /// Smallest |sin q2| allowed (distance from the singular postures).
+    pub min_sin_q2: f64,
+    /// Largest torque the gateway commands per joint, N·m; beyond it the command
+    /// is saturated and counted.
+    pub torque_max: [f64; 2],
+}
+
+/// `[trial]`: defaults for `gateway trial`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialSection {
+    /// Trial length, s.
+    pub seconds: f64,
+}
+
+/// One thing wrong with a config: where, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// Dotted field path, e.g. `control.gains.kv[1]`.
+    pub field: String,
+    /// Line in the file, when the field is written there.
+    pub line: Option<usize>,
+    /// What is wrong and what would work.
+    pub message: String,
+}
+
+/// A config that cannot be used: all its problems, with the file they are in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigError {
+    /// The file (or `<embedded>`).
+    pub origin: String,
+    /// Every problem found.
+    pub problems: Vec<Problem>,
+}
+
+impl std::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let n = self.problems.len();
+        writeln!(
+            f,
+            "{}: {} problem{}",
+            self.origin,
+            n,
+            if n == 1 { "" } else { "s" }
+        )?;
+        for p in &self.problems {
+            match p.line {
+                Some(l) => writeln!(f, "  {}:{}: {}: {}", self.origin, l, p.field, p.message)?,
+                None => writeln!(f, "  {}: {}: {}", self.origin, p.field, p.message)?,
+            }
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// The default set-up, embedded so that `gateway trial` runs anywhere.
+pub const DEFAULT_TOML: &str = include_str!("../../config/cicese-arm.toml");
+
+impl Setup {
+    /// Read, parse and validate a config file.
+    pub fn load(path: &Path) -> Result<Setup, ConfigError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            origin: origin.clone(),
+            problems: vec![Problem {
+                field: "<file>".into(),
+                line: None,
+                message: e.to_string(),
+            }],
+        })?;
+        Setup::parse(&text, &origin)
+    }
+
+    /// The embedded default (the paper's arm and experiment).
+    pub fn embedded_default() -> Setup {
+        Setup::parse(DEFAULT_TOML, "<embedded cicese-arm.toml>")
+            .expect("the embedded default config is valid (checked by tests)")
+    }
+
+    /// Parse and validate TOML text; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Setup, ConfigError> {
+        let setup: Setup = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+            ConfigError {
+                origin: origin.to_string(),
+                problems: vec![Problem {
+                    field: "<syntax>".into(),
+                    line,
+                    message: e.message().trim().to_string(),
+                }],
+            }
+        })?;
+        let mut problems = setup.problems();
+        for p in &mut problems {
+            p.line = locate(text, &p.field);
+        }
+        if problems.is_empty() {
+            Ok(setup)
+        } else {
+            Err(ConfigError {
+                origin: origin.to_string(),
+                problems,
+            })
+        }
+    }
+
+    /// The controller this set-up describes, with the chosen inner loop.
+    pub fn controller(&self, inner: InnerLoop) -> Controller {
+        Controller {
+            arm: self.arm,
+            friction: self.control.friction,
+            gains: self.control.gains,
+            field: self.field,
+            inner,
+            period: self.period,
+        }
+    }
+
+    /// The initial posture, rad.
+    pub fn q0(&self) -> Vec2 {
+        Vec2::new(
+            self.plant.q0_deg[0].to_radians(),
+            self.plant.q0_deg[1].to_radians(),
+        )
+    }
+
+    /// Every reason this set-up cannot run (empty when it can).
+    pub fn problems(&self) -> Vec<Problem> {
+        let mut out = Vec::new();
+        let mut bad = |field: String, message: String| {
+            out.push(Problem {
+                field,
+                line: None,
+                message,
+            });
+        };
+        if !(self.period.is_finite() && self.period > 0.0 && self.period <= 0.1) {
+            bad(
+                "period".into(),
+                format!("must be in (0, 0.1] s, got {}", self.period),
+            );
+        }
+        for e in self.arm.problems() {
+            bad(format!("arm.{}", e.field), e.reason);
+        }
+        let g = &self.control.gains;
+        for (name, v) in [("k", g.k), ("ki", g.ki), ("kv", g.kv)] {
+            for (i, x) in v.iter().enumerate() {
+                if !(x.is_finite() && *x > 0.0) {
+                    bad(
+                        format!("control.gains.{name}[{i}]"),
+                        format!("gains must be positive, got {x}"),
+                    );
+                }
+            }
+        }
+        for (name, i, x) in self.control.friction.problems() {
+            bad(
+                format!("control.friction.{name}[{i}]"),
+                format!("must be positive, got {x}"),
+            );
+        }
+        plant_problems(&self.plant, &mut bad);
+        field_problems(&self.field, &mut bad);
+        let lim = &self.limits;
+        for i in 0..2 {
+            if !(lim.q_min_deg[i] < lim.q_max_deg[i]) {
+                bad(
+                    format!("limits.q_min_deg[{i}]"),
+                    "must be below q_max_deg".into(),
+                );
+            }
+            if !(lim.torque_max[i].is_finite() && lim.torque_max[i] > 0.0) {
+                bad(
+                    format!("limits.torque_max[{i}]"),
+                    format!("must be positive, got {}", lim.torque_max[i]),
+                );
+            }
+            if !(lim.workspace_min[i] < lim.workspace_max[i]) {
+                bad(
+                    format!("limits.workspace_min[{i}]"),
+                    "must be below workspace_max".into(),
+                );
+            }
+        }
+        if !(lim.min_sin_q2 > 0.0 && lim.min_sin_q2 < 1.0) {
+            bad(
+                "limits.min_sin_q2".into(),
+                format!("must be in (0, 1), got {}", lim.min_sin_q2),
+            );
+        }
+        if !(self.trial.seconds.is_finite() && self.trial.seconds > 0.0) {
+            bad(
+                "trial.seconds".into(),
+                format!("must be positive, got {}", self.trial.seconds),
+            );
+        }
+        if !out.is_empty() {
+            // The checks below compute with these numbers; they only make sense on
+            // a set-up whose numbers are individually sane.
+            return out;
+        }
+        self.start_problems(&mut out);
+        self.stability_problems(&mut out);
+        out
+    }
+
+    fn start_problems(&self, out: &mut Vec<Problem>) {
+        let lim = &self.limits;
+        let q0 = self.plant.q0_deg;
+        for i in 0..2 {
+            if q0[i] < lim.q_min_deg[i] || q0[i] > lim.q_max_deg[i] {
+                out.push(Problem {
+                    field: format!("plant.q0_deg[{i}]"),
+                    line: None,
+                    message: format!(
+                        "start {}° is outside the joint limits [{}°, {}°]",
+                        q0[i], lim.q_min_deg[i], lim.q_max_deg[i]
+                    ),
+                });
+            }
+        }
+        let q = self.q0();
+        let y = arm::forward(&self.arm, &q);
+        if (0..2).any(|i| y[i] < lim.workspace_min[i] || y[i] > lim.workspace_max[i]) {
+            out.push(Problem {
+                field: "plant.q0_deg".into(),
+                line: None,
+                message: format!(
+                    "the start puts the tip at ({:.3}, {:.3}) m, outside the workspace box {:?}..{:?}",
+                    y[0], y[1], lim.workspace_min, lim.workspace_max
+                ),
+            });
+        }
+        let s = arm::singularity_measure(&q).abs();
+        if s < lim.min_sin_q2 {
+            out.push(Problem {
+                field: "plant.q0_deg[1]".into(),
+                line: None,
+                message: format!(
+                    "the start is at a singularity: |sin q2| = {s:.3} < limits.min_sin_q2 = {}; \
+                     J(q) cannot be inverted for (9) there",
+                    lim.min_sin_q2
+                ),
+            });
+        }
+        // The circle must be reachable, away from the stretched and folded postures.
+        let c = self.field.centre().norm();
+        let reach_max = self.arm.l1 + self.arm.l2;
+        let reach_min = (self.arm.l1 - self.arm.l2).abs();
+        if c + self.field.radius >= reach_max || c - self.field.radius <= reach_min {
+            out.push(Problem {
+                field: "field.center".into(),
+                line: None,
+                message: format!(
+                    "the circle (centre {:?}, radius {}) leaves the arm's reach ({reach_min:.3}..{reach_max:.3} m from the base)",
+                    self.field.center, self.field.radius
+                ),
+            });
+        }
+    }
+
+    /// Refuse gains whose joint-velocity loop is unstable in discrete time.
+    ///
+    /// In the inner loop the velocity error decays at rate a/T with
+    /// a = T·(λmax(M⁻¹Kv) + Λ) (from (16), ignoring the slow integral part). The loop
+    /// sees the torque one period late (synchronous PDOs) and a velocity differenced
+    /// over the last period, so per period v⁺⁺ = v⁺ − a (v + v⁻)/2, whose
+    /// characteristic polynomial is z³ − z² + (a/2) z + a/2. Its roots must lie inside
+    /// the unit circle; that holds for a below about 0.6, while a naïve
+    /// delay-free analysis would allow 2.
+    fn stability_problems(&self, out: &mut Vec<Problem>) {
+        let (a_max, kv_over_m) = self.velocity_loop_ratio();
+        let radius = delayed_loop_spectral_radius(a_max);
+        if radius >= 1.0 {
+            let i = if kv_over_m[1] > kv_over_m[0] { 1 } else { 0 };
+            out.push(Problem {
+                field: format!("control.gains.kv[{i}]"),
+                line: None,
+                message: format!(
+                    "the joint-velocity loop is unstable in discrete time at T = {} ms: \
+                     Kv{n}·T/M{n}{n} ≈ {:.2} and T·(λmax(M⁻¹Kv) + Λ) = {:.2}; with the one-period \
+                     PDO delay and differenced velocity the loop has a pole of modulus {:.2} > 1 \
+                     (stable only below {:.2}). Lower the gains or shorten the period",
+                    self.period * 1e3,
+                    kv_over_m[i] * self.period,
+                    a_max,
+                    radius,
+                    critical_gain_ratio(),
+                    n = i + 1
+                ),
+            });
+        }
+    }
+
+    /// The inner loop's per-period decay a = T·(λmax(M⁻¹Kv) + Λmax), worst over the
+    /// elbow angle (M does not depend on q1), and the worst Kvᵢ·(M⁻¹)ᵢᵢ per joint.
+    pub fn velocity_loop_ratio(&self) -> (f64, [f64; 2]) {
+        let g = &self.control.gains;
+        let kv = Mat2::new(g.kv[0], 0.0, 0.0, g.kv[1]);
+        let (mut a_max, mut kv_over_m) = (0.0f64, [0.0f64; 2]);
+        for k in 0..=72 {
+            let q = Vec2::new(0.0, (k as f64 * 5.0).to_radians());
+            let Some(mi) = arm::inertia(&self.arm, &q).try_inverse() else {
+                continue;
+            };
+            let eig = (mi * kv)
+                .eigenvalues()
+                .map(|e| e.max())
+                .unwrap_or(f64::INFINITY);
+            a_max = a_max.max(self.period * (eig + g.lambda().max()));
+            for (i, r) in kv_over_m.iter_mut().enumerate() {
+                *r = r.max(g.kv[i] * mi[(i, i)]);
+            }
+        }
+        (a_max, kv_over_m)
+    }
+}
+
+fn plant_problems(p: &PlantConfig, bad: &mut impl FnMut(String, String)) {
+    match &p.friction {
+        FrictionModel::Dahl(d) => {
+            for (name, i, x) in d.problems() {
+                bad(
+                    format!("plant.friction.{name}[{i}]"),
+                    format!("must be positive, got {x}"),
+                );
+            }
+        }
+        FrictionModel::Lugre(l) => {
+            let fields = [
+                ("fv", l.fv),
+                ("fc", l.fc),
+                ("fs", l.fs),
+                ("vs", l.vs),
+                ("sigma0", l.sigma0),
+            ];
+            for (name, v) in fields {
+                for (i, x) in v.iter().enumerate() {
+                    if !(x.is_finite() && *x > 0.0) {
+                        bad(
+                            format!("plant.friction.{name}[{i}]"),
+                            format!("must be positive, got {x}"),
+                        );
+                    }
+                }
+            }
+            for (i, x) in l.sigma1.iter().enumerate() {
+                if !(x.is_finite() && *x >= 0.0) {
+                    bad(
+                        format!("plant.friction.sigma1[{i}]"),
+                        format!("must be non-negative, got {x}"),
+                    );
+                }
+            }
+        }
+    }
+    if p.substeps < 10 {
+        bad(
+            "plant.substeps".into(),
+            format!(
+                "must be at least 10 RK4 sub-steps per period, got {}",
+                p.substeps
+            ),
+        );
+    }
+    for i in 0..2 {
+        if p.counts_per_rev[i] == 0 {
+            bad(
+                format!("plant.counts_per_rev[{i}]"),
+                "must be positive".into(),
+            );
+        }
+        let t = p.torque_limit[i];
+        if !(t.is_finite() && t > 0.0) {
+            bad(
+                format!("plant.torque_limit[{i}]"),
+                format!("must be positive, got {t}"),
+            );
+        }
+        if !p.q0_deg[i].is_finite() {
+            bad(format!("plant.q0_deg[{i}]"), "must be finite".into());
+        }
+    }
+}
+
+fn field_problems(f: &CircleField, bad: &mut impl FnMut(String, String)) {
+    for (name, v) in [
+        ("radius", f.radius),
+        ("c0", f.c0),
+        ("k0", f.k0),
+        ("eps", f.eps),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            bad(
+                format!("field.{name}"),
+                format!("must be positive, got {v}"),
+            );
+        }
+    }
+    if !(f.mu.is_finite() && f.mu >= 0.0) {
+        bad(
+            "field.mu".into(),
+            format!("must be non-negative, got {}", f.mu),
+        );
+    }
+    if !(f.center[0].is_finite() && f.center[1].is_finite()) {
+        bad("field.center".into(), "must be finite".into());
+    }
+}
+
+/// Largest root modulus of z³ − z² + (a/2) z + a/2 (see `stability_problems`).
+pub fn delayed_loop_spectral_radius(a: f64) -> f64 {
+    let companion = nalgebra::Matrix3::new(1.0, -a / 2.0, -a / 2.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0);
+    companion
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max)
+}
+
+/// The a at which the delayed loop loses stability (bisection on the root modulus).
+pub fn critical_gain_ratio() -> f64 {
+    let (mut lo, mut hi) = (0.0, 2.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if delayed_loop_spectral_radius(mid) < 1.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
+/// The line where a dotted field path is written, if it is (`a.b.c[1]` → key `c`
+/// under the `[a.b]` table).
+fn locate(text: &str, field: &str) -> Option<usize> {
+    let path = field.split('[').next().unwrap_or(field);
+    let (table, key) = match path.rsplit_once('.') {
+        Some((t, k)) => (t, k),
+        None => ("", path),
+    };
+    let mut current = String::new();
+    let mut table_line = None;
+    for (n, raw) in text.lines().enumerate() {
+        let line = raw.split('#').next().unwrap_or("").trim();
+        if line.starts_with('[') {
+            current = line
+                .trim_matches(|c| c == '[' || c == ']')
+                .trim()
+                .to_string();
+            if current == path {
+                table_line = Some(n + 1);
+            }
+            continue;
+        }
+        if current == table {
+            if let Some((k, _)) = line.split_once('=') {
+                if k.trim() == key {
+                    return Some(n + 1);
+                }
+            }
+        }
+    }
+    table_line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn delayed_loop_boundary() {
+        assert!(delayed_loop_spectral_radius(0.1) < 1.0);
+        assert!(delayed_loop_spectral_radius(3.15) > 1.0);
+        let c = critical_gain_ratio();
+        assert!(c > 0.3 && c < 1.0, "critical a = {c}");
+        assert!((delayed_loop_spectral_radius(c) - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn locate_finds_keys_and_tables() {
+        let text =
+            "period = 0.001\n[control.gains]\nk = [1, 2]\nkv = [3, 4]\n[field]\nradius = 1\n";
+        assert_eq!(locate(text, "period"), Some(1));
+        assert_eq!(locate(text, "control.gains.kv[1]"), Some(4));
+        assert_eq!(locate(text, "field.radius"), Some(6));
+        assert_eq!(locate(text, "field.center"), None);
+    }
+}

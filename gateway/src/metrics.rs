@@ -1,0 +1,66 @@
+//! Figures of merit computed from `/control` records.
+
+use crate::record::ControlRecord;
+
+/// Contouring-error figures over the steady-state window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContouringSummary {
+    /// Start of the window, s.
+    pub from: f64,
+    /// Peak |e_c| in the window, m.
+    pub peak: f64,
+    /// RMS e_c in the window, m.
+    pub rms: f64,
+    /// Records in the window.
+    pub samples: usize,
+}
+
+/// Peak and RMS contouring error from `from` seconds on (the paper's steady state is
+/// the second half of a 10 s trial). `None` when no record falls in the window.
+pub fn contouring(records: &[ControlRecord], from: f64) -> Option<ContouringSummary> {
+    let (mut peak, mut sq, mut n) = (0.0f64, 0.0f64, 0usize);
+    for r in records.iter().filter(|r| r.t >= from) {
+        peak = peak.max(r.e_c.abs());
+        sq += r.e_c * r.e_c;
+        n += 1;
+    }
+    (n > 0).then(|| ContouringSummary {
+        from,
+        peak,
+        rms: (sq / n as f64).sqrt(),
+        samples: n,
+    })
+}
+
+/// Improvement of `better` over `base` in %: 100·(base − better)/base (the paper's
+/// 64.16 % is this with the peaks 2.4 mm and 0.86 mm).
+pub fn improvement_percent(base: f64, better: f64) -> f64 {
+    100.0 * (base - better) / base
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_improvement() {
+        assert!((improvement_percent(2.4, 0.86) - 64.1667).abs() < 1e-3);
+    }
+
+    #[test]
+    fn window_peak_and_rms() {
+        let recs: Vec<ControlRecord> = (0..10)
+            .map(|k| ControlRecord {
+                t: k as f64,
+                e_c: if k % 2 == 0 { 0.003 } else { -0.004 },
+                ..Default::default()
+            })
+            .collect();
+        let s = contouring(&recs, 5.0).unwrap();
+        assert_eq!(s.samples, 5);
+        assert_eq!(s.peak, 0.004);
+        let rms = ((2.0 * 0.003f64.powi(2) + 3.0 * 0.004f64.powi(2)) / 5.0).sqrt();
+        assert!((s.rms - rms).abs() < 1e-15);
+        assert!(contouring(&recs, 11.0).is_none());
+    }
+}
