@@ -138,7 +138,7 @@ impl Setup {
         let setup: Setup = toml::from_str(text).map_err(|e| {
             let line = e
                 .span()
-                .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
             ConfigError {
                 origin: origin.to_string(),
                 problems: vec![Problem {
@@ -222,7 +222,7 @@ impl Setup {
         field_problems(&self.field, &mut bad);
         let lim = &self.limits;
         for i in 0..2 {
-            if !(lim.q_min_deg[i] < lim.q_max_deg[i]) {
+            if lim.q_min_deg[i].partial_cmp(&lim.q_max_deg[i]) != Some(std::cmp::Ordering::Less) {
                 bad(
                     format!("limits.q_min_deg[{i}]"),
                     "must be below q_max_deg".into(),
@@ -234,7 +234,9 @@ impl Setup {
                     format!("must be positive, got {}", lim.torque_max[i]),
                 );
             }
-            if !(lim.workspace_min[i] < lim.workspace_max[i]) {
+            if lim.workspace_min[i].partial_cmp(&lim.workspace_max[i])
+                != Some(std::cmp::Ordering::Less)
+            {
                 bad(
                     format!("limits.workspace_min[{i}]"),
                     "must be below workspace_max".into(),
@@ -266,14 +268,14 @@ impl Setup {
     fn start_problems(&self, out: &mut Vec<Problem>) {
         let lim = &self.limits;
         let q0 = self.plant.q0_deg;
-        for i in 0..2 {
-            if q0[i] < lim.q_min_deg[i] || q0[i] > lim.q_max_deg[i] {
+        for (i, &q) in q0.iter().enumerate() {
+            if q < lim.q_min_deg[i] || q > lim.q_max_deg[i] {
                 out.push(Problem {
                     field: format!("plant.q0_deg[{i}]"),
                     line: None,
                     message: format!(
                         "start {}° is outside the joint limits [{}°, {}°]",
-                        q0[i], lim.q_min_deg[i], lim.q_max_deg[i]
+                        q, lim.q_min_deg[i], lim.q_max_deg[i]
                     ),
                 });
             }
@@ -325,7 +327,7 @@ impl Setup {
     /// sees the torque one period late (synchronous PDOs) and a velocity differenced
     /// over the last period, so per period v⁺⁺ = v⁺ − a (v + v⁻)/2, whose
     /// characteristic polynomial is z³ − z² + (a/2) z + a/2. Its roots must lie inside
-    /// the unit circle; that holds for a below about 0.6, while a naïve
+    /// the unit circle; that holds for a below about 0.83, while a naïve
     /// delay-free analysis would allow 2.
     fn stability_problems(&self, out: &mut Vec<Problem>) {
         let (a_max, kv_over_m) = self.velocity_loop_ratio();
@@ -349,6 +351,12 @@ impl Setup {
                 ),
             });
         }
+    }
+
+    /// (a, critical a): the inner loop's per-period decay ratio and where the
+    /// delayed discrete loop loses stability, for `check-config`.
+    pub fn stability_margin(&self) -> (f64, f64) {
+        (self.velocity_loop_ratio().0, critical_gain_ratio())
     }
 
     /// The inner loop's per-period decay a = T·(λmax(M⁻¹Kv) + Λmax), worst over the

@@ -150,7 +150,7 @@ mod tests {
         /// ∂v/∂y against central differences, away from the circle itself where |f|
         /// has its kink.
         #[test]
-        fn jacobian_matches_finite_differences(r in 0.005..0.5f64, a in 0.0..6.283f64) {
+        fn jacobian_matches_finite_differences(r in 0.005..0.5f64, a in 0.0..std::f64::consts::TAU) {
             prop_assume!((r - F.radius).abs() > 2e-3);
             let y = F.centre() + r * Vec2::new(a.cos(), a.sin());
             let h = 1e-7;
