@@ -1,1 +1,10 @@
-//! CANopen as data: frames, CiA 301 objects and CiA 402, as sans-IO state machines.
+//! CANopen as data: a small `Copy` frame, CiA 301 objects and CiA 402, as sans-IO
+//! state machines for both roles, and the bus transports (SocketCAN, in-memory).
+//!
+//! Protocol code here takes frames and time in and gives frames and events out;
+//! only `bus` touches sockets.
+
+pub mod canopen;
+pub mod frame;
+
+pub use frame::{Frame, FrameError};
