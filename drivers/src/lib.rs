@@ -4,7 +4,12 @@
 //! Protocol code here takes frames and time in and gives frames and events out;
 //! only `bus` touches sockets.
 
+pub mod bus;
 pub mod canopen;
+pub mod cia402;
+pub mod device;
 pub mod frame;
+pub mod master;
+pub mod units;
 
 pub use frame::{Frame, FrameError};

@@ -128,7 +128,7 @@ impl Plant {
     pub fn encoder_counts(&self) -> [i32; 2] {
         let c = |i: usize| {
             let n = self.counts_per_rev[i] as f64;
-            let v = (self.state.q[i] * n / std::f64::consts::TAU).floor();
+            let v = (self.state.q[i] * n / std::f64::consts::TAU + 1e-9).floor();
             v.clamp(i32::MIN as f64, i32::MAX as f64) as i32
         };
         [c(0), c(1)]

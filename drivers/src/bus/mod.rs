@@ -1,0 +1,99 @@
+//! Bus transports: the only code here that touches sockets.
+//!
+//! [`memory::MemoryBus`] has real CAN broadcast semantics in one process;
+//! [`socketcan::SocketCanBus`] talks to a Linux SocketCAN interface (vcan or can0).
+
+pub mod memory;
+pub mod socketcan;
+
+use crate::Frame;
+use std::time::Duration;
+
+/// What a receive gives back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Incoming {
+    /// A data frame.
+    Frame(Frame),
+    /// A bus error reported by the controller (SocketCAN error frame): the error
+    /// class bits of the CAN id and the 8 detail bytes.
+    BusError {
+        /// `CAN_ERR_*` class bits.
+        class: u32,
+        /// Controller-specific detail bytes.
+        detail: [u8; 8],
+    },
+}
+
+/// A transport failure (not a protocol error: those are the state machines').
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// The interface could not be opened or configured.
+    #[error("CAN interface {iface}: {what}: {source}")]
+    Open {
+        /// Interface name.
+        iface: String,
+        /// The step that failed.
+        what: &'static str,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Sending or receiving failed.
+    #[error("CAN interface {iface}: {source}")]
+    Io {
+        /// Interface name.
+        iface: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// All other ends of an in-memory bus are gone.
+    #[error("in-memory bus closed")]
+    Closed,
+}
+
+/// Counters every transport keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct BusStats {
+    /// Frames sent.
+    pub sent: u64,
+    /// Data frames received.
+    pub received: u64,
+    /// Error frames received.
+    pub bus_errors: u64,
+    /// Frames received that the project does not use (remote, extended, FD), dropped.
+    pub ignored: u64,
+}
+
+/// A CAN bus endpoint.
+pub trait Bus {
+    /// Queue one frame for transmission.
+    fn send(&mut self, f: &Frame) -> Result<(), BusError>;
+    /// Wait up to `timeout` for the next frame; `Ok(None)` when none came.
+    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Incoming>, BusError>;
+    /// The next frame if one is already waiting.
+    fn try_recv(&mut self) -> Result<Option<Incoming>, BusError> {
+        self.recv_timeout(Duration::ZERO)
+    }
+    /// Counters so far.
+    fn stats(&self) -> BusStats;
+}
+
+/// An acceptance filter: a frame passes when `id & mask == want & mask`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct IdFilter {
+    /// The id to match.
+    pub id: u16,
+    /// Which bits must match.
+    pub mask: u16,
+}
+
+impl IdFilter {
+    /// Exactly this id.
+    pub const fn exact(id: u16) -> IdFilter {
+        IdFilter { id, mask: 0x7FF }
+    }
+
+    /// Does `id` pass?
+    pub fn accepts(&self, id: u16) -> bool {
+        id & self.mask == self.id & self.mask
+    }
+}

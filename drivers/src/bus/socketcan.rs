@@ -1,0 +1,147 @@
+//! SocketCAN transport (Linux): vcan for tests, can0 on the arm.
+
+use super::{Bus, BusError, BusStats, IdFilter, Incoming};
+use crate::Frame;
+use socketcan::{CanFilter, CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions, StandardId};
+use std::time::Duration;
+
+/// A raw CAN socket bound to one interface, with kernel filters and error frames on.
+pub struct SocketCanBus {
+    sock: CanSocket,
+    iface: String,
+    stats: BusStats,
+}
+
+impl SocketCanBus {
+    /// Open `iface` with kernel acceptance `filters` (empty = all frames) and error
+    /// frames enabled; `receive_own` asks the kernel to echo this socket's own frames.
+    pub fn open(
+        iface: &str,
+        filters: &[IdFilter],
+        receive_own: bool,
+    ) -> Result<SocketCanBus, BusError> {
+        let open_err = |what: &'static str| {
+            move |source| BusError::Open {
+                iface: iface.to_string(),
+                what,
+                source,
+            }
+        };
+        let sock = CanSocket::open(iface).map_err(open_err("open"))?;
+        if !filters.is_empty() {
+            let f: Vec<CanFilter> = filters
+                .iter()
+                .map(|x| CanFilter::new(x.id as u32, x.mask as u32))
+                .collect();
+            sock.set_filters(&f)
+                .map_err(open_err("set kernel filters"))?;
+        }
+        sock.set_error_filter_accept_all()
+            .map_err(open_err("enable error frames"))?;
+        sock.set_recv_own_msgs(receive_own)
+            .map_err(open_err("set receive-own"))?;
+        Ok(SocketCanBus {
+            sock,
+            iface: iface.to_string(),
+            stats: BusStats::default(),
+        })
+    }
+
+    /// The interface name.
+    pub fn iface(&self) -> &str {
+        &self.iface
+    }
+
+    fn io(&self, source: std::io::Error) -> BusError {
+        BusError::Io {
+            iface: self.iface.clone(),
+            source,
+        }
+    }
+}
+
+/// Our frame as the socketcan crate's: the transport edge.
+pub fn to_socketcan(f: &Frame) -> Option<CanFrame> {
+    CanFrame::new(StandardId::new(f.id())?, f.data())
+}
+
+impl Bus for SocketCanBus {
+    fn send(&mut self, f: &Frame) -> Result<(), BusError> {
+        // Frame guarantees an 11-bit id and at most 8 bytes, so this always converts.
+        let Some(frame) = to_socketcan(f) else {
+            return Err(self.io(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("{f}"),
+            )));
+        };
+        // ENOBUFS means the TX queue is momentarily full: retry briefly.
+        let mut tries = 0;
+        loop {
+            match self.sock.write_frame(&frame) {
+                Ok(()) => {
+                    self.stats.sent += 1;
+                    return Ok(());
+                }
+                Err(e) if e.raw_os_error() == Some(105) && tries < 100 => {
+                    tries += 1;
+                    std::thread::sleep(Duration::from_micros(50));
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(self.io(e)),
+            }
+        }
+    }
+
+    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Incoming>, BusError> {
+        loop {
+            let r = if timeout.is_zero() {
+                self.sock.set_nonblocking(true).map_err(|e| self.io(e))?;
+                let r = self.sock.read_frame();
+                self.sock.set_nonblocking(false).map_err(|e| self.io(e))?;
+                r
+            } else {
+                self.sock.read_frame_timeout(timeout)
+            };
+            let frame = match r {
+                Ok(f) => f,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    return Ok(None)
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(self.io(e)),
+            };
+            match frame {
+                CanFrame::Data(d) => {
+                    if let socketcan::Id::Standard(id) = d.id() {
+                        if let Ok(f) = Frame::new(id.as_raw(), d.data()) {
+                            self.stats.received += 1;
+                            return Ok(Some(Incoming::Frame(f)));
+                        }
+                    }
+                    // Extended ids are not CANopen's predefined set: count and drop.
+                    self.stats.ignored += 1;
+                }
+                CanFrame::Error(e) => {
+                    self.stats.bus_errors += 1;
+                    let mut detail = [0u8; 8];
+                    let n = e.data().len().min(8);
+                    detail[..n].copy_from_slice(&e.data()[..n]);
+                    return Ok(Some(Incoming::BusError {
+                        class: e.error_bits(),
+                        detail,
+                    }));
+                }
+                CanFrame::Remote(_) => self.stats.ignored += 1,
+            }
+        }
+    }
+
+    fn stats(&self) -> BusStats {
+        self.stats
+    }
+}

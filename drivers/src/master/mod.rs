@@ -1,0 +1,621 @@
+//! The CANopen master for a set of CiA 402 CST drives, sans-IO.
+//!
+//! Boot (NMT reset communication, wait for boot-up), configure by SDO
+//! ([`plan::drive_setup`]), NMT start, CiA 402 enable over the cyclic PDOs, then run
+//! cycles: [`Master::begin_cycle`] (SYNC out), TPDOs in through
+//! [`Master::handle_frame`], [`Master::end_cycle`] (RPDOs out). A safe stop brings
+//! every drive to no torque the same way.
+
+pub mod plan;
+
+use crate::canopen::emcy::Emcy;
+use crate::canopen::heartbeat::{HeartbeatConsumer, HeartbeatEvent};
+use crate::canopen::nmt::{self, NmtCommand, NmtState};
+use crate::canopen::pdo::{sign_extend, PdoMapping};
+use crate::canopen::sdo::{SdoClient, SdoDone, SdoError};
+use crate::canopen::sync::SyncProducer;
+use crate::canopen::{cob, heartbeat};
+use crate::cia402::{EnableDriver, EnableError, Progress, State, Target};
+use crate::units::JointUnits;
+use crate::Frame;
+use plan::{Expect, Step};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// Bus timing and supervision settings (`[bus]` in the config).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BusConfig {
+    /// SocketCAN interface for hardware runs.
+    pub iface: String,
+    /// Bit rate, bit/s (for the bus-load figures; the interface sets the real one).
+    pub bitrate: u32,
+    /// SDO reply timeout, ms.
+    pub sdo_timeout_ms: u64,
+    /// Time allowed for every drive's boot-up after reset, ms.
+    pub boot_timeout_ms: u64,
+    /// Time allowed per CiA 402 enable step, ms.
+    pub enable_step_timeout_ms: u64,
+    /// Heartbeat producer time the drives are given (0x1017), ms.
+    pub heartbeat_ms: u16,
+    /// Heartbeat consumer time of the master, ms.
+    pub heartbeat_timeout_ms: u16,
+    /// Cycles without a TPDO from a drive before the safe stop.
+    pub missing_reply_cycles: u32,
+    /// Expected 0x1018:1 vendor id of the drives, if checked.
+    #[serde(default)]
+    pub vendor_id: Option<u32>,
+}
+
+/// How the master failed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum MasterError {
+    /// A drive did not send its boot-up message in time.
+    #[error("node {node}: no boot-up within {ms} ms after NMT reset communication")]
+    BootTimeout {
+        /// Node id.
+        node: u8,
+        /// The timeout.
+        ms: u64,
+    },
+    /// An SDO step failed.
+    #[error("node {node}: set-up step {step}: {source}")]
+    Sdo {
+        /// Node id.
+        node: u8,
+        /// Step number in the plan.
+        step: usize,
+        /// The SDO failure.
+        source: SdoError,
+    },
+    /// A read showed the wrong value.
+    #[error("node {node}: {index:04X}:{sub:02X} reads 0x{got:X}, expected {expected}")]
+    Check {
+        /// Node id.
+        node: u8,
+        /// Object.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+        /// The value read.
+        got: u32,
+        /// What was expected.
+        expected: String,
+    },
+    /// The CiA 402 enable (or stop) sequence failed.
+    #[error("node {node}: CiA 402: {source}")]
+    Enable {
+        /// Node id.
+        node: u8,
+        /// The failure.
+        source: EnableError,
+    },
+}
+
+/// What happened, for the owner's log and supervision.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum MasterEvent {
+    /// A drive sent its boot-up message.
+    BootUp(u8),
+    /// A drive finished its SDO set-up.
+    Configured(u8),
+    /// NMT start was sent to every drive: the owner must start cycling.
+    Started,
+    /// Every drive is operation enabled.
+    Enabled,
+    /// A drive's CiA 402 state changed.
+    DriveState(u8, State),
+    /// An emergency message.
+    Emcy(u8, Emcy),
+    /// A drive's heartbeat timed out.
+    HeartbeatLost(u8),
+    /// A drive's heartbeat shows an NMT state other than operational while running.
+    NmtState(u8, NmtState),
+    /// Every drive is at no torque after a safe stop.
+    Stopped,
+    /// The master could not go on.
+    Failed(MasterError),
+}
+
+/// Where the master is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Waiting for boot-up messages.
+    Booting,
+    /// SDO set-up.
+    Configuring,
+    /// Cycling with zero torque while the drives enable.
+    Enabling,
+    /// Cycling with the owner's torques.
+    Running,
+    /// Cycling with zero torque while the drives stop.
+    Stopping,
+    /// All drives at no torque.
+    Stopped,
+}
+
+/// The latest process data of one drive.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DriveFeedback {
+    /// 0x6041.
+    pub statusword: u16,
+    /// 0x6064, counts.
+    pub position: i32,
+    /// 0x6077, per-mille.
+    pub torque_actual: i16,
+    /// 0x606C, when mapped.
+    pub velocity: i32,
+    /// Joint angle, rad.
+    pub q: f64,
+    /// Torque actual, N·m.
+    pub tau_actual: f64,
+    /// The cycle this was received in (0 = never).
+    pub cycle: u64,
+}
+
+struct Drive {
+    units: JointUnits,
+    sdo: SdoClient,
+    plan: Vec<Step>,
+    step: usize,
+    booted: bool,
+    configured: bool,
+    enable: EnableDriver,
+    heartbeat: HeartbeatConsumer,
+    feedback: DriveFeedback,
+    state: Option<State>,
+    tpdo: PdoMapping,
+    rpdo: PdoMapping,
+    missed: u32,
+}
+
+/// The master; see the module docs for the sequence.
+pub struct Master {
+    cfg: BusConfig,
+    drives: Vec<Drive>,
+    phase: Phase,
+    sync: SyncProducer,
+    cycle: u64,
+    boot_deadline: u64,
+    out: VecDeque<Frame>,
+    events: VecDeque<MasterEvent>,
+    /// Frames with a known COB-ID that did not decode.
+    bad_frames: u64,
+}
+
+/// Per-cycle result of [`Master::end_cycle`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CycleReport {
+    /// Bit i set: drive i's torque was clipped to the i16 per-mille range.
+    pub clipped: u8,
+    /// Bit i set: drive i sent no TPDO this cycle.
+    pub missing: u8,
+}
+
+impl Master {
+    /// A master for `drives` with the bus settings; `period_us` is the SYNC period.
+    pub fn new(cfg: BusConfig, drives: &[JointUnits], period_us: u32, now: u64) -> Master {
+        let tpdo = PdoMapping::new(&plan::TPDO1_MAP).unwrap_or_default();
+        let rpdo = PdoMapping::new(&plan::RPDO1_MAP).unwrap_or_default();
+        let drives = drives
+            .iter()
+            .map(|u| Drive {
+                units: *u,
+                sdo: SdoClient::new(u.node, cfg.sdo_timeout_ms),
+                plan: plan::drive_setup(
+                    u.node,
+                    period_us,
+                    cfg.heartbeat_ms,
+                    u.rated_torque_mnm,
+                    cfg.vendor_id,
+                ),
+                step: 0,
+                booted: false,
+                configured: false,
+                enable: EnableDriver::new(Target::Enabled, cfg.enable_step_timeout_ms, now),
+                heartbeat: HeartbeatConsumer::new(u.node, cfg.heartbeat_timeout_ms),
+                feedback: DriveFeedback::default(),
+                state: None,
+                tpdo,
+                rpdo,
+                missed: 0,
+            })
+            .collect();
+        let mut m = Master {
+            boot_deadline: now + cfg.boot_timeout_ms * 1000,
+            cfg,
+            drives,
+            phase: Phase::Booting,
+            sync: SyncProducer::default(),
+            cycle: 0,
+            out: VecDeque::with_capacity(64),
+            events: VecDeque::with_capacity(64),
+            bad_frames: 0,
+        };
+        for d in &m.drives {
+            m.out
+                .push_back(nmt::encode(NmtCommand::ResetCommunication, d.units.node));
+        }
+        m
+    }
+
+    /// Current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Cycles run so far.
+    pub fn cycle(&self) -> u64 {
+        self.cycle
+    }
+
+    /// Latest feedback of drive `i` (in config order).
+    pub fn feedback(&self, i: usize) -> &DriveFeedback {
+        &self.drives[i].feedback
+    }
+
+    /// The drive's last reported CiA 402 state.
+    pub fn drive_state(&self, i: usize) -> Option<State> {
+        self.drives[i].state
+    }
+
+    /// Frames that had a known COB-ID but did not decode.
+    pub fn bad_frames(&self) -> u64 {
+        self.bad_frames
+    }
+
+    /// Next frame to send.
+    pub fn poll_frame(&mut self) -> Option<Frame> {
+        self.out.pop_front()
+    }
+
+    /// Next event.
+    pub fn poll_event(&mut self) -> Option<MasterEvent> {
+        self.events.pop_front()
+    }
+
+    /// True when every drive's TPDO of the current cycle has arrived.
+    pub fn replies_complete(&self) -> bool {
+        self.drives.iter().all(|d| d.feedback.cycle == self.cycle)
+    }
+
+    fn fail(&mut self, e: MasterError, now: u64) {
+        self.events.push_back(MasterEvent::Failed(e));
+        self.safe_stop(now);
+    }
+
+    /// Begin the safe stop: zero torque, CiA 402 quick stop then disable voltage.
+    pub fn safe_stop(&mut self, now: u64) {
+        match self.phase {
+            Phase::Booting | Phase::Configuring => self.phase = Phase::Stopped,
+            Phase::Enabling | Phase::Running => {
+                self.phase = Phase::Stopping;
+                for d in &mut self.drives {
+                    d.enable.set_target(Target::Stopped, now);
+                }
+            }
+            Phase::Stopping | Phase::Stopped => {}
+        }
+    }
+
+    /// Feed one received frame.
+    pub fn handle_frame(&mut self, f: &Frame, now: u64) {
+        let id = f.id();
+        for i in 0..self.drives.len() {
+            let node = self.drives[i].units.node;
+            if id == cob::HEARTBEAT + node as u16 {
+                self.on_heartbeat(i, f, now);
+                return;
+            }
+            if id == cob::SDO_TX + node as u16 {
+                let r = self.drives[i].sdo.handle_frame(f, now);
+                // Segment requests and aborts the client queued go out either way.
+                while let Some(f) = self.drives[i].sdo.poll_frame() {
+                    self.out.push_back(f);
+                }
+                if let Some(r) = r {
+                    self.on_sdo(i, r, now);
+                }
+                return;
+            }
+            if id == cob::EMCY + node as u16 {
+                match Emcy::decode(f) {
+                    Ok((_, e)) => self.events.push_back(MasterEvent::Emcy(node, e)),
+                    Err(_) => self.bad_frames += 1,
+                }
+                return;
+            }
+            if id == cob::TPDO[0] + node as u16 {
+                self.on_tpdo(i, f);
+                return;
+            }
+        }
+    }
+
+    fn on_heartbeat(&mut self, i: usize, f: &Frame, now: u64) {
+        let node = self.drives[i].units.node;
+        match self.drives[i].heartbeat.handle_frame(f, now) {
+            Err(_) => self.bad_frames += 1,
+            Ok(Some(HeartbeatEvent::BootUp)) => {
+                if self.phase == Phase::Booting && !self.drives[i].booted {
+                    self.drives[i].booted = true;
+                    self.events.push_back(MasterEvent::BootUp(node));
+                    self.next_sdo(i, now);
+                    if self.drives.iter().all(|d| d.booted) {
+                        self.phase = Phase::Configuring;
+                    }
+                } else if matches!(self.phase, Phase::Enabling | Phase::Running) {
+                    // A drive that reboots mid-run has lost its set-up.
+                    self.events
+                        .push_back(MasterEvent::NmtState(node, NmtState::BootUp));
+                }
+            }
+            Ok(Some(HeartbeatEvent::StateChanged(s))) => {
+                if matches!(self.phase, Phase::Enabling | Phase::Running)
+                    && s != NmtState::Operational
+                {
+                    self.events.push_back(MasterEvent::NmtState(node, s));
+                }
+            }
+            Ok(_) => {}
+        }
+    }
+
+    fn next_sdo(&mut self, i: usize, now: u64) {
+        let d = &mut self.drives[i];
+        let Some(step) = d.plan.get(d.step).copied() else {
+            d.configured = true;
+            let node = d.units.node;
+            self.events.push_back(MasterEvent::Configured(node));
+            if self.drives.iter().all(|d| d.configured) {
+                for d in &self.drives {
+                    self.out
+                        .push_back(nmt::encode(NmtCommand::Start, d.units.node));
+                }
+                self.phase = Phase::Enabling;
+                self.events.push_back(MasterEvent::Started);
+            }
+            return;
+        };
+        let r = match step {
+            Step::Write {
+                index,
+                sub,
+                value,
+                len,
+            } => d
+                .sdo
+                .download(index, sub, &value.to_le_bytes()[..len as usize], now),
+            Step::Read { index, sub, .. } => d.sdo.upload(index, sub, now),
+        };
+        while let Some(f) = d.sdo.poll_frame() {
+            self.out.push_back(f);
+        }
+        if let Err(source) = r {
+            let (node, step) = (d.units.node, d.step);
+            self.fail(MasterError::Sdo { node, step, source }, now);
+        }
+    }
+
+    fn on_sdo(&mut self, i: usize, r: Result<SdoDone, SdoError>, now: u64) {
+        let d = &mut self.drives[i];
+        let node = d.units.node;
+        while let Some(f) = d.sdo.poll_frame() {
+            self.out.push_back(f);
+        }
+        let done = match r {
+            Ok(done) => done,
+            Err(source) => {
+                let step = d.step;
+                return self.fail(MasterError::Sdo { node, step, source }, now);
+            }
+        };
+        if let (Some(Step::Read { index, sub, expect }), SdoDone::Uploaded { data, .. }) =
+            (d.plan.get(d.step), &done)
+        {
+            let mut b = [0u8; 4];
+            let n = data.len().min(4);
+            b[..n].copy_from_slice(&data[..n]);
+            let got = u32::from_le_bytes(b);
+            let ok = match expect {
+                Expect::Profile402 => got & 0xFFFF == 402,
+                Expect::Equals(v) => got == *v,
+                Expect::Any => true,
+            };
+            if !ok {
+                let expected = match expect {
+                    Expect::Profile402 => "device profile 402 (0x....0192)".to_string(),
+                    Expect::Equals(v) => format!("0x{v:X}"),
+                    Expect::Any => String::new(),
+                };
+                let (index, sub) = (*index, *sub);
+                return self.fail(
+                    MasterError::Check {
+                        node,
+                        index,
+                        sub,
+                        got,
+                        expected,
+                    },
+                    now,
+                );
+            }
+        }
+        d.step += 1;
+        self.next_sdo(i, now);
+    }
+
+    fn on_tpdo(&mut self, i: usize, f: &Frame) {
+        let cycle = self.cycle;
+        let d = &mut self.drives[i];
+        let mut fb = d.feedback;
+        let r = d.tpdo.unpack(f, |e, v| match e.index {
+            0x6041 => fb.statusword = v as u16,
+            0x6064 => fb.position = sign_extend(v, 32),
+            0x6077 => fb.torque_actual = sign_extend(v, 16) as i16,
+            0x606C => fb.velocity = sign_extend(v, 32),
+            _ => {}
+        });
+        if r.is_err() {
+            self.bad_frames += 1;
+            return;
+        }
+        fb.q = d.units.counts_to_rad(fb.position);
+        fb.tau_actual = d.units.permille_to_torque(fb.torque_actual);
+        fb.cycle = cycle;
+        d.feedback = fb;
+        let st = State::from_statusword(fb.statusword);
+        if st != d.state {
+            d.state = st;
+            if let Some(s) = st {
+                self.events
+                    .push_back(MasterEvent::DriveState(d.units.node, s));
+            }
+        }
+    }
+
+    /// Check the SDO, boot and heartbeat deadlines.
+    pub fn handle_timeout(&mut self, now: u64) {
+        if self.phase == Phase::Booting && now > self.boot_deadline {
+            if let Some(d) = self.drives.iter().find(|d| !d.booted) {
+                let node = d.units.node;
+                let ms = self.cfg.boot_timeout_ms;
+                return self.fail(MasterError::BootTimeout { node, ms }, now);
+            }
+        }
+        for i in 0..self.drives.len() {
+            if let Some(r) = self.drives[i].sdo.handle_timeout(now) {
+                self.on_sdo(i, r, now);
+            }
+            if let Some(HeartbeatEvent::Lost) = self.drives[i].heartbeat.handle_timeout(now) {
+                self.events
+                    .push_back(MasterEvent::HeartbeatLost(self.drives[i].units.node));
+            }
+        }
+    }
+
+    /// The earliest time [`Master::handle_timeout`] has work.
+    pub fn next_deadline(&self) -> Option<u64> {
+        let mut t = (self.phase == Phase::Booting).then_some(self.boot_deadline + 1);
+        for d in &self.drives {
+            for x in [d.sdo.next_deadline(), d.heartbeat.next_deadline()]
+                .into_iter()
+                .flatten()
+            {
+                t = Some(t.map_or(x, |t: u64| t.min(x)));
+            }
+        }
+        t
+    }
+
+    /// Start a cycle: queue the SYNC. Only in the cycling phases.
+    pub fn begin_cycle(&mut self) {
+        if matches!(
+            self.phase,
+            Phase::Enabling | Phase::Running | Phase::Stopping
+        ) {
+            self.cycle += 1;
+            let f = self.sync.next_frame();
+            self.out.push_back(f);
+        }
+    }
+
+    /// End a cycle: step each drive's CiA 402 driver on its latest statusword and
+    /// queue the RPDOs. `torques` (N·m, config order) are sent only while running;
+    /// otherwise the drives get zero.
+    pub fn end_cycle(&mut self, torques: &[f64], now: u64) -> CycleReport {
+        let mut report = CycleReport::default();
+        if !matches!(
+            self.phase,
+            Phase::Enabling | Phase::Running | Phase::Stopping
+        ) {
+            return report;
+        }
+        let (mut all_done, mut failure) = (true, None);
+        let cycle = self.cycle;
+        for (i, d) in self.drives.iter_mut().enumerate() {
+            let fresh = d.feedback.cycle == cycle;
+            if fresh {
+                d.missed = 0;
+            } else {
+                d.missed += 1;
+                report.missing |= 1 << i;
+            }
+            let progress = if d.feedback.cycle > 0 {
+                d.enable.handle_statusword(d.feedback.statusword, now)
+            } else {
+                d.enable.handle_timeout(now)
+            };
+            match progress {
+                Ok(Progress::Done) => {}
+                Ok(Progress::Working) => all_done = false,
+                Err(source) => {
+                    all_done = false;
+                    failure.get_or_insert(MasterError::Enable {
+                        node: d.units.node,
+                        source,
+                    });
+                }
+            }
+            let running = self.phase == Phase::Running && d.state == Some(State::OperationEnabled);
+            let tau = if running {
+                torques.get(i).copied().unwrap_or(0.0)
+            } else {
+                0.0
+            };
+            let (permille, clipped) = d.units.torque_to_permille(tau);
+            if clipped {
+                report.clipped |= 1 << i;
+            }
+            let cw = d.enable.controlword();
+            let id = cob::RPDO[0] + d.units.node as u16;
+            self.out.push_back(d.rpdo.pack(id, |e| match e.index {
+                0x6040 => cw as u32,
+                0x6071 => permille as u16 as u32,
+                _ => 0,
+            }));
+        }
+        if let Some(e) = failure {
+            if self.phase == Phase::Stopping {
+                // Stopping failed too: nothing more can be done over the bus.
+                self.phase = Phase::Stopped;
+                self.events.push_back(MasterEvent::Failed(e));
+            } else {
+                self.fail(e, now);
+            }
+            return report;
+        }
+        if all_done {
+            match self.phase {
+                Phase::Enabling => {
+                    self.phase = Phase::Running;
+                    self.events.push_back(MasterEvent::Enabled);
+                }
+                Phase::Stopping => {
+                    self.phase = Phase::Stopped;
+                    self.events.push_back(MasterEvent::Stopped);
+                }
+                _ => {}
+            }
+        }
+        report
+    }
+
+    /// Cycles in a row without a TPDO from drive `i`.
+    pub fn missed_cycles(&self, i: usize) -> u32 {
+        self.drives[i].missed
+    }
+
+    /// The drives' units, config order.
+    pub fn units(&self, i: usize) -> &JointUnits {
+        &self.drives[i].units
+    }
+
+    /// Number of drives.
+    pub fn drive_count(&self) -> usize {
+        self.drives.len()
+    }
+}
+
+/// A heartbeat frame, re-exported for owners that produce the master's own heartbeat.
+pub use heartbeat::encode as heartbeat_frame;
