@@ -313,7 +313,12 @@ impl CstDevice {
         for n in 0..4 {
             let p = self.od.tpdo[n];
             let t = p.comm.transmission as u32;
-            if !p.comm.is_valid() || p.count == 0 || t == 0 || t > 240 || self.sync_count % t != 0 {
+            if !p.comm.is_valid()
+                || p.count == 0
+                || t == 0
+                || t > 240
+                || !self.sync_count.is_multiple_of(t)
+            {
                 continue;
             }
             let od = &self.od;

@@ -64,11 +64,12 @@ impl PdoObjects {
 
     /// The active mapping (checked when `count` was written).
     pub fn mapping(&self) -> PdoMapping {
+        let n = self.count as usize;
         let mut es = [MapEntry::default(); 8];
-        for i in 0..self.count as usize {
-            es[i] = MapEntry::from_u32(self.entries[i]);
+        for (e, raw) in es.iter_mut().zip(&self.entries[..n]) {
+            *e = MapEntry::from_u32(*raw);
         }
-        PdoMapping::new(&es[..self.count as usize]).unwrap_or_default()
+        PdoMapping::new(&es[..n]).unwrap_or_default()
     }
 }
 
@@ -195,14 +196,14 @@ impl DriveObjects {
                     if p.comm.is_valid() {
                         return Err(AbortCode::UNSUPPORTED);
                     }
+                    let allowed: &[(u16, u8)] = match pdos {
+                        PdoKind::Rpdo => &RPDO_MAPPABLE,
+                        PdoKind::Tpdo => &TPDO_MAPPABLE,
+                    };
                     let mut es = [MapEntry::default(); 8];
-                    for i in 0..count as usize {
-                        es[i] = MapEntry::from_u32(p.entries[i]);
-                        let allowed: &[(u16, u8)] = match pdos {
-                            PdoKind::Rpdo => &RPDO_MAPPABLE,
-                            PdoKind::Tpdo => &TPDO_MAPPABLE,
-                        };
-                        if !allowed.contains(&(es[i].index, es[i].bits)) || es[i].sub != 0 {
+                    for (e, raw) in es.iter_mut().zip(&p.entries[..count as usize]) {
+                        *e = MapEntry::from_u32(*raw);
+                        if !allowed.contains(&(e.index, e.bits)) || e.sub != 0 {
                             return Err(AbortCode::NOT_MAPPABLE);
                         }
                     }
