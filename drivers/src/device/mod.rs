@@ -154,9 +154,10 @@ impl CstDevice {
         self.events.push_back(DeviceEvent::BadFrame(id));
     }
 
-    /// Send an EMCY with `code`, setting the error register bits `reg`.
+    /// Send an EMCY with `code`, setting the error register bits `reg` (bit 0,
+    /// generic error, is set with any error, as CiA 301 requires).
     pub fn emergency(&mut self, code: u16, reg: u8) {
-        self.od.error_register |= reg;
+        self.od.error_register |= reg | ERR_GENERIC;
         let e = Emcy {
             code,
             register: self.od.error_register,

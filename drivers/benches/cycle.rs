@@ -1,0 +1,135 @@
+//! One 1 kHz cycle's frames: codec, and the master's per-cycle work.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use drivers::canopen::pdo::PdoMapping;
+use drivers::canopen::sync::SyncProducer;
+use drivers::device::{CstDevice, DeviceConfig, DriveObjects, Identity};
+use drivers::master::plan::{RPDO1_MAP, TPDO1_MAP};
+use drivers::master::{BusConfig, Master, Phase};
+use drivers::units::JointUnits;
+use drivers::Frame;
+use std::hint::black_box;
+
+fn codec(c: &mut Criterion) {
+    let rpdo = PdoMapping::new(&RPDO1_MAP).unwrap();
+    let tpdo = PdoMapping::new(&TPDO1_MAP).unwrap();
+    let mut sync = SyncProducer::default();
+    c.bench_function(
+        "codec: one cycle (SYNC + 2 RPDO + 2 TPDO, encode and decode)",
+        |b| {
+            b.iter(|| {
+                let mut acc = 0u32;
+                let s = sync.next_frame();
+                acc += s.len() as u32;
+                for node in 1..=2u16 {
+                    let r = rpdo.pack(0x200 + node, |e| black_box(e.index as u32));
+                    rpdo.unpack(&r, |_, v| acc = acc.wrapping_add(v)).unwrap();
+                    let t = tpdo.pack(0x180 + node, |e| black_box(e.index as u32 * 3));
+                    tpdo.unpack(&t, |_, v| acc = acc.wrapping_add(v)).unwrap();
+                }
+                black_box(acc)
+            })
+        },
+    );
+}
+
+fn master_cycle(c: &mut Criterion) {
+    let cfg = BusConfig {
+        iface: "bench".into(),
+        bitrate: 1_000_000,
+        sdo_timeout_ms: 50,
+        boot_timeout_ms: 500,
+        enable_step_timeout_ms: 50,
+        heartbeat_ms: 0,
+        heartbeat_timeout_ms: 0,
+        missing_reply_cycles: 3,
+        vendor_id: None,
+    };
+    let units = [
+        JointUnits {
+            node: 1,
+            counts_per_rev: 1_024_000,
+            rated_torque_mnm: 50_000,
+            direction: 1,
+            zero_offset_counts: 0,
+        },
+        JointUnits {
+            node: 2,
+            counts_per_rev: 655_360,
+            rated_torque_mnm: 5_000,
+            direction: 1,
+            zero_offset_counts: 0,
+        },
+    ];
+    let mut m = Master::new(cfg, &units, 1000, 0);
+    let mut devs: Vec<CstDevice> = units
+        .iter()
+        .map(|u| {
+            let id = Identity {
+                vendor_id: 1,
+                product_code: 1,
+                revision: 1,
+                serial: 1,
+                name: "d".into(),
+            };
+            CstDevice::new(
+                DriveObjects::new(u.node, id, u.rated_torque_mnm),
+                DeviceConfig {
+                    rpdo_timeout_syncs: 0,
+                },
+            )
+        })
+        .collect();
+    // Bring up in-process: route frames directly until running.
+    let mut now = 0u64;
+    let mut route = |m: &mut Master, devs: &mut Vec<CstDevice>, now: u64| loop {
+        let mut moved = false;
+        while let Some(f) = m.poll_frame() {
+            moved = true;
+            for d in devs.iter_mut() {
+                if d.handle_frame(&f, now) {
+                    d.on_sync();
+                    d.transmit_tpdos();
+                }
+            }
+        }
+        for d in devs.iter_mut() {
+            while let Some(f) = d.poll_frame() {
+                moved = true;
+                m.handle_frame(&f, now);
+            }
+        }
+        if !moved {
+            break;
+        }
+    };
+    route(&mut m, &mut devs, now);
+    while m.phase() != Phase::Running {
+        now += 1000;
+        m.begin_cycle();
+        route(&mut m, &mut devs, now);
+        m.end_cycle(&[0.0, 0.0], now);
+        route(&mut m, &mut devs, now);
+    }
+    let tpdos = [
+        Frame::parse("181#2706C01DFEFF06FF").unwrap(),
+        Frame::parse("182#2706001000000100").unwrap(),
+    ];
+    c.bench_function("master: one cycle (SYNC out, 2 TPDO in, 2 RPDO out)", |b| {
+        b.iter(|| {
+            now += 1000;
+            m.begin_cycle();
+            for t in &tpdos {
+                m.handle_frame(black_box(t), now);
+            }
+            let r = m.end_cycle(black_box(&[10.0, -0.5]), now);
+            while let Some(f) = m.poll_frame() {
+                black_box(f);
+            }
+            black_box(r)
+        })
+    });
+}
+
+criterion_group!(benches, codec, master_cycle);
+criterion_main!(benches);
