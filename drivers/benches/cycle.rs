@@ -82,7 +82,7 @@ fn master_cycle(c: &mut Criterion) {
         .collect();
     // Bring up in-process: route frames directly until running.
     let mut now = 0u64;
-    let mut route = |m: &mut Master, devs: &mut Vec<CstDevice>, now: u64| loop {
+    let route = |m: &mut Master, devs: &mut Vec<CstDevice>, now: u64| loop {
         let mut moved = false;
         while let Some(f) = m.poll_frame() {
             moved = true;
