@@ -5,10 +5,7 @@ use crate::{ArmParams, Mat2, Vec2};
 /// Inertia matrix M(q), symmetric positive definite.
 pub fn inertia(p: &ArmParams, q: &Vec2) -> Mat2 {
     let c2 = q[1].cos();
-    let m11 = p.m1 * p.lc1.powi(2)
-        + p.m2 * (p.l1.powi(2) + p.lc2.powi(2) + 2.0 * p.l1 * p.lc2 * c2)
-        + p.i1
-        + p.i2;
+    let m11 = p.m1 * p.lc1.powi(2) + p.m2 * (p.l1.powi(2) + p.lc2.powi(2) + 2.0 * p.l1 * p.lc2 * c2) + p.i1 + p.i2;
     let m12 = p.m2 * (p.lc2.powi(2) + p.l1 * p.lc2 * c2) + p.i2;
     let m22 = p.m2 * p.lc2.powi(2) + p.i2;
     Mat2::new(m11, m12, m12, m22)

@@ -51,18 +51,12 @@ pub enum FrictionModel {
 impl DahlParams {
     /// Ψ(q̇) of (3), the diagonal as a vector.
     pub fn psi(&self, qd: &Vec2) -> Vec2 {
-        Vec2::new(
-            self.sigma0[0] / self.fc[0] * qd[0].abs(),
-            self.sigma0[1] / self.fc[1] * qd[1].abs(),
-        )
+        Vec2::new(self.sigma0[0] / self.fc[0] * qd[0].abs(), self.sigma0[1] / self.fc[1] * qd[1].abs())
     }
 
     /// Friction torque (4): f = Σ0 z + Fv q̇.
     pub fn force(&self, z: &Vec2, qd: &Vec2) -> Vec2 {
-        Vec2::new(
-            self.sigma0[0] * z[0] + self.fv[0] * qd[0],
-            self.sigma0[1] * z[1] + self.fv[1] * qd[1],
-        )
+        Vec2::new(self.sigma0[0] * z[0] + self.fv[0] * qd[0], self.sigma0[1] * z[1] + self.fv[1] * qd[1])
     }
 
     /// Every field that is not positive and finite, by name.
@@ -91,9 +85,9 @@ impl FrictionModel {
     pub fn z_dot(&self, z: &Vec2, qd: &Vec2) -> Vec2 {
         match self {
             FrictionModel::Dahl(p) => qd - p.psi(qd).component_mul(z),
-            FrictionModel::Lugre(p) => Vec2::from_fn(|i, _| {
-                qd[i] - p.sigma0[i] * qd[i].abs() / p.stribeck(i, qd[i]) * z[i]
-            }),
+            FrictionModel::Lugre(p) => {
+                Vec2::from_fn(|i, _| qd[i] - p.sigma0[i] * qd[i].abs() / p.stribeck(i, qd[i]) * z[i])
+            }
         }
     }
 
@@ -132,11 +126,7 @@ impl FrictionModel {
 /// and it is what the observer (15) and the plant's state use.
 pub fn dahl_step(z: f64, u: f64, psi: f64, t: f64) -> f64 {
     let x = psi * t;
-    let gain = if x < 1e-9 {
-        t * (1.0 - 0.5 * x)
-    } else {
-        -(-x).exp_m1() / psi
-    };
+    let gain = if x < 1e-9 { t * (1.0 - 0.5 * x) } else { -(-x).exp_m1() / psi };
     (-x).exp() * z + gain * u
 }
 
@@ -161,20 +151,13 @@ mod tests {
 
     #[test]
     fn exact_step_matches_fine_reference() {
-        for &(z0, u, psi) in &[
-            (0.0, 1.0, 10.0),
-            (0.05, -2.0, 3.0),
-            (-0.1, 0.5, 0.0),
-            (0.02, 0.0, 150.0),
-            (1e-3, 3.0, 1e-12),
-        ] {
+        for &(z0, u, psi) in
+            &[(0.0, 1.0, 10.0), (0.05, -2.0, 3.0), (-0.1, 0.5, 0.0), (0.02, 0.0, 150.0), (1e-3, 3.0, 1e-12)]
+        {
             let t = 1e-3;
             let exact = dahl_step(z0, u, psi, t);
             let fine = reference(z0, u, psi, t, 10_000);
-            assert!(
-                (exact - fine).abs() <= 1e-12 * (1.0 + fine.abs()),
-                "z0={z0} u={u} ψ={psi}: {exact} vs {fine}"
-            );
+            assert!((exact - fine).abs() <= 1e-12 * (1.0 + fine.abs()), "z0={z0} u={u} ψ={psi}: {exact} vs {fine}");
         }
     }
 
@@ -182,11 +165,7 @@ mod tests {
     /// exact step agrees with a fine integration of the same piecewise-constant input.
     #[test]
     fn many_steps_along_a_trajectory() {
-        let p = DahlParams {
-            fv: [2.288, 0.175],
-            fc: [7.17, 1.734],
-            sigma0: [72.0, 17.0],
-        };
+        let p = DahlParams { fv: [2.288, 0.175], fc: [7.17, 1.734], sigma0: [72.0, 17.0] };
         let t = 1e-3;
         let (mut z, mut zr) = (0.0, 0.0);
         for k in 0..2000 {
@@ -209,29 +188,19 @@ mod tests {
         }
         assert!(z.abs() <= u / psi * (1.0 + 1e-12), "exact z = {z}");
         assert!((z - u / psi).abs() < 1e-15);
-        assert!(
-            !ze.is_finite() || ze.abs() > 1e50,
-            "Euler stayed bounded: {ze}"
-        );
+        assert!(!ze.is_finite() || ze.abs() > 1e50, "Euler stayed bounded: {ze}");
     }
 
     /// The friction torque of (4) saturates at the Coulomb level in steady sliding:
     /// z → fc/σ0 · sign(q̇), so f → fc sign(q̇) + fv q̇.
     #[test]
     fn steady_sliding_reaches_coulomb_level() {
-        let p = DahlParams {
-            fv: [2.288, 0.175],
-            fc: [7.17, 1.734],
-            sigma0: [72.0, 17.0],
-        };
+        let p = DahlParams { fv: [2.288, 0.175], fc: [7.17, 1.734], sigma0: [72.0, 17.0] };
         let qd = Vec2::new(0.5, -0.8);
         let mut z = Vec2::zeros();
         for _ in 0..20_000 {
             let psi = p.psi(&qd);
-            z = Vec2::new(
-                dahl_step(z[0], qd[0], psi[0], 1e-3),
-                dahl_step(z[1], qd[1], psi[1], 1e-3),
-            );
+            z = Vec2::new(dahl_step(z[0], qd[0], psi[0], 1e-3), dahl_step(z[1], qd[1], psi[1], 1e-3));
         }
         let f = p.force(&z, &qd);
         assert!((f[0] - (7.17 + 2.288 * 0.5)).abs() < 1e-9);
@@ -241,19 +210,8 @@ mod tests {
     /// LuGre with fs = fc and σ1 = 0 is Dahl.
     #[test]
     fn lugre_reduces_to_dahl() {
-        let d = DahlParams {
-            fv: [2.288, 0.175],
-            fc: [7.17, 1.734],
-            sigma0: [72.0, 17.0],
-        };
-        let l = LuGreParams {
-            fv: d.fv,
-            fc: d.fc,
-            fs: d.fc,
-            vs: [0.1, 0.1],
-            sigma0: d.sigma0,
-            sigma1: [0.0, 0.0],
-        };
+        let d = DahlParams { fv: [2.288, 0.175], fc: [7.17, 1.734], sigma0: [72.0, 17.0] };
+        let l = LuGreParams { fv: d.fv, fc: d.fc, fs: d.fc, vs: [0.1, 0.1], sigma0: d.sigma0, sigma1: [0.0, 0.0] };
         let z = Vec2::new(0.03, -0.05);
         let qd = Vec2::new(0.7, -1.3);
         let (fd, fl) = (FrictionModel::Dahl(d), FrictionModel::Lugre(l));

@@ -14,12 +14,7 @@ pub fn forward(p: &ArmParams, q: &Vec2) -> Vec2 {
 pub fn jacobian(p: &ArmParams, q: &Vec2) -> Mat2 {
     let (s1, c1) = q[0].sin_cos();
     let (s12, c12) = (q[0] + q[1]).sin_cos();
-    Mat2::new(
-        p.l1 * c1 + p.l2 * c12,
-        p.l2 * c12,
-        p.l1 * s1 + p.l2 * s12,
-        p.l2 * s12,
-    )
+    Mat2::new(p.l1 * c1 + p.l2 * c12, p.l2 * c12, p.l1 * s1 + p.l2 * s12, p.l2 * s12)
 }
 
 /// J̇(q, q̇), needed for the analytic ω̇_d of (13): d/dt J⁻¹ = −J⁻¹ J̇ J⁻¹.

@@ -49,17 +49,8 @@ impl std::error::Error for ParamError {}
 
 impl ArmParams {
     /// The CICESE two-link direct-drive arm of the paper's experiments.
-    pub const CICESE: ArmParams = ArmParams {
-        l1: 0.45,
-        l2: 0.45,
-        lc1: 0.091,
-        lc2: 0.048,
-        m1: 23.902,
-        m2: 3.880,
-        i1: 1.266,
-        i2: 0.093,
-        g: 9.81,
-    };
+    pub const CICESE: ArmParams =
+        ArmParams { l1: 0.45, l2: 0.45, lc1: 0.091, lc2: 0.048, m1: 23.902, m2: 3.880, i1: 1.266, i2: 0.093, g: 9.81 };
 
     /// The smaller CICESE "Pelican" arm (Kelly, Santibáñez & Loría 2005, Table 5.1).
     pub const PELICAN: ArmParams = ArmParams {
@@ -77,28 +68,16 @@ impl ArmParams {
     /// Every problem with these parameters (empty when they describe a physical arm).
     pub fn problems(&self) -> Vec<ParamError> {
         let mut out = Vec::new();
-        let positive = [
-            ("l1", self.l1),
-            ("l2", self.l2),
-            ("m1", self.m1),
-            ("m2", self.m2),
-            ("i1", self.i1),
-            ("i2", self.i2),
-        ];
+        let positive =
+            [("l1", self.l1), ("l2", self.l2), ("m1", self.m1), ("m2", self.m2), ("i1", self.i1), ("i2", self.i2)];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                out.push(ParamError {
-                    field,
-                    reason: format!("must be a positive finite number, got {v}"),
-                });
+                out.push(ParamError { field, reason: format!("must be a positive finite number, got {v}") });
             }
         }
         for (field, v) in [("lc1", self.lc1), ("lc2", self.lc2), ("g", self.g)] {
             if !(v.is_finite() && v >= 0.0) {
-                out.push(ParamError {
-                    field,
-                    reason: format!("must be a non-negative finite number, got {v}"),
-                });
+                out.push(ParamError { field, reason: format!("must be a non-negative finite number, got {v}") });
             }
         }
         out
@@ -109,10 +88,7 @@ impl ArmParams {
     /// θ4 = m1 lc1 + m2 l1 (times g in g(q)), θ5 = m2 lc2 (times g).
     pub fn lumped(&self) -> [f64; 5] {
         [
-            self.m1 * self.lc1.powi(2)
-                + self.m2 * (self.l1.powi(2) + self.lc2.powi(2))
-                + self.i1
-                + self.i2,
+            self.m1 * self.lc1.powi(2) + self.m2 * (self.l1.powi(2) + self.lc2.powi(2)) + self.i1 + self.i2,
             self.m2 * self.l1 * self.lc2,
             self.m2 * self.lc2.powi(2) + self.i2,
             (self.m1 * self.lc1 + self.m2 * self.l1) * self.g,

@@ -14,23 +14,20 @@ fn codec(c: &mut Criterion) {
     let rpdo = PdoMapping::new(&RPDO1_MAP).unwrap();
     let tpdo = PdoMapping::new(&TPDO1_MAP).unwrap();
     let mut sync = SyncProducer::default();
-    c.bench_function(
-        "codec: one cycle (SYNC + 2 RPDO + 2 TPDO, encode and decode)",
-        |b| {
-            b.iter(|| {
-                let mut acc = 0u32;
-                let s = sync.next_frame();
-                acc += s.len() as u32;
-                for node in 1..=2u16 {
-                    let r = rpdo.pack(0x200 + node, |e| black_box(e.index as u32));
-                    rpdo.unpack(&r, |_, v| acc = acc.wrapping_add(v)).unwrap();
-                    let t = tpdo.pack(0x180 + node, |e| black_box(e.index as u32 * 3));
-                    tpdo.unpack(&t, |_, v| acc = acc.wrapping_add(v)).unwrap();
-                }
-                black_box(acc)
-            })
-        },
-    );
+    c.bench_function("codec: one cycle (SYNC + 2 RPDO + 2 TPDO, encode and decode)", |b| {
+        b.iter(|| {
+            let mut acc = 0u32;
+            let s = sync.next_frame();
+            acc += s.len() as u32;
+            for node in 1..=2u16 {
+                let r = rpdo.pack(0x200 + node, |e| black_box(e.index as u32));
+                rpdo.unpack(&r, |_, v| acc = acc.wrapping_add(v)).unwrap();
+                let t = tpdo.pack(0x180 + node, |e| black_box(e.index as u32 * 3));
+                tpdo.unpack(&t, |_, v| acc = acc.wrapping_add(v)).unwrap();
+            }
+            black_box(acc)
+        })
+    });
 }
 
 fn master_cycle(c: &mut Criterion) {
@@ -53,31 +50,14 @@ fn master_cycle(c: &mut Criterion) {
             direction: 1,
             zero_offset_counts: 0,
         },
-        JointUnits {
-            node: 2,
-            counts_per_rev: 655_360,
-            rated_torque_mnm: 5_000,
-            direction: 1,
-            zero_offset_counts: 0,
-        },
+        JointUnits { node: 2, counts_per_rev: 655_360, rated_torque_mnm: 5_000, direction: 1, zero_offset_counts: 0 },
     ];
     let mut m = Master::new(cfg, &units, 1000, 0);
     let mut devs: Vec<CstDevice> = units
         .iter()
         .map(|u| {
-            let id = Identity {
-                vendor_id: 1,
-                product_code: 1,
-                revision: 1,
-                serial: 1,
-                name: "d".into(),
-            };
-            CstDevice::new(
-                DriveObjects::new(u.node, id, u.rated_torque_mnm),
-                DeviceConfig {
-                    rpdo_timeout_syncs: 0,
-                },
-            )
+            let id = Identity { vendor_id: 1, product_code: 1, revision: 1, serial: 1, name: "d".into() };
+            CstDevice::new(DriveObjects::new(u.node, id, u.rated_torque_mnm), DeviceConfig { rpdo_timeout_syncs: 0 })
         })
         .collect();
     // Bring up in-process: route frames directly until running.
@@ -111,10 +91,7 @@ fn master_cycle(c: &mut Criterion) {
         m.end_cycle(&[0.0, 0.0], now);
         route(&mut m, &mut devs, now);
     }
-    let tpdos = [
-        Frame::parse("181#2706C01DFEFF06FF").unwrap(),
-        Frame::parse("182#2706001000000100").unwrap(),
-    ];
+    let tpdos = [Frame::parse("181#2706C01DFEFF06FF").unwrap(), Frame::parse("182#2706001000000100").unwrap()];
     c.bench_function("master: one cycle (SYNC out, 2 TPDO in, 2 RPDO out)", |b| {
         b.iter(|| {
             now += 1000;

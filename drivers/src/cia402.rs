@@ -141,10 +141,7 @@ impl Default for PowerStateMachine {
 impl PowerStateMachine {
     /// A drive after power-on: transition 0 has run, it is switch on disabled.
     pub fn new() -> PowerStateMachine {
-        PowerStateMachine {
-            state: State::SwitchOnDisabled,
-            last_cw: 0,
-        }
+        PowerStateMachine { state: State::SwitchOnDisabled, last_cw: 0 }
     }
 
     /// Current state.
@@ -164,19 +161,19 @@ impl PowerStateMachine {
         let cmd = decode_controlword(cw, self.last_cw);
         self.last_cw = cw;
         self.state = match (self.state, cmd) {
-            (S::SwitchOnDisabled, C::Shutdown) => S::ReadyToSwitchOn, // 2
-            (S::ReadyToSwitchOn, C::SwitchOn) => S::SwitchedOn,       // 3
-            (S::ReadyToSwitchOn, C::EnableOperation) => S::SwitchedOn, // 3 (then 4 on the next cw)
+            (S::SwitchOnDisabled, C::Shutdown) => S::ReadyToSwitchOn,   // 2
+            (S::ReadyToSwitchOn, C::SwitchOn) => S::SwitchedOn,         // 3
+            (S::ReadyToSwitchOn, C::EnableOperation) => S::SwitchedOn,  // 3 (then 4 on the next cw)
             (S::SwitchedOn, C::EnableOperation) => S::OperationEnabled, // 4
-            (S::OperationEnabled, C::SwitchOn) => S::SwitchedOn,      // 5
-            (S::SwitchedOn, C::Shutdown) => S::ReadyToSwitchOn,       // 6
+            (S::OperationEnabled, C::SwitchOn) => S::SwitchedOn,        // 5
+            (S::SwitchedOn, C::Shutdown) => S::ReadyToSwitchOn,         // 6
             (S::ReadyToSwitchOn, C::DisableVoltage | C::QuickStop) => S::SwitchOnDisabled, // 7
-            (S::OperationEnabled, C::Shutdown) => S::ReadyToSwitchOn, // 8
+            (S::OperationEnabled, C::Shutdown) => S::ReadyToSwitchOn,   // 8
             (S::OperationEnabled, C::DisableVoltage) => S::SwitchOnDisabled, // 9
             (S::SwitchedOn, C::DisableVoltage | C::QuickStop) => S::SwitchOnDisabled, // 10
-            (S::OperationEnabled, C::QuickStop) => S::QuickStopActive, // 11
+            (S::OperationEnabled, C::QuickStop) => S::QuickStopActive,  // 11
             (S::QuickStopActive, C::DisableVoltage) => S::SwitchOnDisabled, // 12
-            (S::Fault, C::FaultReset) => S::SwitchOnDisabled,         // 15
+            (S::Fault, C::FaultReset) => S::SwitchOnDisabled,           // 15
             (s, _) => s,
         };
         self.state
@@ -218,9 +215,7 @@ pub enum Target {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum EnableError {
     /// The drive stayed in one state longer than the step timeout.
-    #[error(
-        "drive stuck in {state:?} for {waited_ms} ms while sending controlword 0x{controlword:04X}"
-    )]
+    #[error("drive stuck in {state:?} for {waited_ms} ms while sending controlword 0x{controlword:04X}")]
     Stuck {
         /// The state it stayed in.
         state: State,
@@ -320,19 +315,14 @@ impl EnableDriver {
             (Target::Enabled, State::ReadyToSwitchOn) => (cw::SWITCH_ON, false),
             (Target::Enabled, State::SwitchedOn) => (cw::ENABLE_OPERATION, false),
             (Target::Enabled, State::QuickStopActive) => (cw::DISABLE_VOLTAGE, false),
-            (Target::Enabled, State::NotReadyToSwitchOn | State::FaultReactionActive) => {
-                (cw::DISABLE_VOLTAGE, false)
-            }
+            (Target::Enabled, State::NotReadyToSwitchOn | State::FaultReactionActive) => (cw::DISABLE_VOLTAGE, false),
             (Target::Stopped, State::OperationEnabled) => (cw::QUICK_STOP, false),
             (Target::Stopped, State::QuickStopActive) => (cw::DISABLE_VOLTAGE, false),
-            (Target::Stopped, State::ReadyToSwitchOn | State::SwitchedOn) => {
-                (cw::DISABLE_VOLTAGE, false)
-            }
+            (Target::Stopped, State::ReadyToSwitchOn | State::SwitchedOn) => (cw::DISABLE_VOLTAGE, false),
             // No torque in any of these: the safe stop holds.
-            (
-                Target::Stopped,
-                State::SwitchOnDisabled | State::Fault | State::NotReadyToSwitchOn,
-            ) => (cw::DISABLE_VOLTAGE, true),
+            (Target::Stopped, State::SwitchOnDisabled | State::Fault | State::NotReadyToSwitchOn) => {
+                (cw::DISABLE_VOLTAGE, true)
+            }
             (Target::Stopped, State::FaultReactionActive) => (cw::DISABLE_VOLTAGE, false),
         };
         if st != State::Fault {
@@ -357,11 +347,7 @@ impl EnableDriver {
         }
         let waited_ms = waited / 1000;
         Err(match self.state {
-            Some(state) => EnableError::Stuck {
-                state,
-                controlword: self.controlword,
-                waited_ms,
-            },
+            Some(state) => EnableError::Stuck { state, controlword: self.controlword, waited_ms },
             None => EnableError::Silent { waited_ms },
         })
     }
@@ -412,12 +398,7 @@ mod tests {
             State::ReadyToSwitchOn => &[cw::SHUTDOWN],
             State::SwitchedOn => &[cw::SHUTDOWN, cw::SWITCH_ON],
             State::OperationEnabled => &[cw::SHUTDOWN, cw::SWITCH_ON, cw::ENABLE_OPERATION],
-            State::QuickStopActive => &[
-                cw::SHUTDOWN,
-                cw::SWITCH_ON,
-                cw::ENABLE_OPERATION,
-                cw::QUICK_STOP,
-            ],
+            State::QuickStopActive => &[cw::SHUTDOWN, cw::SWITCH_ON, cw::ENABLE_OPERATION, cw::QUICK_STOP],
             State::FaultReactionActive | State::Fault | State::NotReadyToSwitchOn => &[],
         };
         for c in path {
@@ -429,14 +410,7 @@ mod tests {
         if s == State::Fault {
             m.fault_reaction_complete();
         }
-        assert_eq!(
-            m.state(),
-            if s == State::NotReadyToSwitchOn {
-                State::SwitchOnDisabled
-            } else {
-                s
-            }
-        );
+        assert_eq!(m.state(), if s == State::NotReadyToSwitchOn { State::SwitchOnDisabled } else { s });
         m
     }
 
@@ -447,77 +421,22 @@ mod tests {
         let table: &[(S, u16, S, &str)] = &[
             (S::SwitchOnDisabled, cw::SHUTDOWN, S::ReadyToSwitchOn, "2"),
             (S::ReadyToSwitchOn, cw::SWITCH_ON, S::SwitchedOn, "3"),
-            (
-                S::SwitchedOn,
-                cw::ENABLE_OPERATION,
-                S::OperationEnabled,
-                "4",
-            ),
-            (
-                S::OperationEnabled,
-                cw::DISABLE_OPERATION,
-                S::SwitchedOn,
-                "5",
-            ),
+            (S::SwitchedOn, cw::ENABLE_OPERATION, S::OperationEnabled, "4"),
+            (S::OperationEnabled, cw::DISABLE_OPERATION, S::SwitchedOn, "5"),
             (S::SwitchedOn, cw::SHUTDOWN, S::ReadyToSwitchOn, "6"),
-            (
-                S::ReadyToSwitchOn,
-                cw::DISABLE_VOLTAGE,
-                S::SwitchOnDisabled,
-                "7",
-            ),
-            (
-                S::ReadyToSwitchOn,
-                cw::QUICK_STOP,
-                S::SwitchOnDisabled,
-                "7 (quick stop)",
-            ),
+            (S::ReadyToSwitchOn, cw::DISABLE_VOLTAGE, S::SwitchOnDisabled, "7"),
+            (S::ReadyToSwitchOn, cw::QUICK_STOP, S::SwitchOnDisabled, "7 (quick stop)"),
             (S::OperationEnabled, cw::SHUTDOWN, S::ReadyToSwitchOn, "8"),
-            (
-                S::OperationEnabled,
-                cw::DISABLE_VOLTAGE,
-                S::SwitchOnDisabled,
-                "9",
-            ),
-            (
-                S::SwitchedOn,
-                cw::DISABLE_VOLTAGE,
-                S::SwitchOnDisabled,
-                "10",
-            ),
-            (
-                S::SwitchedOn,
-                cw::QUICK_STOP,
-                S::SwitchOnDisabled,
-                "10 (quick stop)",
-            ),
-            (
-                S::OperationEnabled,
-                cw::QUICK_STOP,
-                S::QuickStopActive,
-                "11",
-            ),
-            (
-                S::QuickStopActive,
-                cw::DISABLE_VOLTAGE,
-                S::SwitchOnDisabled,
-                "12",
-            ),
+            (S::OperationEnabled, cw::DISABLE_VOLTAGE, S::SwitchOnDisabled, "9"),
+            (S::SwitchedOn, cw::DISABLE_VOLTAGE, S::SwitchOnDisabled, "10"),
+            (S::SwitchedOn, cw::QUICK_STOP, S::SwitchOnDisabled, "10 (quick stop)"),
+            (S::OperationEnabled, cw::QUICK_STOP, S::QuickStopActive, "11"),
+            (S::QuickStopActive, cw::DISABLE_VOLTAGE, S::SwitchOnDisabled, "12"),
             (S::Fault, cw::FAULT_RESET, S::SwitchOnDisabled, "15"),
             // Commands that do not apply leave the state alone.
-            (
-                S::SwitchOnDisabled,
-                cw::ENABLE_OPERATION,
-                S::SwitchOnDisabled,
-                "no 1→4 jump",
-            ),
+            (S::SwitchOnDisabled, cw::ENABLE_OPERATION, S::SwitchOnDisabled, "no 1→4 jump"),
             (S::Fault, cw::ENABLE_OPERATION, S::Fault, "fault holds"),
-            (
-                S::QuickStopActive,
-                cw::ENABLE_OPERATION,
-                S::QuickStopActive,
-                "option code 2: no 16",
-            ),
+            (S::QuickStopActive, cw::ENABLE_OPERATION, S::QuickStopActive, "option code 2: no 16"),
         ];
         for (from, c, to, name) in table {
             let mut m = machine_in(*from);
@@ -528,13 +447,7 @@ mod tests {
         let mut m = machine_in(S::QuickStopActive);
         m.quick_stop_complete();
         assert_eq!(m.state(), S::SwitchOnDisabled);
-        for s in [
-            S::SwitchOnDisabled,
-            S::ReadyToSwitchOn,
-            S::SwitchedOn,
-            S::OperationEnabled,
-            S::QuickStopActive,
-        ] {
+        for s in [S::SwitchOnDisabled, S::ReadyToSwitchOn, S::SwitchedOn, S::OperationEnabled, S::QuickStopActive] {
             let mut m = machine_in(s);
             m.fault();
             assert_eq!(m.state(), S::FaultReactionActive, "13 from {s:?}");
@@ -586,11 +499,7 @@ mod tests {
         for s in ALL {
             let (_, dev) = run(Target::Stopped, machine_in(s));
             assert!(!dev.state().torque_enabled(), "from {s:?}");
-            assert!(
-                matches!(dev.state(), State::SwitchOnDisabled | State::Fault),
-                "from {s:?}: {:?}",
-                dev.state()
-            );
+            assert!(matches!(dev.state(), State::SwitchOnDisabled | State::Fault), "from {s:?}: {:?}", dev.state());
         }
     }
 
@@ -598,27 +507,14 @@ mod tests {
     fn stuck_and_silent_drives_time_out_with_the_step() {
         let mut drv = EnableDriver::new(Target::Enabled, 100, 0);
         assert_eq!(drv.handle_timeout(50_000), Ok(Progress::Working));
-        assert_eq!(
-            drv.handle_timeout(100_001),
-            Err(EnableError::Silent { waited_ms: 100 })
-        );
+        assert_eq!(drv.handle_timeout(100_001), Err(EnableError::Silent { waited_ms: 100 }));
         let mut drv = EnableDriver::new(Target::Enabled, 100, 0);
         let sw = State::SwitchOnDisabled.statusword();
         assert_eq!(drv.handle_statusword(sw, 0), Ok(Progress::Working));
         assert_eq!(drv.controlword(), cw::SHUTDOWN);
         let e = drv.handle_statusword(sw, 150_000).unwrap_err();
-        assert_eq!(
-            e,
-            EnableError::Stuck {
-                state: State::SwitchOnDisabled,
-                controlword: cw::SHUTDOWN,
-                waited_ms: 150
-            }
-        );
+        assert_eq!(e, EnableError::Stuck { state: State::SwitchOnDisabled, controlword: cw::SHUTDOWN, waited_ms: 150 });
         assert!(e.to_string().contains("0x0006"));
-        assert_eq!(
-            drv.handle_statusword(0x0001, 0),
-            Err(EnableError::BadStatusword(1))
-        );
+        assert_eq!(drv.handle_statusword(0x0001, 0), Err(EnableError::BadStatusword(1)));
     }
 }

@@ -37,20 +37,12 @@ impl Frame {
         }
         let mut d = [0u8; 8];
         d[..data.len()].copy_from_slice(data);
-        Ok(Frame {
-            id,
-            len: data.len() as u8,
-            data: d,
-        })
+        Ok(Frame { id, len: data.len() as u8, data: d })
     }
 
     /// A frame from an id known to be valid and a fixed payload, for encoders.
     pub(crate) const fn from_parts(id: u16, len: u8, data: [u8; 8]) -> Frame {
-        Frame {
-            id: id & 0x7FF,
-            len: if len > 8 { 8 } else { len },
-            data,
-        }
+        Frame { id: id & 0x7FF, len: if len > 8 { 8 } else { len }, data }
     }
 
     /// The 11-bit identifier (COB-ID).
@@ -89,14 +81,9 @@ impl Frame {
         }
         let mut d = [0u8; 8];
         for (i, b) in d.iter_mut().take(n).enumerate() {
-            *b = u8::from_str_radix(&data[2 * i..2 * i + 2], 16)
-                .map_err(|_| FrameError::Syntax("data is not hex"))?;
+            *b = u8::from_str_radix(&data[2 * i..2 * i + 2], 16).map_err(|_| FrameError::Syntax("data is not hex"))?;
         }
-        Ok(Frame {
-            id: id as u16,
-            len: n as u8,
-            data: d,
-        })
+        Ok(Frame { id: id as u16, len: n as u8, data: d })
     }
 
     /// Worst-case bits on the wire with bit stuffing and the interframe space:

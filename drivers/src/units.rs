@@ -69,10 +69,7 @@ impl JointUnits {
             out.push(("rated_torque_mnm", "must be positive".into()));
         }
         if self.direction != 1 && self.direction != -1 {
-            out.push((
-                "direction",
-                format!("must be 1 or -1, got {}", self.direction),
-            ));
+            out.push(("direction", format!("must be 1 or -1, got {}", self.direction)));
         }
         out
     }
@@ -94,11 +91,7 @@ mod tests {
     fn counts_and_radians() {
         assert_eq!(SHOULDER.rad_to_counts(TAU / 4.0), 256_000);
         assert!((SHOULDER.counts_to_rad(256_000) - TAU / 4.0).abs() < 1e-12);
-        let rev = JointUnits {
-            direction: -1,
-            zero_offset_counts: 1000,
-            ..SHOULDER
-        };
+        let rev = JointUnits { direction: -1, zero_offset_counts: 1000, ..SHOULDER };
         let c = rev.rad_to_counts(0.5);
         assert!((rev.counts_to_rad(c) - 0.5).abs() < TAU / 1_024_000.0);
         assert_eq!(rev.rad_to_counts(0.0), 1000);
@@ -112,10 +105,7 @@ mod tests {
         assert_eq!(SHOULDER.torque_to_permille(1e6), (i16::MAX, true));
         assert_eq!(SHOULDER.torque_to_permille(f64::NAN), (0, true));
         assert!((SHOULDER.permille_to_torque(200) - 10.0).abs() < 1e-12);
-        let rev = JointUnits {
-            direction: -1,
-            ..SHOULDER
-        };
+        let rev = JointUnits { direction: -1, ..SHOULDER };
         assert_eq!(rev.torque_to_permille(10.0), (-200, false));
         assert!((rev.permille_to_torque(-200) - 10.0).abs() < 1e-12);
     }

@@ -24,13 +24,7 @@ fn bus_config() -> BusConfig {
 }
 
 fn units(node: u8, cpr: u32, rated: u32) -> JointUnits {
-    JointUnits {
-        node,
-        counts_per_rev: cpr,
-        rated_torque_mnm: rated,
-        direction: 1,
-        zero_offset_counts: 0,
-    }
+    JointUnits { node, counts_per_rev: cpr, rated_torque_mnm: rated, direction: 1, zero_offset_counts: 0 }
 }
 
 fn device(u: &JointUnits) -> CstDevice {
@@ -41,12 +35,7 @@ fn device(u: &JointUnits) -> CstDevice {
         serial: u.node as u32,
         name: format!("drive {}", u.node),
     };
-    CstDevice::new(
-        DriveObjects::new(u.node, id, u.rated_torque_mnm),
-        DeviceConfig {
-            rpdo_timeout_syncs: 5,
-        },
-    )
+    CstDevice::new(DriveObjects::new(u.node, id, u.rated_torque_mnm), DeviceConfig { rpdo_timeout_syncs: 5 })
 }
 
 /// Everything on one thread: a master, two devices, an observer recording the bus.
@@ -67,10 +56,7 @@ impl Rig {
         let bus = MemoryBus::new();
         let u = [units(1, 1_024_000, 50_000), units(2, 655_360, 5_000)];
         let tap = bus.port(false, &[]);
-        let devices = u
-            .iter()
-            .map(|u| (device(u), bus.port(false, &[])))
-            .collect();
+        let devices = u.iter().map(|u| (device(u), bus.port(false, &[]))).collect();
         Rig {
             master: Master::new(bus_config(), &u, 1000, 0),
             mport: bus.port(false, &[]),
@@ -163,10 +149,7 @@ fn boot_configure_enable_run_and_stop() {
         "601#2B17100064000000", // heartbeat 100 ms
         "000#0101",             // NMT start
     ] {
-        assert!(
-            log.iter().any(|l| l == want),
-            "missing {want} in the bus log"
-        );
+        assert!(log.iter().any(|l| l == want), "missing {want} in the bus log");
     }
     // Enable over PDOs, with zero torque.
     for _ in 0..10 {
@@ -175,15 +158,9 @@ fn boot_configure_enable_run_and_stop() {
     assert_eq!(r.master.phase(), Phase::Running, "events: {:?}", r.events);
     assert!(r.events.contains(&MasterEvent::Enabled));
     let enable_log: Vec<String> = r.log.iter().map(|f| f.to_string()).collect();
-    assert!(
-        enable_log.iter().any(|l| l == "201#06000000"),
-        "shutdown then ..."
-    );
+    assert!(enable_log.iter().any(|l| l == "201#06000000"), "shutdown then ...");
     assert!(enable_log.iter().any(|l| l == "201#07000000"));
-    assert!(
-        enable_log.iter().any(|l| l == "201#0F000000"),
-        "enable with zero torque"
-    );
+    assert!(enable_log.iter().any(|l| l == "201#0F000000"), "enable with zero torque");
     for (d, _) in &r.devices {
         assert_eq!(d.power_state(), State::OperationEnabled);
     }
@@ -193,17 +170,10 @@ fn boot_configure_enable_run_and_stop() {
         r.cycle([10.0, -0.5]);
         assert!(r.master.replies_complete(), "cycle {k}: a TPDO is missing");
     }
-    assert_eq!(
-        r.log.len() - before,
-        5 * 1000 + heartbeats(&r.log[before..])
-    );
+    assert_eq!(r.log.len() - before, 5 * 1000 + heartbeats(&r.log[before..]));
     // 10 N·m of 50 N·m rated = 200 ‰ = 0x00C8; -0.5 of 5 N·m = -100 ‰ = 0xFF9C.
-    assert!(r.log[before..]
-        .iter()
-        .any(|f| f.to_string() == "201#0F00C800"));
-    assert!(r.log[before..]
-        .iter()
-        .any(|f| f.to_string() == "202#0F009CFF"));
+    assert!(r.log[before..].iter().any(|f| f.to_string() == "201#0F00C800"));
+    assert!(r.log[before..].iter().any(|f| f.to_string() == "202#0F009CFF"));
     assert_eq!(r.devices[0].0.objects().target_torque, 200);
     let fb = r.master.feedback(0);
     assert_eq!(fb.position, r.position[0]);
@@ -216,10 +186,7 @@ fn boot_configure_enable_run_and_stop() {
     assert_eq!(r.master.phase(), Phase::Stopped, "events: {:?}", r.events);
     assert!(r.events.contains(&MasterEvent::Stopped));
     let tail: Vec<String> = r.log[before..].iter().map(|f| f.to_string()).collect();
-    assert!(
-        tail.iter().any(|l| l == "201#02000000"),
-        "quick stop with zero torque"
-    );
+    assert!(tail.iter().any(|l| l == "201#02000000"), "quick stop with zero torque");
     for (d, _) in &mut r.devices {
         assert!(!d.power_state().torque_enabled());
         assert_eq!(d.on_sync(), 0);
@@ -260,10 +227,7 @@ fn a_device_that_never_boots_times_out() {
     m.handle_timeout(400_000);
     assert_eq!(failure(&mut m), None);
     m.handle_timeout(600_000);
-    assert_eq!(
-        failure(&mut m),
-        Some(MasterError::BootTimeout { node: 9, ms: 500 })
-    );
+    assert_eq!(failure(&mut m), Some(MasterError::BootTimeout { node: 9, ms: 500 }));
     assert_eq!(m.phase(), Phase::Stopped);
 }
 
@@ -276,22 +240,11 @@ fn a_device_that_stops_answering_sdo_times_out_with_an_abort() {
         m.handle_frame(&f, 10);
     }
     let sent: Vec<Frame> = std::iter::from_fn(|| m.poll_frame()).collect();
-    assert_eq!(
-        sent.last().unwrap().to_string(),
-        "601#4000100000000000",
-        "reads 0x1000 first"
-    );
+    assert_eq!(sent.last().unwrap().to_string(), "601#4000100000000000", "reads 0x1000 first");
     m.handle_timeout(60_011);
     let e = failure(&mut m).unwrap();
-    assert!(
-        e.to_string().contains("1000:00 timed out after 50 ms"),
-        "{e}"
-    );
-    assert_eq!(
-        m.poll_frame().unwrap().to_string(),
-        "601#8000100000000405",
-        "abort 0x05040000"
-    );
+    assert!(e.to_string().contains("1000:00 timed out after 50 ms"), "{e}");
+    assert_eq!(m.poll_frame().unwrap().to_string(), "601#8000100000000405", "abort 0x05040000");
 }
 
 #[test]
@@ -301,19 +254,12 @@ fn wrong_rated_torque_stops_the_set_up_with_a_named_check() {
     let u = [units(1, 1_024_000, 50_000), units(2, 655_360, 6_000)];
     r.master = Master::new(bus_config(), &u, 1000, 0);
     r.pump();
-    let failed: Vec<_> = r
-        .events
-        .iter()
-        .filter(|e| matches!(e, MasterEvent::Failed(_)))
-        .collect();
+    let failed: Vec<_> = r.events.iter().filter(|e| matches!(e, MasterEvent::Failed(_))).collect();
     assert_eq!(failed.len(), 1, "{:?}", r.events);
     let msg = match failed[0] {
         MasterEvent::Failed(e) => e.to_string(),
         _ => unreachable!(),
     };
-    assert!(
-        msg.contains("node 2") && msg.contains("6076:00") && msg.contains("0x1770"),
-        "{msg}"
-    );
+    assert!(msg.contains("node 2") && msg.contains("6076:00") && msg.contains("0x1770"), "{msg}");
     assert_eq!(r.master.phase(), Phase::Stopped);
 }

@@ -14,9 +14,7 @@ fn controller_step(c: &mut Criterion) {
         // A state mid-trial: started, with non-zero integrators.
         let q0 = setup.q0();
         let (_, s) = step(&ctrl, &ControllerState::default(), &Measurement { q: q0 }).unwrap();
-        let m = Measurement {
-            q: q0 + Vec2::new(1e-4, -2e-4),
-        };
+        let m = Measurement { q: q0 + Vec2::new(1e-4, -2e-4) };
         c.bench_function(&format!("controller step ({})", inner.name()), |b| {
             b.iter(|| step(black_box(&ctrl), black_box(&s), black_box(&m)).unwrap())
         });

@@ -4,8 +4,11 @@
 
 use crate::control::{CircleField, Controller, Gains, InnerLoop};
 use arm::{ArmParams, DahlParams, FrictionModel, Mat2, Vec2};
+use drivers::master::BusConfig;
+use drivers::units::JointUnits;
 use serde::{Deserialize, Serialize};
-use sim_drive::PlantConfig;
+use sim_drive::config::SimSection;
+use sim_drive::{FaultSpec, PlantConfig};
 use std::path::Path;
 
 /// The whole set-up.
@@ -26,6 +29,16 @@ pub struct Setup {
     pub field: CircleField,
     /// Joint and workspace limits.
     pub limits: Limits,
+    /// The CANopen master's settings.
+    pub bus: BusConfig,
+    /// The drives, in joint order.
+    pub drives: Vec<JointUnits>,
+    /// The emulator's settings.
+    #[serde(default)]
+    pub sim: SimSection,
+    /// Faults the emulator injects.
+    #[serde(default)]
+    pub faults: Vec<FaultSpec>,
     /// Defaults for a trial.
     pub trial: TrialSection,
 }
@@ -90,13 +103,7 @@ pub struct ConfigError {
 impl std::fmt::Display for ConfigError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let n = self.problems.len();
-        writeln!(
-            f,
-            "{}: {} problem{}",
-            self.origin,
-            n,
-            if n == 1 { "" } else { "s" }
-        )?;
+        writeln!(f, "{}: {} problem{}", self.origin, n, if n == 1 { "" } else { "s" })?;
         for p in &self.problems {
             match p.line {
                 Some(l) => writeln!(f, "  {}:{}: {}: {}", self.origin, l, p.field, p.message)?,
@@ -118,11 +125,7 @@ impl Setup {
         let origin = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
             origin: origin.clone(),
-            problems: vec![Problem {
-                field: "<file>".into(),
-                line: None,
-                message: e.to_string(),
-            }],
+            problems: vec![Problem { field: "<file>".into(), line: None, message: e.to_string() }],
         })?;
         Setup::parse(&text, &origin)
     }
@@ -136,16 +139,10 @@ impl Setup {
     /// Parse and validate TOML text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Setup, ConfigError> {
         let setup: Setup = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
             ConfigError {
                 origin: origin.to_string(),
-                problems: vec![Problem {
-                    field: "<syntax>".into(),
-                    line,
-                    message: e.message().trim().to_string(),
-                }],
+                problems: vec![Problem { field: "<syntax>".into(), line, message: e.message().trim().to_string() }],
             }
         })?;
         let mut problems = setup.problems();
@@ -155,10 +152,7 @@ impl Setup {
         if problems.is_empty() {
             Ok(setup)
         } else {
-            Err(ConfigError {
-                origin: origin.to_string(),
-                problems,
-            })
+            Err(ConfigError { origin: origin.to_string(), problems })
         }
     }
 
@@ -176,27 +170,17 @@ impl Setup {
 
     /// The initial posture, rad.
     pub fn q0(&self) -> Vec2 {
-        Vec2::new(
-            self.plant.q0_deg[0].to_radians(),
-            self.plant.q0_deg[1].to_radians(),
-        )
+        Vec2::new(self.plant.q0_deg[0].to_radians(), self.plant.q0_deg[1].to_radians())
     }
 
     /// Every reason this set-up cannot run (empty when it can).
     pub fn problems(&self) -> Vec<Problem> {
         let mut out = Vec::new();
         let mut bad = |field: String, message: String| {
-            out.push(Problem {
-                field,
-                line: None,
-                message,
-            });
+            out.push(Problem { field, line: None, message });
         };
         if !(self.period.is_finite() && self.period > 0.0 && self.period <= 0.1) {
-            bad(
-                "period".into(),
-                format!("must be in (0, 0.1] s, got {}", self.period),
-            );
+            bad("period".into(), format!("must be in (0, 0.1] s, got {}", self.period));
         }
         for e in self.arm.problems() {
             bad(format!("arm.{}", e.field), e.reason);
@@ -205,55 +189,33 @@ impl Setup {
         for (name, v) in [("k", g.k), ("ki", g.ki), ("kv", g.kv)] {
             for (i, x) in v.iter().enumerate() {
                 if !(x.is_finite() && *x > 0.0) {
-                    bad(
-                        format!("control.gains.{name}[{i}]"),
-                        format!("gains must be positive, got {x}"),
-                    );
+                    bad(format!("control.gains.{name}[{i}]"), format!("gains must be positive, got {x}"));
                 }
             }
         }
         for (name, i, x) in self.control.friction.problems() {
-            bad(
-                format!("control.friction.{name}[{i}]"),
-                format!("must be positive, got {x}"),
-            );
+            bad(format!("control.friction.{name}[{i}]"), format!("must be positive, got {x}"));
         }
         plant_problems(&self.plant, &mut bad);
         field_problems(&self.field, &mut bad);
         let lim = &self.limits;
         for i in 0..2 {
             if lim.q_min_deg[i].partial_cmp(&lim.q_max_deg[i]) != Some(std::cmp::Ordering::Less) {
-                bad(
-                    format!("limits.q_min_deg[{i}]"),
-                    "must be below q_max_deg".into(),
-                );
+                bad(format!("limits.q_min_deg[{i}]"), "must be below q_max_deg".into());
             }
             if !(lim.torque_max[i].is_finite() && lim.torque_max[i] > 0.0) {
-                bad(
-                    format!("limits.torque_max[{i}]"),
-                    format!("must be positive, got {}", lim.torque_max[i]),
-                );
+                bad(format!("limits.torque_max[{i}]"), format!("must be positive, got {}", lim.torque_max[i]));
             }
-            if lim.workspace_min[i].partial_cmp(&lim.workspace_max[i])
-                != Some(std::cmp::Ordering::Less)
-            {
-                bad(
-                    format!("limits.workspace_min[{i}]"),
-                    "must be below workspace_max".into(),
-                );
+            if lim.workspace_min[i].partial_cmp(&lim.workspace_max[i]) != Some(std::cmp::Ordering::Less) {
+                bad(format!("limits.workspace_min[{i}]"), "must be below workspace_max".into());
             }
         }
         if !(lim.min_sin_q2 > 0.0 && lim.min_sin_q2 < 1.0) {
-            bad(
-                "limits.min_sin_q2".into(),
-                format!("must be in (0, 1), got {}", lim.min_sin_q2),
-            );
+            bad("limits.min_sin_q2".into(), format!("must be in (0, 1), got {}", lim.min_sin_q2));
         }
+        self.bus_problems(&mut bad);
         if !(self.trial.seconds.is_finite() && self.trial.seconds > 0.0) {
-            bad(
-                "trial.seconds".into(),
-                format!("must be positive, got {}", self.trial.seconds),
-            );
+            bad("trial.seconds".into(), format!("must be positive, got {}", self.trial.seconds));
         }
         if !out.is_empty() {
             // The checks below compute with these numbers; they only make sense on
@@ -263,6 +225,73 @@ impl Setup {
         self.start_problems(&mut out);
         self.stability_problems(&mut out);
         out
+    }
+
+    fn bus_problems(&self, bad: &mut impl FnMut(String, String)) {
+        if self.drives.len() != 2 {
+            bad("drives".into(), format!("the arm has two joints: list two [[drives]], found {}", self.drives.len()));
+        }
+        for (i, d) in self.drives.iter().enumerate() {
+            for (field, why) in d.problems() {
+                bad(format!("drives[{i}].{field}"), why);
+            }
+            if self.drives[..i].iter().any(|e| e.node == d.node) {
+                bad(format!("drives[{i}].node"), format!("node id {} is used twice", d.node));
+            }
+            if let Some(cpr) = self.plant.counts_per_rev.get(i) {
+                if d.counts_per_rev != *cpr {
+                    bad(
+                        format!("drives[{i}].counts_per_rev"),
+                        format!("{} differs from plant.counts_per_rev[{i}] = {cpr}: the gateway would convert the emulator's counts wrongly", d.counts_per_rev),
+                    );
+                }
+            }
+            if let Some(max) = self.limits.torque_max.get(i) {
+                let top = d.rated_torque_mnm as f64 * 1e-6 * i16::MAX as f64;
+                if *max > top {
+                    bad(
+                        format!("limits.torque_max[{i}]"),
+                        format!(
+                            "{max} N·m cannot be commanded: 0x6071 tops out at 32767 ‰ of {} N·m = {top:.1} N·m",
+                            d.rated_torque_mnm as f64 * 1e-3
+                        ),
+                    );
+                }
+            }
+        }
+        let b = &self.bus;
+        if b.iface.is_empty() {
+            bad("bus.iface".into(), "must name a CAN interface".into());
+        }
+        if b.bitrate == 0 {
+            bad("bus.bitrate".into(), "must be positive".into());
+        }
+        for (name, v) in [
+            ("sdo_timeout_ms", b.sdo_timeout_ms),
+            ("boot_timeout_ms", b.boot_timeout_ms),
+            ("enable_step_timeout_ms", b.enable_step_timeout_ms),
+        ] {
+            if v == 0 {
+                bad(format!("bus.{name}"), "must be positive".into());
+            }
+        }
+        if b.missing_reply_cycles == 0 {
+            bad("bus.missing_reply_cycles".into(), "must be at least 1".into());
+        }
+        if b.heartbeat_ms > 0 && b.heartbeat_timeout_ms <= b.heartbeat_ms {
+            bad(
+                "bus.heartbeat_timeout_ms".into(),
+                format!(
+                    "{} ms must exceed the producer time bus.heartbeat_ms = {} ms",
+                    b.heartbeat_timeout_ms, b.heartbeat_ms
+                ),
+            );
+        }
+        for (k, f) in self.faults.iter().enumerate() {
+            if let Err(e) = f.check() {
+                bad(format!("faults[{k}]"), e);
+            }
+        }
     }
 
     fn start_problems(&self, out: &mut Vec<Problem>) {
@@ -370,10 +399,7 @@ impl Setup {
             let Some(mi) = arm::inertia(&self.arm, &q).try_inverse() else {
                 continue;
             };
-            let eig = (mi * kv)
-                .eigenvalues()
-                .map(|e| e.max())
-                .unwrap_or(f64::INFINITY);
+            let eig = (mi * kv).eigenvalues().map(|e| e.max()).unwrap_or(f64::INFINITY);
             a_max = a_max.max(self.period * (eig + g.lambda().max()));
             for (i, r) in kv_over_m.iter_mut().enumerate() {
                 *r = r.max(g.kv[i] * mi[(i, i)]);
@@ -387,62 +413,35 @@ fn plant_problems(p: &PlantConfig, bad: &mut impl FnMut(String, String)) {
     match &p.friction {
         FrictionModel::Dahl(d) => {
             for (name, i, x) in d.problems() {
-                bad(
-                    format!("plant.friction.{name}[{i}]"),
-                    format!("must be positive, got {x}"),
-                );
+                bad(format!("plant.friction.{name}[{i}]"), format!("must be positive, got {x}"));
             }
         }
         FrictionModel::Lugre(l) => {
-            let fields = [
-                ("fv", l.fv),
-                ("fc", l.fc),
-                ("fs", l.fs),
-                ("vs", l.vs),
-                ("sigma0", l.sigma0),
-            ];
+            let fields = [("fv", l.fv), ("fc", l.fc), ("fs", l.fs), ("vs", l.vs), ("sigma0", l.sigma0)];
             for (name, v) in fields {
                 for (i, x) in v.iter().enumerate() {
                     if !(x.is_finite() && *x > 0.0) {
-                        bad(
-                            format!("plant.friction.{name}[{i}]"),
-                            format!("must be positive, got {x}"),
-                        );
+                        bad(format!("plant.friction.{name}[{i}]"), format!("must be positive, got {x}"));
                     }
                 }
             }
             for (i, x) in l.sigma1.iter().enumerate() {
                 if !(x.is_finite() && *x >= 0.0) {
-                    bad(
-                        format!("plant.friction.sigma1[{i}]"),
-                        format!("must be non-negative, got {x}"),
-                    );
+                    bad(format!("plant.friction.sigma1[{i}]"), format!("must be non-negative, got {x}"));
                 }
             }
         }
     }
     if p.substeps < 10 {
-        bad(
-            "plant.substeps".into(),
-            format!(
-                "must be at least 10 RK4 sub-steps per period, got {}",
-                p.substeps
-            ),
-        );
+        bad("plant.substeps".into(), format!("must be at least 10 RK4 sub-steps per period, got {}", p.substeps));
     }
     for i in 0..2 {
         if p.counts_per_rev[i] == 0 {
-            bad(
-                format!("plant.counts_per_rev[{i}]"),
-                "must be positive".into(),
-            );
+            bad(format!("plant.counts_per_rev[{i}]"), "must be positive".into());
         }
         let t = p.torque_limit[i];
         if !(t.is_finite() && t > 0.0) {
-            bad(
-                format!("plant.torque_limit[{i}]"),
-                format!("must be positive, got {t}"),
-            );
+            bad(format!("plant.torque_limit[{i}]"), format!("must be positive, got {t}"));
         }
         if !p.q0_deg[i].is_finite() {
             bad(format!("plant.q0_deg[{i}]"), "must be finite".into());
@@ -451,24 +450,13 @@ fn plant_problems(p: &PlantConfig, bad: &mut impl FnMut(String, String)) {
 }
 
 fn field_problems(f: &CircleField, bad: &mut impl FnMut(String, String)) {
-    for (name, v) in [
-        ("radius", f.radius),
-        ("c0", f.c0),
-        ("k0", f.k0),
-        ("eps", f.eps),
-    ] {
+    for (name, v) in [("radius", f.radius), ("c0", f.c0), ("k0", f.k0), ("eps", f.eps)] {
         if !(v.is_finite() && v > 0.0) {
-            bad(
-                format!("field.{name}"),
-                format!("must be positive, got {v}"),
-            );
+            bad(format!("field.{name}"), format!("must be positive, got {v}"));
         }
     }
     if !(f.mu.is_finite() && f.mu >= 0.0) {
-        bad(
-            "field.mu".into(),
-            format!("must be non-negative, got {}", f.mu),
-        );
+        bad("field.mu".into(), format!("must be non-negative, got {}", f.mu));
     }
     if !(f.center[0].is_finite() && f.center[1].is_finite()) {
         bad("field.center".into(), "must be finite".into());
@@ -478,11 +466,7 @@ fn field_problems(f: &CircleField, bad: &mut impl FnMut(String, String)) {
 /// Largest root modulus of z³ − z² + (a/2) z + a/2 (see `stability_problems`).
 pub fn delayed_loop_spectral_radius(a: f64) -> f64 {
     let companion = nalgebra::Matrix3::new(1.0, -a / 2.0, -a / 2.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0);
-    companion
-        .complex_eigenvalues()
-        .iter()
-        .map(|z| z.norm())
-        .fold(0.0, f64::max)
+    companion.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max)
 }
 
 /// The a at which the delayed loop loses stability (bisection on the root modulus).
@@ -512,10 +496,7 @@ fn locate(text: &str, field: &str) -> Option<usize> {
     for (n, raw) in text.lines().enumerate() {
         let line = raw.split('#').next().unwrap_or("").trim();
         if line.starts_with('[') {
-            current = line
-                .trim_matches(|c| c == '[' || c == ']')
-                .trim()
-                .to_string();
+            current = line.trim_matches(|c| c == '[' || c == ']').trim().to_string();
             if current == path {
                 table_line = Some(n + 1);
             }
@@ -547,8 +528,7 @@ mod tests {
 
     #[test]
     fn locate_finds_keys_and_tables() {
-        let text =
-            "period = 0.001\n[control.gains]\nk = [1, 2]\nkv = [3, 4]\n[field]\nradius = 1\n";
+        let text = "period = 0.001\n[control.gains]\nk = [1, 2]\nkv = [3, 4]\n[field]\nradius = 1\n";
         assert_eq!(locate(text, "period"), Some(1));
         assert_eq!(locate(text, "control.gains.kv[1]"), Some(4));
         assert_eq!(locate(text, "field.radius"), Some(6));

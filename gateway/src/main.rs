@@ -45,18 +45,10 @@ struct TrialArgs {
 }
 
 fn parse_trial(args: &[String]) -> Result<TrialArgs, String> {
-    let mut out = TrialArgs {
-        config: None,
-        inner: vec![InnerLoop::Dahl, InnerLoop::Viscous],
-        seconds: None,
-    };
+    let mut out = TrialArgs { config: None, inner: vec![InnerLoop::Dahl, InnerLoop::Viscous], seconds: None };
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut value = || {
-            it.next()
-                .cloned()
-                .ok_or_else(|| format!("{a} needs a value"))
-        };
+        let mut value = || it.next().cloned().ok_or_else(|| format!("{a} needs a value"));
         match a.as_str() {
             "--config" => out.config = Some(PathBuf::from(value()?)),
             "--controller" => {
@@ -64,18 +56,12 @@ fn parse_trial(args: &[String]) -> Result<TrialArgs, String> {
                     "dahl" => vec![InnerLoop::Dahl],
                     "viscous" => vec![InnerLoop::Viscous],
                     "both" => vec![InnerLoop::Dahl, InnerLoop::Viscous],
-                    other => {
-                        return Err(format!(
-                            "--controller: expected dahl, viscous or both, got `{other}`"
-                        ))
-                    }
+                    other => return Err(format!("--controller: expected dahl, viscous or both, got `{other}`")),
                 }
             }
             "--seconds" => {
                 let v = value()?;
-                let s: f64 = v
-                    .parse()
-                    .map_err(|_| format!("--seconds: not a number: `{v}`"))?;
+                let s: f64 = v.parse().map_err(|_| format!("--seconds: not a number: `{v}`"))?;
                 if !(s.is_finite() && s > 0.0) {
                     return Err(format!("--seconds: must be positive, got {s}"));
                 }
@@ -98,32 +84,20 @@ fn trial(args: &[String]) -> Result<(), String> {
     let a = parse_trial(args)?;
     let setup = load(a.config.as_ref())?;
     let seconds = a.seconds.unwrap_or(setup.trial.seconds);
-    println!(
-        "{}: {seconds} s at {} Hz, in-process emulated drives",
-        setup.name,
-        1.0 / setup.period
-    );
+    println!("{}: {seconds} s at {} Hz, in-process emulated drives", setup.name, 1.0 / setup.period);
     let mut rows = Vec::new();
     for inner in &a.inner {
         let started = std::time::Instant::now();
         let out = run_in_process(&setup, &setup.plant, *inner, seconds);
         let wall = started.elapsed().as_secs_f64();
         if let Some(e) = out.stopped {
-            return Err(format!(
-                "{} trial stopped at cycle {}: {e}",
-                inner.name(),
-                out.records.len()
-            ));
+            return Err(format!("{} trial stopped at cycle {}: {e}", inner.name(), out.records.len()));
         }
-        let s = contouring(&out.records, seconds / 2.0)
-            .ok_or("trial produced no steady-state records")?;
+        let s = contouring(&out.records, seconds / 2.0).ok_or("trial produced no steady-state records")?;
         rows.push((*inner, s.peak, s.rms, wall));
     }
     println!();
-    println!(
-        "steady state (t ≥ {:.1} s)   peak |e_c|    RMS e_c    paper peak   wall",
-        seconds / 2.0
-    );
+    println!("steady state (t ≥ {:.1} s)   peak |e_c|    RMS e_c    paper peak   wall", seconds / 2.0);
     for (inner, peak, rms, wall) in &rows {
         let paper = match inner {
             InnerLoop::Dahl => "0.86 mm",
@@ -140,10 +114,7 @@ fn trial(args: &[String]) -> Result<(), String> {
     }
     let peak_of = |k: InnerLoop| rows.iter().find(|r| r.0 == k).map(|r| r.1);
     if let (Some(v), Some(d)) = (peak_of(InnerLoop::Viscous), peak_of(InnerLoop::Dahl)) {
-        println!(
-            "  improvement (peak)       {:>8.1} %                  64.16 %",
-            improvement_percent(v, d)
-        );
+        println!("  improvement (peak)       {:>8.1} %                  64.16 %", improvement_percent(v, d));
     }
     Ok(())
 }

@@ -24,12 +24,7 @@ pub fn contouring(records: &[ControlRecord], from: f64) -> Option<ContouringSumm
         sq += r.e_c * r.e_c;
         n += 1;
     }
-    (n > 0).then(|| ContouringSummary {
-        from,
-        peak,
-        rms: (sq / n as f64).sqrt(),
-        samples: n,
-    })
+    (n > 0).then(|| ContouringSummary { from, peak, rms: (sq / n as f64).sqrt(), samples: n })
 }
 
 /// Improvement of `better` over `base` in %: 100·(base − better)/base (the paper's
@@ -50,11 +45,7 @@ mod tests {
     #[test]
     fn window_peak_and_rms() {
         let recs: Vec<ControlRecord> = (0..10)
-            .map(|k| ControlRecord {
-                t: k as f64,
-                e_c: if k % 2 == 0 { 0.003 } else { -0.004 },
-                ..Default::default()
-            })
+            .map(|k| ControlRecord { t: k as f64, e_c: if k % 2 == 0 { 0.003 } else { -0.004 }, ..Default::default() })
             .collect();
         let s = contouring(&recs, 5.0).unwrap();
         assert_eq!(s.samples, 5);

@@ -38,14 +38,7 @@ pub struct ControlRecord {
 
 impl ControlRecord {
     /// The record of one step at cycle `cycle`, with the torque actually sent.
-    pub fn from_step(
-        cycle: u64,
-        t: f64,
-        q: [f64; 2],
-        out: &StepOutput,
-        tau: [f64; 2],
-        saturated: u8,
-    ) -> Self {
+    pub fn from_step(cycle: u64, t: f64, q: [f64; 2], out: &StepOutput, tau: [f64; 2], saturated: u8) -> Self {
         ControlRecord {
             cycle,
             t,

@@ -34,12 +34,7 @@ pub fn saturate(tau: Vec2, max: [f64; 2]) -> ([f64; 2], u8) {
 /// Each cycle: SYNC (the plant advances one period and latches the last torque),
 /// encoder counts → rad, one controller step, torque saturated and commanded for the
 /// next SYNC. This is the same data path the gateway runs over CAN.
-pub fn run_in_process(
-    setup: &Setup,
-    plant_cfg: &PlantConfig,
-    inner: InnerLoop,
-    seconds: f64,
-) -> TrialOutcome {
+pub fn run_in_process(setup: &Setup, plant_cfg: &PlantConfig, inner: InnerLoop, seconds: f64) -> TrialOutcome {
     let ctrl = setup.controller(inner);
     let mut plant = Plant::new(setup.arm, plant_cfg, setup.period);
     let mut state = ControllerState::default();
@@ -52,27 +47,14 @@ pub fn run_in_process(
             Ok((out, next)) => {
                 let (tau, sat) = saturate(out.tau, setup.limits.torque_max);
                 plant.command_torque(Vec2::from(tau));
-                records.push(ControlRecord::from_step(
-                    k,
-                    k as f64 * setup.period,
-                    q.into(),
-                    &out,
-                    tau,
-                    sat,
-                ));
+                records.push(ControlRecord::from_step(k, k as f64 * setup.period, q.into(), &out, tau, sat));
                 state = next;
             }
             Err(e) => {
                 plant.release();
-                return TrialOutcome {
-                    records,
-                    stopped: Some(e),
-                };
+                return TrialOutcome { records, stopped: Some(e) };
             }
         }
     }
-    TrialOutcome {
-        records,
-        stopped: None,
-    }
+    TrialOutcome { records, stopped: None }
 }

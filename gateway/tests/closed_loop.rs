@@ -12,17 +12,9 @@ const SECONDS: f64 = 10.0;
 /// Steady-state (second half) peak and RMS |e_c| of both inner loops against `plant`.
 fn both(setup: &Setup, plant: &PlantConfig, label: &str) -> (f64, f64) {
     let mut peaks = [0.0; 2];
-    for (i, inner) in [InnerLoop::Viscous, InnerLoop::Dahl]
-        .into_iter()
-        .enumerate()
-    {
+    for (i, inner) in [InnerLoop::Viscous, InnerLoop::Dahl].into_iter().enumerate() {
         let out = run_in_process(setup, plant, inner, SECONDS);
-        assert!(
-            out.stopped.is_none(),
-            "{label}/{}: stopped: {:?}",
-            inner.name(),
-            out.stopped
-        );
+        assert!(out.stopped.is_none(), "{label}/{}: stopped: {:?}", inner.name(), out.stopped);
         assert_eq!(out.records.len(), (SECONDS / setup.period).round() as usize);
         let s = contouring(&out.records, SECONDS / 2.0).unwrap();
         println!(
@@ -45,17 +37,11 @@ fn paper_experiment_default_config() {
     let setup = Setup::embedded_default();
     let (viscous, dahl) = both(&setup, &setup.plant, "default");
     // Viscous-only lands in the millimetres, as in Fig. 5.
-    assert!(
-        viscous > 0.5e-3 && viscous < 10e-3,
-        "viscous peak {viscous}"
-    );
+    assert!(viscous > 0.5e-3 && viscous < 10e-3, "viscous peak {viscous}");
     // Both loops keep the tip on the circle (well inside the 85 mm radius).
     assert!(dahl < 5e-3);
     // Dahl compensation clearly better: at least 50 % (the paper reports 64 %).
-    assert!(
-        improvement_percent(viscous, dahl) >= 50.0,
-        "viscous {viscous}, dahl {dahl}"
-    );
+    assert!(improvement_percent(viscous, dahl) >= 50.0, "viscous {viscous}, dahl {dahl}");
 }
 
 #[test]
@@ -73,9 +59,7 @@ fn friction_estimates_twenty_percent_off() {
 #[test]
 fn lugre_plant_is_harder_but_dahl_still_wins() {
     let setup = Setup::embedded_default();
-    let FrictionModel::Dahl(d) = setup.plant.friction else {
-        panic!("default plant is Dahl")
-    };
+    let FrictionModel::Dahl(d) = setup.plant.friction else { panic!("default plant is Dahl") };
     let mut plant = setup.plant;
     plant.friction = FrictionModel::Lugre(LuGreParams {
         fv: d.fv,

@@ -3,10 +3,7 @@
 use gateway::config::{Setup, DEFAULT_TOML};
 
 fn with(replace: &str, by: &str) -> String {
-    assert!(
-        DEFAULT_TOML.contains(replace),
-        "test edit `{replace}` not found"
-    );
+    assert!(DEFAULT_TOML.contains(replace), "test edit `{replace}` not found");
     DEFAULT_TOML.replacen(replace, by, 1)
 }
 
@@ -25,30 +22,17 @@ fn shipped_configs_are_valid() {
 
 #[test]
 fn unknown_field_names_file_line_and_key() {
-    let msg = errors(&with(
-        "kv = [15.0, 40.0]",
-        "kv = [15.0, 40.0]\nkd = [1.0, 1.0]",
-    ));
+    let msg = errors(&with("kv = [15.0, 40.0]", "kv = [15.0, 40.0]\nkd = [1.0, 1.0]"));
     assert!(msg.contains("test.toml:"), "{msg}");
     assert!(msg.contains("kd"), "{msg}");
-    let line = DEFAULT_TOML
-        .lines()
-        .position(|l| l.starts_with("kv ="))
-        .unwrap()
-        + 2;
-    assert!(
-        msg.contains(&format!("test.toml:{line}:")),
-        "want line {line}: {msg}"
-    );
+    let line = DEFAULT_TOML.lines().position(|l| l.starts_with("kv =")).unwrap() + 2;
+    assert!(msg.contains(&format!("test.toml:{line}:")), "want line {line}: {msg}");
 }
 
 #[test]
 fn wrong_type_is_a_syntax_problem_with_line() {
     let msg = errors(&with("m2 = 3.880", "m2 = \"heavy\""));
-    assert!(
-        msg.contains("<syntax>") && msg.contains("test.toml:"),
-        "{msg}"
-    );
+    assert!(msg.contains("<syntax>") && msg.contains("test.toml:"), "{msg}");
 }
 
 #[test]
@@ -57,52 +41,31 @@ fn every_problem_is_listed_with_its_field() {
     let text = text.replacen("k = [10.0, 10.0]", "k = [10.0, 0.0]", 1);
     let text = text.replacen("substeps = 10", "substeps = 4", 1);
     let msg = errors(&text);
-    for needle in [
-        "arm.m1",
-        "control.gains.k[1]",
-        "plant.substeps",
-        "3 problems",
-    ] {
+    for needle in ["arm.m1", "control.gains.k[1]", "plant.substeps", "3 problems"] {
         assert!(msg.contains(needle), "missing {needle}: {msg}");
     }
-    let m1_line = DEFAULT_TOML
-        .lines()
-        .position(|l| l.starts_with("m1 ="))
-        .unwrap()
-        + 1;
-    assert!(
-        msg.contains(&format!("test.toml:{m1_line}: arm.m1")),
-        "{msg}"
-    );
+    let m1_line = DEFAULT_TOML.lines().position(|l| l.starts_with("m1 =")).unwrap() + 1;
+    assert!(msg.contains(&format!("test.toml:{m1_line}: arm.m1")), "{msg}");
 }
 
 #[test]
 fn start_at_a_singularity_is_refused() {
     let msg = errors(&with("q0_deg = [60.0, 100.0]", "q0_deg = [60.0, 0.5]"));
-    assert!(
-        msg.contains("singularity") && msg.contains("plant.q0_deg[1]"),
-        "{msg}"
-    );
+    assert!(msg.contains("singularity") && msg.contains("plant.q0_deg[1]"), "{msg}");
 }
 
 #[test]
 fn start_outside_the_limits_or_workspace_is_refused() {
     let msg = errors(&with("q0_deg = [60.0, 100.0]", "q0_deg = [175.0, 100.0]"));
     assert!(msg.contains("outside the joint limits"), "{msg}");
-    let msg = errors(&with(
-        "workspace_max = [0.9, 0.9]",
-        "workspace_max = [0.9, -0.5]",
-    ));
+    let msg = errors(&with("workspace_max = [0.9, 0.9]", "workspace_max = [0.9, -0.5]"));
     assert!(msg.contains("outside the workspace"), "{msg}");
 }
 
 #[test]
 fn unreachable_circle_is_refused() {
     let msg = errors(&with("center = [0.26, 0.0]", "center = [0.86, 0.0]"));
-    assert!(
-        msg.contains("field.center") && msg.contains("reach"),
-        "{msg}"
-    );
+    assert!(msg.contains("field.center") && msg.contains("reach"), "{msg}");
 }
 
 /// The paper's gains on the Pelican arm at 1 ms: Kv2·T/M22 ≈ 40·0.001/0.0127 > 2.
@@ -110,9 +73,11 @@ fn unreachable_circle_is_refused() {
 fn paper_gains_on_pelican_are_refused_with_the_reason() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/pelican.toml");
     let text = std::fs::read_to_string(root).unwrap();
-    let text = text
-        .replacen("ki = [20.0, 20.0]", "ki = [100.0, 400.0]", 1)
-        .replacen("kv = [2.0, 2.0]", "kv = [15.0, 40.0]", 1);
+    let text = text.replacen("ki = [20.0, 20.0]", "ki = [100.0, 400.0]", 1).replacen(
+        "kv = [2.0, 2.0]",
+        "kv = [15.0, 40.0]",
+        1,
+    );
     let msg = errors(&text);
     assert!(msg.contains("control.gains.kv[1]"), "{msg}");
     assert!(msg.contains("unstable in discrete time"), "{msg}");

@@ -7,11 +7,7 @@ use std::hint::black_box;
 
 fn plant_period(c: &mut Criterion) {
     let cfg = PlantConfig {
-        friction: FrictionModel::Dahl(DahlParams {
-            fv: [2.288, 0.175],
-            fc: [7.17, 1.734],
-            sigma0: [72.0, 17.0],
-        }),
+        friction: FrictionModel::Dahl(DahlParams { fv: [2.288, 0.175], fc: [7.17, 1.734], sigma0: [72.0, 17.0] }),
         substeps: 10,
         counts_per_rev: [1_024_000, 655_360],
         torque_limit: [200.0, 15.0],

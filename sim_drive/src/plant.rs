@@ -61,11 +61,7 @@ impl Plant {
         Plant {
             arm,
             friction: cfg.friction,
-            state: PlantState {
-                q,
-                qd: Vec2::zeros(),
-                z: Vec2::zeros(),
-            },
+            state: PlantState { q, qd: Vec2::zeros(), z: Vec2::zeros() },
             period,
             substeps: cfg.substeps.max(1),
             counts_per_rev: cfg.counts_per_rev,
@@ -112,8 +108,14 @@ impl Plant {
     /// latch the pending command as the torque for the next period, and return the
     /// encoder counts sampled at this instant.
     pub fn on_sync(&mut self) -> [i32; 2] {
+        self.on_sync_after(self.period)
+    }
+
+    /// A SYNC `dt` seconds after the previous one (real-time pacing: the time
+    /// between SYNCs is what the bus gave, not the nominal period).
+    pub fn on_sync_after(&mut self, dt: f64) -> [i32; 2] {
         if self.synced {
-            self.advance(self.period);
+            self.advance(dt);
         }
         self.synced = true;
         self.active = Vec2::new(
@@ -166,15 +168,9 @@ fn derivative(arm: &ArmParams, fr: &FrictionModel, s: &PlantState, tau: &Vec2) -
     let rhs = tau - coriolis(arm, &s.q, &s.qd) * s.qd - gravity(arm, &s.q) - fr.force(&s.z, &s.qd);
     // M is symmetric positive definite for every q, so the 2×2 solve cannot fail.
     let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
-    let qdd = Vec2::new(
-        (m[(1, 1)] * rhs[0] - m[(0, 1)] * rhs[1]) / det,
-        (m[(0, 0)] * rhs[1] - m[(1, 0)] * rhs[0]) / det,
-    );
-    PlantState {
-        q: s.qd,
-        qd: qdd,
-        z: fr.z_dot(&s.z, &s.qd),
-    }
+    let qdd =
+        Vec2::new((m[(1, 1)] * rhs[0] - m[(0, 1)] * rhs[1]) / det, (m[(0, 0)] * rhs[1] - m[(1, 0)] * rhs[0]) / det);
+    PlantState { q: s.qd, qd: qdd, z: fr.z_dot(&s.z, &s.qd) }
 }
 
 /// One classical RK4 step of the whole state.
@@ -183,11 +179,8 @@ fn derivative(arm: &ArmParams, fr: &FrictionModel, s: &PlantState, tau: &Vec2) -
 /// stiffness ψh = σ0/fc·|q̇|·h stays far below RK4's stability limit (≈ 2.8) for
 /// any speed the arm can reach (|q̇| < 2700 rad/s here).
 fn rk4(arm: &ArmParams, fr: &FrictionModel, s: &PlantState, tau: &Vec2, h: f64) -> PlantState {
-    let add = |a: &PlantState, k: &PlantState, c: f64| PlantState {
-        q: a.q + k.q * c,
-        qd: a.qd + k.qd * c,
-        z: a.z + k.z * c,
-    };
+    let add =
+        |a: &PlantState, k: &PlantState, c: f64| PlantState { q: a.q + k.q * c, qd: a.qd + k.qd * c, z: a.z + k.z * c };
     let k1 = derivative(arm, fr, s, tau);
     let k2 = derivative(arm, fr, &add(s, &k1, 0.5 * h), tau);
     let k3 = derivative(arm, fr, &add(s, &k2, 0.5 * h), tau);
@@ -216,11 +209,7 @@ mod tests {
 
     fn frictionless() -> FrictionModel {
         // Tiny σ0/fc and fv: the bristle term is negligible, so energy is conserved.
-        FrictionModel::Dahl(DahlParams {
-            fv: [0.0, 0.0],
-            fc: [1.0, 1.0],
-            sigma0: [0.0, 0.0],
-        })
+        FrictionModel::Dahl(DahlParams { fv: [0.0, 0.0], fc: [1.0, 1.0], sigma0: [0.0, 0.0] })
     }
 
     /// The frictionless, unforced arm conserves E = K + U over a simulated minute.
@@ -229,11 +218,7 @@ mod tests {
     #[test]
     fn energy_conserved_without_friction() {
         let mut p = Plant::new(ArmParams::CICESE, &cfg(frictionless()), 1e-3);
-        p.set_state(PlantState {
-            q: Vec2::new(1.2, -0.7),
-            qd: Vec2::new(0.5, 2.0),
-            z: Vec2::zeros(),
-        });
+        p.set_state(PlantState { q: Vec2::new(1.2, -0.7), qd: Vec2::new(0.5, 2.0), z: Vec2::zeros() });
         let e0 = p.energy();
         let mut worst: f64 = 0.0;
         for _ in 0..60_000 {
@@ -251,17 +236,9 @@ mod tests {
     /// arm comes to rest.
     #[test]
     fn friction_dissipates() {
-        let f = FrictionModel::Dahl(DahlParams {
-            fv: [2.288, 0.175],
-            fc: [7.17, 1.734],
-            sigma0: [72.0, 17.0],
-        });
+        let f = FrictionModel::Dahl(DahlParams { fv: [2.288, 0.175], fc: [7.17, 1.734], sigma0: [72.0, 17.0] });
         let mut p = Plant::new(ArmParams::CICESE, &cfg(f), 1e-3);
-        p.set_state(PlantState {
-            q: Vec2::new(1.2, -0.7),
-            qd: Vec2::new(0.5, 2.0),
-            z: Vec2::zeros(),
-        });
+        p.set_state(PlantState { q: Vec2::new(1.2, -0.7), qd: Vec2::new(0.5, 2.0), z: Vec2::zeros() });
         let e0 = p.energy();
         let mut prev = e0;
         for _ in 0..20_000 {

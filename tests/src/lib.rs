@@ -5,8 +5,7 @@
 //! README's test command runs them through `tests/with-vcan`, which brings up vcan
 //! (on the host, or in a VM with its own kernel) and sets `CAN_IFACES`.
 
-/// The reason every vcan test gives in its `#[ignore = ...]` (attributes need the literal).
-pub const NEEDS_VCAN: &str = "vcan: run through tests/with-vcan (see README)";
+pub mod rig;
 
 /// The CAN interfaces the runner brought up, at least `n` of them.
 ///
@@ -14,11 +13,7 @@ pub const NEEDS_VCAN: &str = "vcan: run through tests/with-vcan (see README)";
 /// without a bus.
 pub fn vcan_ifaces(n: usize) -> Vec<String> {
     let list = std::env::var("CAN_IFACES").unwrap_or_default();
-    let ifaces: Vec<String> = list
-        .split(',')
-        .filter(|s| !s.is_empty())
-        .map(str::to_string)
-        .collect();
+    let ifaces: Vec<String> = list.split(',').filter(|s| !s.is_empty()).map(str::to_string).collect();
     assert!(
         ifaces.len() >= n,
         "this test needs {n} vcan interface(s) but CAN_IFACES={list:?}; run it through the runner: \
@@ -36,4 +31,18 @@ pub fn vcan_ifaces(n: usize) -> Vec<String> {
 /// Which runner brought the interfaces up (`host` or `vm`), for messages.
 pub fn runner() -> String {
     std::env::var("VCAN_RUNNER").unwrap_or_else(|_| "none".into())
+}
+
+/// A binary of this workspace, next to the test executable's `deps/` folder.
+pub fn workspace_bin(name: &str) -> std::path::PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe.parent().and_then(|d| d.parent()).expect("target profile folder");
+    let p = dir.join(name);
+    assert!(p.exists(), "{} not built: run `cargo build --release --workspace` first", p.display());
+    p
+}
+
+/// The repository's root folder.
+pub fn repo_root() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }

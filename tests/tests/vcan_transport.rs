@@ -8,8 +8,7 @@ use std::time::{Duration, Instant};
 use system_tests::{runner, vcan_ifaces};
 
 fn recv(bus: &mut SocketCanBus) -> Option<Incoming> {
-    bus.recv_timeout(Duration::from_millis(500))
-        .expect("receive")
+    bus.recv_timeout(Duration::from_millis(500)).expect("receive")
 }
 
 /// Two endpoints exchange 10,000 frames; every one arrives, in order, intact.
@@ -30,9 +29,7 @@ fn ten_thousand_frames_in_order() {
             while received <= k {
                 match recv(&mut b) {
                     Some(Incoming::Frame(g)) => {
-                        let want =
-                            Frame::new(0x100 + (received % 0x600) as u16, &received.to_le_bytes())
-                                .unwrap();
+                        let want = Frame::new(0x100 + (received % 0x600) as u16, &received.to_le_bytes()).unwrap();
                         assert_eq!(g, want, "frame {received} out of order or corrupted");
                         received += 1;
                     }
@@ -46,11 +43,7 @@ fn ten_thousand_frames_in_order() {
     assert_eq!(a.try_recv().unwrap(), None);
     assert_eq!(a.stats().sent, n as u64);
     assert_eq!(b.stats().received, n as u64);
-    println!(
-        "{n} frames over {iface} ({}) in {:.3} s",
-        runner(),
-        start.elapsed().as_secs_f64()
-    );
+    println!("{n} frames over {iface} ({}) in {:.3} s", runner(), start.elapsed().as_secs_f64());
 }
 
 /// Kernel filters pass only the ids asked for; receive-own echoes when asked.
@@ -59,13 +52,7 @@ fn ten_thousand_frames_in_order() {
 fn kernel_filters_and_receive_own() {
     let iface = &vcan_ifaces(1)[0];
     let mut a = SocketCanBus::open(iface, &[], true).expect("open a");
-    let filters = [
-        IdFilter::exact(0x181),
-        IdFilter {
-            id: 0x700,
-            mask: 0x780,
-        },
-    ];
+    let filters = [IdFilter::exact(0x181), IdFilter { id: 0x700, mask: 0x780 }];
     let mut b = SocketCanBus::open(iface, &filters, false).expect("open b");
     for id in [0x080u16, 0x181, 0x182, 0x201, 0x701, 0x77F, 0x601] {
         a.send(&Frame::new(id, &[id as u8]).unwrap()).unwrap();
@@ -74,19 +61,12 @@ fn kernel_filters_and_receive_own() {
     while let Some(Incoming::Frame(f)) = b.recv_timeout(Duration::from_millis(200)).unwrap() {
         got.push(f.id());
     }
-    assert_eq!(
-        got,
-        vec![0x181, 0x701, 0x77F],
-        "the kernel filter let the wrong ids through"
-    );
+    assert_eq!(got, vec![0x181, 0x701, 0x77F], "the kernel filter let the wrong ids through");
     let mut echoed = 0;
     while let Some(Incoming::Frame(_)) = a.recv_timeout(Duration::from_millis(200)).unwrap() {
         echoed += 1;
     }
-    assert_eq!(
-        echoed, 7,
-        "receive-own should echo all seven frames back to a"
-    );
+    assert_eq!(echoed, 7, "receive-own should echo all seven frames back to a");
 }
 
 /// Error frames reach an endpoint that enabled them, as `Incoming::BusError`, and
@@ -102,10 +82,7 @@ fn error_frames_are_reported() {
     // CAN_ERR_BUSOFF (0x40) with controller detail bytes.
     let e = CanErrorFrame::new_error(0x040, &[0, 0x04, 0, 0, 0, 0, 0, 0]).expect("error frame");
     raw.write_frame(&e).expect("send error frame");
-    raw.write_frame(
-        &socketcan::CanFrame::new(socketcan::StandardId::new(0x123).unwrap(), &[1]).unwrap(),
-    )
-    .unwrap();
+    raw.write_frame(&socketcan::CanFrame::new(socketcan::StandardId::new(0x123).unwrap(), &[1]).unwrap()).unwrap();
     match recv(&mut b) {
         Some(Incoming::BusError { class, detail }) => {
             assert_eq!(class & 0x40, 0x40, "bus-off class bit");
@@ -125,8 +102,6 @@ fn error_frames_are_reported() {
 #[ignore = "vcan: run through tests/with-vcan (see README)"]
 fn missing_interface_is_named() {
     let _ = vcan_ifaces(1);
-    let e = SocketCanBus::open("nosuchcan9", &[], false)
-        .err()
-        .expect("must fail");
+    let e = SocketCanBus::open("nosuchcan9", &[], false).err().expect("must fail");
     assert!(e.to_string().contains("nosuchcan9"), "{e}");
 }

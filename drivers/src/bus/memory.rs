@@ -34,11 +34,7 @@ impl MemoryBus {
     /// `echo`), through `filters` (empty = all).
     pub fn port(&self, echo: bool, filters: &[IdFilter]) -> MemoryPort {
         let mut hub = lock(&self.inner.0);
-        let port = Port {
-            queue: VecDeque::with_capacity(256),
-            echo,
-            filters: filters.to_vec(),
-        };
+        let port = Port { queue: VecDeque::with_capacity(256), echo, filters: filters.to_vec() };
         let id = match hub.ports.iter().position(Option::is_none) {
             Some(i) => {
                 hub.ports[i] = Some(port);
@@ -49,11 +45,7 @@ impl MemoryBus {
                 hub.ports.len() - 1
             }
         };
-        MemoryPort {
-            id,
-            bus: self.clone(),
-            stats: BusStats::default(),
-        }
+        MemoryPort { id, bus: self.clone(), stats: BusStats::default() }
     }
 }
 
@@ -76,9 +68,7 @@ impl Bus for MemoryPort {
         let mut hub = lock(m);
         for (i, p) in hub.ports.iter_mut().enumerate() {
             let Some(p) = p else { continue };
-            if (i == self.id && !p.echo)
-                || !(p.filters.is_empty() || p.filters.iter().any(|x| x.accepts(f.id())))
-            {
+            if (i == self.id && !p.echo) || !(p.filters.is_empty() || p.filters.iter().any(|x| x.accepts(f.id()))) {
                 continue;
             }
             p.queue.push_back(*f);
@@ -93,15 +83,8 @@ impl Bus for MemoryPort {
         let deadline = Instant::now() + timeout;
         let mut hub = lock(m);
         loop {
-            let others = hub
-                .ports
-                .iter()
-                .enumerate()
-                .any(|(i, p)| i != self.id && p.is_some());
-            if let Some(f) = hub.ports[self.id]
-                .as_mut()
-                .and_then(|p| p.queue.pop_front())
-            {
+            let others = hub.ports.iter().enumerate().any(|(i, p)| i != self.id && p.is_some());
+            if let Some(f) = hub.ports[self.id].as_mut().and_then(|p| p.queue.pop_front()) {
                 self.stats.received += 1;
                 return Ok(Some(Incoming::Frame(f)));
             }
@@ -112,10 +95,7 @@ impl Bus for MemoryPort {
             if now >= deadline {
                 return Ok(None);
             }
-            hub = cv
-                .wait_timeout(hub, deadline - now)
-                .map(|(g, _)| g)
-                .unwrap_or_else(|p| p.into_inner().0);
+            hub = cv.wait_timeout(hub, deadline - now).map(|(g, _)| g).unwrap_or_else(|p| p.into_inner().0);
         }
     }
 
@@ -151,21 +131,14 @@ mod tests {
     #[test]
     fn broadcast_in_one_global_order_without_own_echo() {
         let bus = MemoryBus::new();
-        let (mut a, mut b, mut c) = (
-            bus.port(false, &[]),
-            bus.port(false, &[]),
-            bus.port(true, &[]),
-        );
+        let (mut a, mut b, mut c) = (bus.port(false, &[]), bus.port(false, &[]), bus.port(true, &[]));
         a.send(&f(0x100, 1)).unwrap();
         b.send(&f(0x200, 2)).unwrap();
         c.send(&f(0x300, 3)).unwrap();
         a.send(&f(0x101, 4)).unwrap();
         assert_eq!(drain(&mut a), vec![f(0x200, 2), f(0x300, 3)]);
         assert_eq!(drain(&mut b), vec![f(0x100, 1), f(0x300, 3), f(0x101, 4)]);
-        assert_eq!(
-            drain(&mut c),
-            vec![f(0x100, 1), f(0x200, 2), f(0x300, 3), f(0x101, 4)]
-        );
+        assert_eq!(drain(&mut c), vec![f(0x100, 1), f(0x200, 2), f(0x300, 3), f(0x101, 4)]);
         assert_eq!(a.stats().sent, 2);
     }
 
@@ -173,16 +146,7 @@ mod tests {
     fn filters_and_timeouts_and_close() {
         let bus = MemoryBus::new();
         let mut a = bus.port(false, &[]);
-        let mut b = bus.port(
-            false,
-            &[
-                IdFilter::exact(0x181),
-                IdFilter {
-                    id: 0x700,
-                    mask: 0x780,
-                },
-            ],
-        );
+        let mut b = bus.port(false, &[IdFilter::exact(0x181), IdFilter { id: 0x700, mask: 0x780 }]);
         for id in [0x080, 0x181, 0x182, 0x701, 0x705] {
             a.send(&f(id, 0)).unwrap();
         }
@@ -190,10 +154,7 @@ mod tests {
         assert_eq!(ids, vec![0x181, 0x701, 0x705]);
         assert_eq!(b.recv_timeout(Duration::from_millis(5)).unwrap(), None);
         drop(a);
-        assert!(matches!(
-            b.recv_timeout(Duration::from_millis(5)),
-            Err(BusError::Closed)
-        ));
+        assert!(matches!(b.recv_timeout(Duration::from_millis(5)), Err(BusError::Closed)));
     }
 
     #[test]

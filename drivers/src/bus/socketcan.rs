@@ -15,36 +15,16 @@ pub struct SocketCanBus {
 impl SocketCanBus {
     /// Open `iface` with kernel acceptance `filters` (empty = all frames) and error
     /// frames enabled; `receive_own` asks the kernel to echo this socket's own frames.
-    pub fn open(
-        iface: &str,
-        filters: &[IdFilter],
-        receive_own: bool,
-    ) -> Result<SocketCanBus, BusError> {
-        let open_err = |what: &'static str| {
-            move |source| BusError::Open {
-                iface: iface.to_string(),
-                what,
-                source,
-            }
-        };
+    pub fn open(iface: &str, filters: &[IdFilter], receive_own: bool) -> Result<SocketCanBus, BusError> {
+        let open_err = |what: &'static str| move |source| BusError::Open { iface: iface.to_string(), what, source };
         let sock = CanSocket::open(iface).map_err(open_err("open"))?;
         if !filters.is_empty() {
-            let f: Vec<CanFilter> = filters
-                .iter()
-                .map(|x| CanFilter::new(x.id as u32, x.mask as u32))
-                .collect();
-            sock.set_filters(&f)
-                .map_err(open_err("set kernel filters"))?;
+            let f: Vec<CanFilter> = filters.iter().map(|x| CanFilter::new(x.id as u32, x.mask as u32)).collect();
+            sock.set_filters(&f).map_err(open_err("set kernel filters"))?;
         }
-        sock.set_error_filter_accept_all()
-            .map_err(open_err("enable error frames"))?;
-        sock.set_recv_own_msgs(receive_own)
-            .map_err(open_err("set receive-own"))?;
-        Ok(SocketCanBus {
-            sock,
-            iface: iface.to_string(),
-            stats: BusStats::default(),
-        })
+        sock.set_error_filter_accept_all().map_err(open_err("enable error frames"))?;
+        sock.set_recv_own_msgs(receive_own).map_err(open_err("set receive-own"))?;
+        Ok(SocketCanBus { sock, iface: iface.to_string(), stats: BusStats::default() })
     }
 
     /// The interface name.
@@ -53,10 +33,7 @@ impl SocketCanBus {
     }
 
     fn io(&self, source: std::io::Error) -> BusError {
-        BusError::Io {
-            iface: self.iface.clone(),
-            source,
-        }
+        BusError::Io { iface: self.iface.clone(), source }
     }
 }
 
@@ -69,10 +46,7 @@ impl Bus for SocketCanBus {
     fn send(&mut self, f: &Frame) -> Result<(), BusError> {
         // Frame guarantees an 11-bit id and at most 8 bytes, so this always converts.
         let Some(frame) = to_socketcan(f) else {
-            return Err(self.io(std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                format!("{f}"),
-            )));
+            return Err(self.io(std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("{f}"))));
         };
         // ENOBUFS means the TX queue is momentarily full: retry briefly.
         let mut tries = 0;
@@ -104,12 +78,7 @@ impl Bus for SocketCanBus {
             };
             let frame = match r {
                 Ok(f) => f,
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                    ) =>
-                {
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
                     return Ok(None)
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
@@ -131,10 +100,7 @@ impl Bus for SocketCanBus {
                     let mut detail = [0u8; 8];
                     let n = e.data().len().min(8);
                     detail[..n].copy_from_slice(&e.data()[..n]);
-                    return Ok(Some(Incoming::BusError {
-                        class: e.error_bits(),
-                        detail,
-                    }));
+                    return Ok(Some(Incoming::BusError { class: e.error_bits(), detail }));
                 }
                 CanFrame::Remote(_) => self.stats.ignored += 1,
             }

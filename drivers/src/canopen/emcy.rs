@@ -33,11 +33,7 @@ impl Emcy {
     pub fn encode(&self, node: u8) -> Frame {
         let c = self.code.to_le_bytes();
         let m = self.manufacturer;
-        Frame::from_parts(
-            cob::EMCY + node as u16,
-            8,
-            [c[0], c[1], self.register, m[0], m[1], m[2], m[3], m[4]],
-        )
+        Frame::from_parts(cob::EMCY + node as u16, 8, [c[0], c[1], self.register, m[0], m[1], m[2], m[3], m[4]])
     }
 
     /// Decode an EMCY frame into (node, message).
@@ -47,11 +43,7 @@ impl Emcy {
             return Err(DecodeError::WrongId(f.id()));
         }
         if f.len() != 8 {
-            return Err(DecodeError::Dlc {
-                id: f.id(),
-                got: f.len(),
-                expected: "8",
-            });
+            return Err(DecodeError::Dlc { id: f.id(), got: f.len(), expected: "8" });
         }
         let d = f.data();
         Ok((
@@ -76,17 +68,9 @@ mod tests {
 
     #[test]
     fn golden_frames() {
-        let e = Emcy {
-            code: RPDO_TIMEOUT,
-            register: 0x11,
-            manufacturer: [0; 5],
-        };
+        let e = Emcy { code: RPDO_TIMEOUT, register: 0x11, manufacturer: [0; 5] };
         assert_eq!(e.encode(1).to_string(), "081#5082110000000000");
-        let h = Emcy {
-            code: HEARTBEAT_ERROR,
-            register: 0x11,
-            manufacturer: [1, 2, 3, 4, 5],
-        };
+        let h = Emcy { code: HEARTBEAT_ERROR, register: 0x11, manufacturer: [1, 2, 3, 4, 5] };
         assert_eq!(h.encode(2).to_string(), "082#3081110102030405");
         assert_eq!(Emcy::decode(&h.encode(2)), Ok((2, h)));
         assert!(Emcy::decode(&Frame::parse("081#5082").unwrap()).is_err());

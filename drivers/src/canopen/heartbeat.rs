@@ -17,11 +17,7 @@ pub struct HeartbeatProducer {
 impl HeartbeatProducer {
     /// A producer for `node` with producer time `period_ms` (0 disables it).
     pub fn new(node: u8, period_ms: u16) -> HeartbeatProducer {
-        HeartbeatProducer {
-            node,
-            period_us: period_ms as u64 * 1000,
-            next_due: None,
-        }
+        HeartbeatProducer { node, period_us: period_ms as u64 * 1000, next_due: None }
     }
 
     /// Change the producer time (an SDO write to 0x1017).
@@ -62,11 +58,7 @@ impl HeartbeatProducer {
 
 /// The heartbeat frame: id 0x700 + node, DLC 1, the state byte.
 pub fn encode(node: u8, state: NmtState) -> Frame {
-    Frame::from_parts(
-        cob::HEARTBEAT + node as u16,
-        1,
-        [state.byte(), 0, 0, 0, 0, 0, 0, 0],
-    )
+    Frame::from_parts(cob::HEARTBEAT + node as u16, 1, [state.byte(), 0, 0, 0, 0, 0, 0, 0])
 }
 
 /// Decode a heartbeat frame into (node, state).
@@ -76,18 +68,10 @@ pub fn decode(f: &Frame) -> Result<(u8, NmtState), DecodeError> {
         return Err(DecodeError::WrongId(f.id()));
     }
     if f.len() != 1 {
-        return Err(DecodeError::Dlc {
-            id: f.id(),
-            got: f.len(),
-            expected: "1",
-        });
+        return Err(DecodeError::Dlc { id: f.id(), got: f.len(), expected: "1" });
     }
     let b = f.data()[0];
-    let state = NmtState::from_byte(b).ok_or(DecodeError::Value {
-        id: f.id(),
-        byte: 0,
-        value: b,
-    })?;
+    let state = NmtState::from_byte(b).ok_or(DecodeError::Value { id: f.id(), byte: 0, value: b })?;
     Ok((node, state))
 }
 
@@ -115,13 +99,7 @@ pub struct HeartbeatConsumer {
 impl HeartbeatConsumer {
     /// Watch `node`, declaring it lost after `timeout_ms` without a heartbeat.
     pub fn new(node: u8, timeout_ms: u16) -> HeartbeatConsumer {
-        HeartbeatConsumer {
-            node,
-            timeout_us: timeout_ms as u64 * 1000,
-            last_seen: None,
-            state: None,
-            lost: false,
-        }
+        HeartbeatConsumer { node, timeout_us: timeout_ms as u64 * 1000, last_seen: None, state: None, lost: false }
     }
 
     /// The 0x1016 sub-entry value for this consumer.
@@ -140,11 +118,7 @@ impl HeartbeatConsumer {
     }
 
     /// Feed a frame; frames of other nodes or kinds give `Ok(None)`.
-    pub fn handle_frame(
-        &mut self,
-        f: &Frame,
-        now: u64,
-    ) -> Result<Option<HeartbeatEvent>, DecodeError> {
+    pub fn handle_frame(&mut self, f: &Frame, now: u64) -> Result<Option<HeartbeatEvent>, DecodeError> {
         if f.id() != cob::HEARTBEAT + self.node as u16 {
             return Ok(None);
         }
@@ -209,34 +183,19 @@ mod tests {
     #[test]
     fn consumer_detects_loss_and_recovery() {
         let mut c = HeartbeatConsumer::new(1, 100);
-        assert_eq!(
-            c.handle_timeout(10_000_000),
-            None,
-            "not monitoring before the first heartbeat"
-        );
+        assert_eq!(c.handle_timeout(10_000_000), None, "not monitoring before the first heartbeat");
         let hb = encode(1, NmtState::PreOperational);
-        assert_eq!(
-            c.handle_frame(&hb, 0),
-            Ok(Some(HeartbeatEvent::StateChanged(NmtState::PreOperational)))
-        );
+        assert_eq!(c.handle_frame(&hb, 0), Ok(Some(HeartbeatEvent::StateChanged(NmtState::PreOperational))));
         assert_eq!(c.handle_frame(&hb, 90_000), Ok(None));
         assert_eq!(c.handle_timeout(150_000), None);
         assert_eq!(c.handle_timeout(190_001), Some(HeartbeatEvent::Lost));
         assert_eq!(c.handle_timeout(300_000), None, "reported once");
         assert!(c.is_lost());
-        assert_eq!(
-            c.handle_frame(&encode(1, NmtState::BootUp), 400_000),
-            Ok(Some(HeartbeatEvent::BootUp))
-        );
+        assert_eq!(c.handle_frame(&encode(1, NmtState::BootUp), 400_000), Ok(Some(HeartbeatEvent::BootUp)));
         assert!(!c.is_lost());
         // Other nodes' heartbeats are not ours.
-        assert_eq!(
-            c.handle_frame(&encode(2, NmtState::Operational), 0),
-            Ok(None)
-        );
-        assert!(c
-            .handle_frame(&Frame::parse("701#0505").unwrap(), 0)
-            .is_err());
+        assert_eq!(c.handle_frame(&encode(2, NmtState::Operational), 0), Ok(None));
+        assert!(c.handle_frame(&Frame::parse("701#0505").unwrap(), 0).is_err());
         assert!(c.handle_frame(&Frame::parse("701#33").unwrap(), 0).is_err());
     }
 }

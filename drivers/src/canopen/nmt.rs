@@ -53,18 +53,10 @@ pub fn decode(f: &Frame) -> Result<(NmtCommand, u8), DecodeError> {
         return Err(DecodeError::WrongId(f.id()));
     }
     if f.len() != 2 {
-        return Err(DecodeError::Dlc {
-            id: f.id(),
-            got: f.len(),
-            expected: "2",
-        });
+        return Err(DecodeError::Dlc { id: f.id(), got: f.len(), expected: "2" });
     }
     let d = f.data();
-    let cmd = NmtCommand::from_cs(d[0]).ok_or(DecodeError::Value {
-        id: f.id(),
-        byte: 0,
-        value: d[0],
-    })?;
+    let cmd = NmtCommand::from_cs(d[0]).ok_or(DecodeError::Value { id: f.id(), byte: 0, value: d[0] })?;
     Ok((cmd, d[1]))
 }
 
@@ -126,10 +118,7 @@ impl NmtSlave {
     /// A node that has just initialised: it is pre-operational and owes a boot-up
     /// message ([`NmtSlave::boot_up_frame`]).
     pub fn new(node: u8) -> NmtSlave {
-        NmtSlave {
-            node,
-            state: NmtState::PreOperational,
-        }
+        NmtSlave { node, state: NmtState::PreOperational }
     }
 
     /// The node's current state.
@@ -182,15 +171,9 @@ mod tests {
         assert_eq!(encode(NmtCommand::Start, 1).to_string(), "000#0101");
         assert_eq!(encode(NmtCommand::Start, 0).to_string(), "000#0100");
         assert_eq!(encode(NmtCommand::Stop, 2).to_string(), "000#0202");
-        assert_eq!(
-            encode(NmtCommand::EnterPreOperational, 1).to_string(),
-            "000#8001"
-        );
+        assert_eq!(encode(NmtCommand::EnterPreOperational, 1).to_string(), "000#8001");
         assert_eq!(encode(NmtCommand::ResetNode, 0).to_string(), "000#8100");
-        assert_eq!(
-            encode(NmtCommand::ResetCommunication, 5).to_string(),
-            "000#8205"
-        );
+        assert_eq!(encode(NmtCommand::ResetCommunication, 5).to_string(), "000#8205");
         assert_eq!(NmtSlave::new(3).boot_up_frame().to_string(), "703#00");
     }
 
@@ -205,33 +188,16 @@ mod tests {
         assert_eq!(n.state(), NmtState::Operational);
         n.handle_frame(&encode(NmtCommand::Stop, 0)).unwrap();
         assert_eq!(n.state(), NmtState::Stopped);
-        n.handle_frame(&encode(NmtCommand::EnterPreOperational, 1))
-            .unwrap();
+        n.handle_frame(&encode(NmtCommand::EnterPreOperational, 1)).unwrap();
         assert_eq!(n.state(), NmtState::PreOperational);
-        assert_eq!(
-            n.handle_frame(&encode(NmtCommand::ResetNode, 1)).unwrap(),
-            NmtAction::ResetNode
-        );
-        assert_eq!(
-            n.handle_frame(&encode(NmtCommand::ResetCommunication, 0))
-                .unwrap(),
-            NmtAction::ResetCommunication
-        );
+        assert_eq!(n.handle_frame(&encode(NmtCommand::ResetNode, 1)).unwrap(), NmtAction::ResetNode);
+        assert_eq!(n.handle_frame(&encode(NmtCommand::ResetCommunication, 0)).unwrap(), NmtAction::ResetCommunication);
     }
 
     #[test]
     fn bad_frames_are_errors() {
-        assert!(matches!(
-            decode(&Frame::parse("000#01").unwrap()),
-            Err(DecodeError::Dlc { .. })
-        ));
-        assert!(matches!(
-            decode(&Frame::parse("000#0301").unwrap()),
-            Err(DecodeError::Value { .. })
-        ));
-        assert!(matches!(
-            decode(&Frame::parse("001#0101").unwrap()),
-            Err(DecodeError::WrongId(1))
-        ));
+        assert!(matches!(decode(&Frame::parse("000#01").unwrap()), Err(DecodeError::Dlc { .. })));
+        assert!(matches!(decode(&Frame::parse("000#0301").unwrap()), Err(DecodeError::Value { .. })));
+        assert!(matches!(decode(&Frame::parse("001#0101").unwrap()), Err(DecodeError::WrongId(1))));
     }
 }

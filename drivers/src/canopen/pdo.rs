@@ -28,11 +28,7 @@ impl MapEntry {
 
     /// From a 32-bit mapping object value.
     pub const fn from_u32(v: u32) -> MapEntry {
-        MapEntry {
-            index: (v >> 16) as u16,
-            sub: (v >> 8) as u8,
-            bits: v as u8,
-        }
+        MapEntry { index: (v >> 16) as u16, sub: (v >> 8) as u8, bits: v as u8 }
     }
 }
 
@@ -93,11 +89,7 @@ impl PdoMapping {
     /// 0x8220); nothing is set when it does not.
     pub fn unpack(&self, f: &Frame, mut set: impl FnMut(MapEntry, u32)) -> Result<(), DecodeError> {
         if f.len() != self.byte_len() {
-            return Err(DecodeError::Dlc {
-                id: f.id(),
-                got: f.len(),
-                expected: "the mapped length",
-            });
+            return Err(DecodeError::Dlc { id: f.id(), got: f.len(), expected: "the mapped length" });
         }
         let d = f.data();
         let mut pos = 0;
@@ -127,10 +119,7 @@ impl PdoComm {
 
     /// A valid PDO on `cob_id` sent/applied on every SYNC (type 1).
     pub fn every_sync(cob_id: u16) -> PdoComm {
-        PdoComm {
-            cob_id: cob_id as u32,
-            transmission: 1,
-        }
+        PdoComm { cob_id: cob_id as u32, transmission: 1 }
     }
 
     /// True when the PDO is on.
@@ -158,23 +147,14 @@ mod tests {
     fn mapping_values() {
         assert_eq!(MapEntry::new(0x6071, 0, 16).to_u32(), 0x6071_0010);
         assert_eq!(MapEntry::new(0x6064, 0, 32).to_u32(), 0x6064_0020);
-        assert_eq!(
-            MapEntry::from_u32(0x6041_0010),
-            MapEntry::new(0x6041, 0, 16)
-        );
+        assert_eq!(MapEntry::from_u32(0x6041_0010), MapEntry::new(0x6041, 0, 16));
     }
 
     #[test]
     fn refuses_what_does_not_fit() {
         let e32 = MapEntry::new(0x6064, 0, 32);
-        assert_eq!(
-            PdoMapping::new(&[e32, e32, e32]),
-            Err(AbortCode::PDO_LENGTH)
-        );
-        assert_eq!(
-            PdoMapping::new(&[MapEntry::new(0x6064, 0, 12)]),
-            Err(AbortCode::NOT_MAPPABLE)
-        );
+        assert_eq!(PdoMapping::new(&[e32, e32, e32]), Err(AbortCode::PDO_LENGTH));
+        assert_eq!(PdoMapping::new(&[MapEntry::new(0x6064, 0, 12)]), Err(AbortCode::NOT_MAPPABLE));
     }
 
     #[test]
@@ -193,16 +173,8 @@ mod tests {
         });
         assert_eq!(f.to_string(), "181#2706C01DFEFF06FF");
         let mut got = Vec::new();
-        m.unpack(&f, |e, v| got.push((e.index, sign_extend(v, e.bits))))
-            .unwrap();
-        assert_eq!(
-            got,
-            vec![(0x6041, 0x0627), (0x6064, -123_456), (0x6077, -250)]
-        );
-        assert!(m
-            .unpack(&Frame::parse("181#2706").unwrap(), |_, _| panic!(
-                "set on a bad PDO"
-            ))
-            .is_err());
+        m.unpack(&f, |e, v| got.push((e.index, sign_extend(v, e.bits)))).unwrap();
+        assert_eq!(got, vec![(0x6041, 0x0627), (0x6064, -123_456), (0x6077, -250)]);
+        assert!(m.unpack(&Frame::parse("181#2706").unwrap(), |_, _| panic!("set on a bad PDO")).is_err());
     }
 }

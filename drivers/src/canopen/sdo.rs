@@ -75,11 +75,7 @@ impl std::fmt::Display for AbortCode {
 
 fn sdo_frame(id: u16, cmd: u8, index: u16, sub: u8, data: [u8; 4]) -> Frame {
     let i = index.to_le_bytes();
-    Frame::from_parts(
-        id,
-        8,
-        [cmd, i[0], i[1], sub, data[0], data[1], data[2], data[3]],
-    )
+    Frame::from_parts(id, 8, [cmd, i[0], i[1], sub, data[0], data[1], data[2], data[3]])
 }
 
 /// The abort frame `[0x80][index][sub][code]`.
@@ -174,19 +170,8 @@ pub enum SdoDone {
 #[derive(Debug, Clone, PartialEq, Eq)]
 enum ClientState {
     Idle,
-    Download {
-        index: u16,
-        sub: u8,
-        deadline: u64,
-    },
-    Upload {
-        index: u16,
-        sub: u8,
-        deadline: u64,
-        data: Vec<u8>,
-        toggle: u8,
-        size: Option<usize>,
-    },
+    Download { index: u16, sub: u8, deadline: u64 },
+    Upload { index: u16, sub: u8, deadline: u64, data: Vec<u8>, toggle: u8, size: Option<usize> },
 }
 
 /// SDO client for one server node; sans-IO: frames and time in, frames and results out.
@@ -201,12 +186,7 @@ pub struct SdoClient {
 impl SdoClient {
     /// A client for `node` giving up after `timeout_ms` without a reply.
     pub fn new(node: u8, timeout_ms: u64) -> SdoClient {
-        SdoClient {
-            node,
-            timeout_us: timeout_ms * 1000,
-            state: ClientState::Idle,
-            out: VecDeque::new(),
-        }
+        SdoClient { node, timeout_us: timeout_ms * 1000, state: ClientState::Idle, out: VecDeque::new() }
     }
 
     /// True when no transfer is in progress.
@@ -221,11 +201,7 @@ impl SdoClient {
         }
         let f = download_request(self.node, index, sub, data).ok_or(SdoError::Size(self.node))?;
         self.out.push_back(f);
-        self.state = ClientState::Download {
-            index,
-            sub,
-            deadline: now + self.timeout_us,
-        };
+        self.state = ClientState::Download { index, sub, deadline: now + self.timeout_us };
         Ok(())
     }
 
@@ -255,9 +231,7 @@ impl SdoClient {
     pub fn next_deadline(&self) -> Option<u64> {
         match &self.state {
             ClientState::Idle => None,
-            ClientState::Download { deadline, .. } | ClientState::Upload { deadline, .. } => {
-                Some(*deadline)
-            }
+            ClientState::Download { deadline, .. } | ClientState::Upload { deadline, .. } => Some(*deadline),
         }
     }
 
@@ -265,34 +239,15 @@ impl SdoClient {
     pub fn handle_timeout(&mut self, now: u64) -> Option<Result<SdoDone, SdoError>> {
         let (index, sub, deadline) = match &self.state {
             ClientState::Idle => return None,
-            ClientState::Download {
-                index,
-                sub,
-                deadline,
-            } => (*index, *sub, *deadline),
-            ClientState::Upload {
-                index,
-                sub,
-                deadline,
-                ..
-            } => (*index, *sub, *deadline),
+            ClientState::Download { index, sub, deadline } => (*index, *sub, *deadline),
+            ClientState::Upload { index, sub, deadline, .. } => (*index, *sub, *deadline),
         };
         if now < deadline {
             return None;
         }
         self.state = ClientState::Idle;
-        self.out.push_back(abort_frame(
-            cob::SDO_RX + self.node as u16,
-            index,
-            sub,
-            AbortCode::TIMEOUT,
-        ));
-        Some(Err(SdoError::Timeout {
-            node: self.node,
-            index,
-            sub,
-            timeout_ms: self.timeout_us / 1000,
-        }))
+        self.out.push_back(abort_frame(cob::SDO_RX + self.node as u16, index, sub, AbortCode::TIMEOUT));
+        Some(Err(SdoError::Timeout { node: self.node, index, sub, timeout_ms: self.timeout_us / 1000 }))
     }
 
     /// Feed a frame. Frames not from this client's server give `None`.
@@ -304,30 +259,24 @@ impl SdoClient {
         let state = std::mem::replace(&mut self.state, ClientState::Idle);
         let (index, sub) = match &state {
             ClientState::Idle => return None, // a stray reply: nothing is waiting for it
-            ClientState::Download { index, sub, .. } | ClientState::Upload { index, sub, .. } => {
-                (*index, *sub)
-            }
+            ClientState::Download { index, sub, .. } | ClientState::Upload { index, sub, .. } => (*index, *sub),
         };
-        let protocol = Err(SdoError::Protocol {
-            node,
-            index,
-            sub,
-            frame: *f,
-        });
+        let protocol = Err(SdoError::Protocol { node, index, sub, frame: *f });
         if f.len() != 8 {
             return Some(protocol);
         }
         let d = f.data();
         let cmd = d[0];
         let same_object = u16::from_le_bytes([d[1], d[2]]) == index && d[3] == sub;
+        let segment_reply = matches!(state, ClientState::Upload { size: Some(_), .. }) && cmd & 0xE0 == 0x00;
+        if !same_object && !segment_reply {
+            // A late reply to an earlier transfer (or to another client): not ours.
+            self.state = state;
+            return None;
+        }
         if cmd == 0x80 {
             let code = AbortCode(u32::from_le_bytes([d[4], d[5], d[6], d[7]]));
-            return Some(Err(SdoError::Abort {
-                node,
-                index,
-                sub,
-                code,
-            }));
+            return Some(Err(SdoError::Abort { node, index, sub, code }));
         }
         match state {
             ClientState::Idle => None,
@@ -338,40 +287,21 @@ impl SdoClient {
                     Some(protocol)
                 }
             }
-            ClientState::Upload {
-                mut data,
-                toggle,
-                size,
-                ..
-            } => {
+            ClientState::Upload { mut data, toggle, size, .. } => {
                 if size.is_none() && data.is_empty() && cmd & 0xE0 == 0x40 && same_object {
                     if cmd & 0x02 != 0 {
                         // Expedited: n unused bytes when s is set.
-                        let n = if cmd & 0x01 != 0 {
-                            4 - ((cmd >> 2) & 0x3) as usize
-                        } else {
-                            4
-                        };
-                        return Some(Ok(SdoDone::Uploaded {
-                            index,
-                            sub,
-                            data: d[4..4 + n].to_vec(),
-                        }));
+                        let n = if cmd & 0x01 != 0 { 4 - ((cmd >> 2) & 0x3) as usize } else { 4 };
+                        return Some(Ok(SdoDone::Uploaded { index, sub, data: d[4..4 + n].to_vec() }));
                     }
                     // Segmented: size indicated in bytes 4..7 when s is set.
-                    let size = (cmd & 0x01 != 0)
-                        .then(|| u32::from_le_bytes([d[4], d[5], d[6], d[7]]) as usize);
+                    let size = (cmd & 0x01 != 0).then(|| u32::from_le_bytes([d[4], d[5], d[6], d[7]]) as usize);
                     self.request_segment(index, sub, now, data, 0, size.or(Some(usize::MAX)));
                     return None;
                 }
                 if size.is_some() && cmd & 0xE0 == 0x00 {
                     if (cmd >> 4) & 1 != toggle {
-                        self.out.push_back(abort_frame(
-                            cob::SDO_RX + node as u16,
-                            index,
-                            sub,
-                            AbortCode::TOGGLE,
-                        ));
+                        self.out.push_back(abort_frame(cob::SDO_RX + node as u16, index, sub, AbortCode::TOGGLE));
                         return Some(protocol);
                     }
                     let unused = ((cmd >> 1) & 0x7) as usize;
@@ -392,29 +322,10 @@ impl SdoClient {
         }
     }
 
-    fn request_segment(
-        &mut self,
-        index: u16,
-        sub: u8,
-        now: u64,
-        data: Vec<u8>,
-        toggle: u8,
-        size: Option<usize>,
-    ) {
+    fn request_segment(&mut self, index: u16, sub: u8, now: u64, data: Vec<u8>, toggle: u8, size: Option<usize>) {
         let id = cob::SDO_RX + self.node as u16;
-        self.out.push_back(Frame::from_parts(
-            id,
-            8,
-            [0x60 | (toggle << 4), 0, 0, 0, 0, 0, 0, 0],
-        ));
-        self.state = ClientState::Upload {
-            index,
-            sub,
-            deadline: now + self.timeout_us,
-            data,
-            toggle,
-            size,
-        };
+        self.out.push_back(Frame::from_parts(id, 8, [0x60 | (toggle << 4), 0, 0, 0, 0, 0, 0, 0]));
+        self.state = ClientState::Upload { index, sub, deadline: now + self.timeout_us, data, toggle, size };
     }
 }
 
@@ -472,11 +383,7 @@ impl SdoServer {
                     // Segmented download is not supported by these drives.
                     return Some(abort_frame(tx, index, sub, AbortCode::COMMAND));
                 }
-                let n = if cmd & 0x01 != 0 {
-                    4 - ((cmd >> 2) & 0x3) as usize
-                } else {
-                    4
-                };
+                let n = if cmd & 0x01 != 0 { 4 - ((cmd >> 2) & 0x3) as usize } else { 4 };
                 Some(match od.write(index, sub, &d[4..4 + n]) {
                     Ok(()) => reply(0x60, [0; 4]),
                     Err(code) => abort_frame(tx, index, sub, code),
@@ -494,13 +401,7 @@ impl SdoServer {
                     }
                     Ok(v) => {
                         let size = (v.len() as u32).to_le_bytes();
-                        self.upload = Some(SegmentedUpload {
-                            index,
-                            sub,
-                            data: v,
-                            pos: 0,
-                            toggle: 0,
-                        });
+                        self.upload = Some(SegmentedUpload { index, sub, data: v, pos: 0, toggle: 0 });
                         Some(reply(0x41, size))
                     }
                 }
@@ -550,10 +451,7 @@ mod tests {
 
     impl ObjectDictionary for Od {
         fn read(&mut self, index: u16, sub: u8) -> Result<Vec<u8>, AbortCode> {
-            self.0
-                .get(&(index, sub))
-                .cloned()
-                .ok_or(AbortCode::NO_OBJECT)
+            self.0.get(&(index, sub)).cloned().ok_or(AbortCode::NO_OBJECT)
         }
         fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
             if index == 0x1000 {
@@ -579,36 +477,12 @@ mod tests {
 
     #[test]
     fn golden_request_frames() {
-        assert_eq!(
-            download_request(1, 0x6060, 0, &[10]).unwrap().to_string(),
-            "601#2F6060000A000000"
-        );
-        assert_eq!(
-            download_request(2, 0x1017, 0, &100u16.to_le_bytes())
-                .unwrap()
-                .to_string(),
-            "602#2B17100064000000"
-        );
-        assert_eq!(
-            download_request(1, 0x1006, 0, &1000u32.to_le_bytes())
-                .unwrap()
-                .to_string(),
-            "601#23061000E8030000"
-        );
-        assert_eq!(
-            download_request(1, 0x2000, 1, &[1, 2, 3])
-                .unwrap()
-                .to_string(),
-            "601#2700200101020300"
-        );
-        assert_eq!(
-            upload_request(1, 0x6041, 0).to_string(),
-            "601#4041600000000000"
-        );
-        assert_eq!(
-            abort_frame(0x581, 0x6061, 0, AbortCode::NO_OBJECT).to_string(),
-            "581#8061600000000206"
-        );
+        assert_eq!(download_request(1, 0x6060, 0, &[10]).unwrap().to_string(), "601#2F6060000A000000");
+        assert_eq!(download_request(2, 0x1017, 0, &100u16.to_le_bytes()).unwrap().to_string(), "602#2B17100064000000");
+        assert_eq!(download_request(1, 0x1006, 0, &1000u32.to_le_bytes()).unwrap().to_string(), "601#23061000E8030000");
+        assert_eq!(download_request(1, 0x2000, 1, &[1, 2, 3]).unwrap().to_string(), "601#2700200101020300");
+        assert_eq!(upload_request(1, 0x6041, 0).to_string(), "601#4041600000000000");
+        assert_eq!(abort_frame(0x581, 0x6061, 0, AbortCode::NO_OBJECT).to_string(), "581#8061600000000206");
         assert!(download_request(1, 0, 0, &[]).is_none());
     }
 
@@ -616,33 +490,18 @@ mod tests {
     fn golden_server_replies() {
         let mut s = SdoServer::new(1);
         let mut o = od();
-        let r = s
-            .handle_frame(&download_request(1, 0x6060, 0, &[10]).unwrap(), &mut o)
-            .unwrap();
+        let r = s.handle_frame(&download_request(1, 0x6060, 0, &[10]).unwrap(), &mut o).unwrap();
         assert_eq!(r.to_string(), "581#6060600000000000");
-        let r = s
-            .handle_frame(&upload_request(1, 0x6060, 0), &mut o)
-            .unwrap();
+        let r = s.handle_frame(&upload_request(1, 0x6060, 0), &mut o).unwrap();
         assert_eq!(r.to_string(), "581#4F6060000A000000");
-        let r = s
-            .handle_frame(&upload_request(1, 0x1000, 0), &mut o)
-            .unwrap();
+        let r = s.handle_frame(&upload_request(1, 0x1000, 0), &mut o).unwrap();
         assert_eq!(r.to_string(), "581#4300100092010200");
-        let r = s
-            .handle_frame(&upload_request(1, 0x1234, 5), &mut o)
-            .unwrap();
+        let r = s.handle_frame(&upload_request(1, 0x1234, 5), &mut o).unwrap();
         assert_eq!(r.to_string(), "581#8034120500000206");
-        let r = s
-            .handle_frame(
-                &download_request(1, 0x1000, 0, &[1, 2, 3, 4]).unwrap(),
-                &mut o,
-            )
-            .unwrap();
+        let r = s.handle_frame(&download_request(1, 0x1000, 0, &[1, 2, 3, 4]).unwrap(), &mut o).unwrap();
         assert_eq!(r.to_string(), "581#8000100002000106");
         // Requests for other nodes are not answered.
-        assert!(s
-            .handle_frame(&upload_request(2, 0x1000, 0), &mut o)
-            .is_none());
+        assert!(s.handle_frame(&upload_request(2, 0x1000, 0), &mut o).is_none());
     }
 
     fn exchange(c: &mut SdoClient, s: &mut SdoServer, o: &mut Od) -> Result<SdoDone, SdoError> {
@@ -660,39 +519,21 @@ mod tests {
     fn client_and_server_expedited_and_segmented() {
         let (mut c, mut s, mut o) = (SdoClient::new(1, 50), SdoServer::new(1), od());
         c.download(0x1017, 0, &100u16.to_le_bytes(), 0).unwrap();
-        assert_eq!(
-            exchange(&mut c, &mut s, &mut o),
-            Ok(SdoDone::Downloaded {
-                index: 0x1017,
-                sub: 0
-            })
-        );
+        assert_eq!(exchange(&mut c, &mut s, &mut o), Ok(SdoDone::Downloaded { index: 0x1017, sub: 0 }));
         c.upload(0x1017, 0, 0).unwrap();
         assert_eq!(
             exchange(&mut c, &mut s, &mut o),
-            Ok(SdoDone::Uploaded {
-                index: 0x1017,
-                sub: 0,
-                data: vec![100, 0]
-            })
+            Ok(SdoDone::Uploaded { index: 0x1017, sub: 0, data: vec![100, 0] })
         );
         c.upload(0x1008, 0, 0).unwrap();
         assert_eq!(
             exchange(&mut c, &mut s, &mut o),
-            Ok(SdoDone::Uploaded {
-                index: 0x1008,
-                sub: 0,
-                data: b"sim_drive CST drive".to_vec()
-            })
+            Ok(SdoDone::Uploaded { index: 0x1008, sub: 0, data: b"sim_drive CST drive".to_vec() })
         );
         c.download(0x6060, 0, &[1, 0], 0).unwrap();
         assert!(matches!(
             exchange(&mut c, &mut s, &mut o),
-            Err(SdoError::Abort {
-                code: AbortCode::LENGTH,
-                index: 0x6060,
-                ..
-            })
+            Err(SdoError::Abort { code: AbortCode::LENGTH, index: 0x6060, .. })
         ));
         assert!(c.is_idle());
     }
@@ -700,31 +541,16 @@ mod tests {
     #[test]
     fn segmented_upload_frames() {
         let (mut s, mut o) = (SdoServer::new(1), od());
-        let r = s
-            .handle_frame(&upload_request(1, 0x1008, 0), &mut o)
-            .unwrap();
+        let r = s.handle_frame(&upload_request(1, 0x1008, 0), &mut o).unwrap();
         assert_eq!(r.to_string(), "581#4108100013000000"); // 19 bytes
         let seg = |t: u8| Frame::from_parts(0x601, 8, [0x60 | (t << 4), 0, 0, 0, 0, 0, 0, 0]);
-        assert_eq!(
-            s.handle_frame(&seg(0), &mut o).unwrap().to_string(),
-            "581#0073696D5F647269"
-        );
-        assert_eq!(
-            s.handle_frame(&seg(1), &mut o).unwrap().to_string(),
-            "581#1076652043535420"
-        );
+        assert_eq!(s.handle_frame(&seg(0), &mut o).unwrap().to_string(), "581#0073696D5F647269");
+        assert_eq!(s.handle_frame(&seg(1), &mut o).unwrap().to_string(), "581#1076652043535420");
         // Last segment: 5 bytes, n = 2 unused, c = 1 → 0x05.
-        assert_eq!(
-            s.handle_frame(&seg(0), &mut o).unwrap().to_string(),
-            "581#0564726976650000"
-        );
+        assert_eq!(s.handle_frame(&seg(0), &mut o).unwrap().to_string(), "581#0564726976650000");
         // A wrong toggle aborts.
-        s.handle_frame(&upload_request(1, 0x1008, 0), &mut o)
-            .unwrap();
-        assert_eq!(
-            s.handle_frame(&seg(1), &mut o).unwrap().to_string(),
-            "581#8008100000000305"
-        );
+        s.handle_frame(&upload_request(1, 0x1008, 0), &mut o).unwrap();
+        assert_eq!(s.handle_frame(&seg(1), &mut o).unwrap().to_string(), "581#8008100000000305");
     }
 
     #[test]
@@ -734,14 +560,7 @@ mod tests {
         c.poll_frame();
         assert_eq!(c.download(0x6060, 0, &[10], 1_000), Err(SdoError::Busy(3)));
         assert_eq!(c.handle_timeout(40_000), None);
-        assert!(matches!(
-            c.handle_timeout(51_000),
-            Some(Err(SdoError::Timeout {
-                node: 3,
-                index: 0x6041,
-                ..
-            }))
-        ));
+        assert!(matches!(c.handle_timeout(51_000), Some(Err(SdoError::Timeout { node: 3, index: 0x6041, .. }))));
         assert_eq!(c.poll_frame().unwrap().to_string(), "603#8041600000000405");
         assert!(c.is_idle());
     }
@@ -752,19 +571,18 @@ mod tests {
         c.download(0x6060, 0, &[10], 0).unwrap();
         let r = c.handle_frame(&Frame::parse("581#60").unwrap(), 0);
         assert!(matches!(r, Some(Err(SdoError::Protocol { .. }))));
+        // A late abort for another object does not end the transfer in progress.
+        c.download(0x6060, 0, &[10], 0).unwrap();
+        assert_eq!(c.handle_frame(&Frame::parse("581#8000200000000206").unwrap(), 0), None);
+        assert!(!c.is_idle());
+        let ok = c.handle_frame(&Frame::parse("581#6060600000000000").unwrap(), 0);
+        assert_eq!(ok, Some(Ok(SdoDone::Downloaded { index: 0x6060, sub: 0 })));
         // A stray reply with nothing pending is ignored.
-        assert_eq!(
-            c.handle_frame(&Frame::parse("581#6060600000000000").unwrap(), 0),
-            None
-        );
+        assert_eq!(c.handle_frame(&Frame::parse("581#6060600000000000").unwrap(), 0), None);
         let mut s = SdoServer::new(1);
-        let r = s
-            .handle_frame(&Frame::parse("601#2F60").unwrap(), &mut od())
-            .unwrap();
+        let r = s.handle_frame(&Frame::parse("601#2F60").unwrap(), &mut od()).unwrap();
         assert_eq!(r.data()[0], 0x80);
-        let r = s
-            .handle_frame(&Frame::parse("601#E000000000000000").unwrap(), &mut od())
-            .unwrap();
+        let r = s.handle_frame(&Frame::parse("601#E000000000000000").unwrap(), &mut od()).unwrap();
         assert_eq!(r.to_string(), "581#8000000001000405");
     }
 }

@@ -15,16 +15,8 @@ pub struct SyncProducer {
 impl SyncProducer {
     /// A producer on `cob_id` with counter overflow value `overflow` (0 = no counter).
     pub fn new(cob_id: u16, overflow: u8) -> SyncProducer {
-        let overflow = if overflow == 1 || overflow > 240 {
-            0
-        } else {
-            overflow
-        };
-        SyncProducer {
-            cob_id,
-            overflow,
-            counter: 0,
-        }
+        let overflow = if overflow == 1 || overflow > 240 { 0 } else { overflow };
+        SyncProducer { cob_id, overflow, counter: 0 }
     }
 
     /// The next SYNC frame.
@@ -32,11 +24,7 @@ impl SyncProducer {
         if self.overflow == 0 {
             return Frame::from_parts(self.cob_id, 0, [0; 8]);
         }
-        self.counter = if self.counter >= self.overflow {
-            1
-        } else {
-            self.counter + 1
-        };
+        self.counter = if self.counter >= self.overflow { 1 } else { self.counter + 1 };
         Frame::from_parts(self.cob_id, 1, [self.counter, 0, 0, 0, 0, 0, 0, 0])
     }
 }
@@ -73,14 +61,8 @@ impl SyncConsumer {
         }
         match f.len() {
             0 => Ok(Some(Sync { counter: None })),
-            1 => Ok(Some(Sync {
-                counter: Some(f.data()[0]),
-            })),
-            n => Err(DecodeError::Dlc {
-                id: f.id(),
-                got: n,
-                expected: "0 or 1",
-            }),
+            1 => Ok(Some(Sync { counter: Some(f.data()[0]) })),
+            n => Err(DecodeError::Dlc { id: f.id(), got: n, expected: "0 or 1" }),
         }
     }
 }
@@ -107,14 +89,8 @@ mod tests {
     #[test]
     fn consumer() {
         let c = SyncConsumer::default();
-        assert_eq!(
-            c.handle_frame(&Frame::parse("080#").unwrap()),
-            Ok(Some(Sync { counter: None }))
-        );
-        assert_eq!(
-            c.handle_frame(&Frame::parse("080#07").unwrap()),
-            Ok(Some(Sync { counter: Some(7) }))
-        );
+        assert_eq!(c.handle_frame(&Frame::parse("080#").unwrap()), Ok(Some(Sync { counter: None })));
+        assert_eq!(c.handle_frame(&Frame::parse("080#07").unwrap()), Ok(Some(Sync { counter: Some(7) })));
         assert_eq!(c.handle_frame(&Frame::parse("081#").unwrap()), Ok(None));
         assert!(c.handle_frame(&Frame::parse("080#0102").unwrap()).is_err());
     }

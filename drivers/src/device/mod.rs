@@ -100,8 +100,7 @@ impl CstDevice {
         self.nmt = NmtSlave::new(self.od.node);
         self.heartbeat.set_period_ms(self.od.heartbeat_ms);
         self.out.push_back(self.nmt.boot_up_frame());
-        self.events
-            .push_back(DeviceEvent::Nmt(NmtState::PreOperational));
+        self.events.push_back(DeviceEvent::Nmt(NmtState::PreOperational));
         self.sync_power();
     }
 
@@ -144,8 +143,7 @@ impl CstDevice {
         let sw = self.power.statusword();
         if sw != self.od.statusword {
             self.od.statusword = sw;
-            self.events
-                .push_back(DeviceEvent::Power(self.power.state()));
+            self.events.push_back(DeviceEvent::Power(self.power.state()));
         }
     }
 
@@ -158,11 +156,7 @@ impl CstDevice {
     /// generic error, is set with any error, as CiA 301 requires).
     pub fn emergency(&mut self, code: u16, reg: u8) {
         self.od.error_register |= reg | ERR_GENERIC;
-        let e = Emcy {
-            code,
-            register: self.od.error_register,
-            manufacturer: [0; 5],
-        };
+        let e = Emcy { code, register: self.od.error_register, manufacturer: [0; 5] };
         self.out.push_back(e.encode(self.od.node));
         self.events.push_back(DeviceEvent::Emcy(code));
     }
@@ -189,10 +183,7 @@ impl CstDevice {
                 }
                 Ok(NmtAction::ResetCommunication) => {
                     let keep = self.od.clone();
-                    self.od = DriveObjects {
-                        identity: keep.identity.clone(),
-                        ..self.power_on.clone()
-                    };
+                    self.od = DriveObjects { identity: keep.identity.clone(), ..self.power_on.clone() };
                     // Application objects (0x6000+) survive a communication reset.
                     self.od.mode = keep.mode;
                     self.od.target_torque = keep.target_torque;
@@ -281,12 +272,8 @@ impl CstDevice {
             self.missed_syncs += 1;
             self.counters.rpdo_missed_syncs += 1;
             let limit = self.cfg.rpdo_timeout_syncs;
-            if limit > 0
-                && self.missed_syncs == limit
-                && self.power.state() == State::OperationEnabled
-            {
-                self.power
-                    .handle_controlword(crate::cia402::controlword::QUICK_STOP);
+            if limit > 0 && self.missed_syncs == limit && self.power.state() == State::OperationEnabled {
+                self.power.handle_controlword(crate::cia402::controlword::QUICK_STOP);
                 self.emergency(emcy::RPDO_TIMEOUT, ERR_COMMUNICATION);
             }
         }
@@ -314,17 +301,11 @@ impl CstDevice {
         for n in 0..4 {
             let p = self.od.tpdo[n];
             let t = p.comm.transmission as u32;
-            if !p.comm.is_valid()
-                || p.count == 0
-                || t == 0
-                || t > 240
-                || !self.sync_count.is_multiple_of(t)
-            {
+            if !p.comm.is_valid() || p.count == 0 || t == 0 || t > 240 || !self.sync_count.is_multiple_of(t) {
                 continue;
             }
             let od = &self.od;
-            self.out
-                .push_back(p.mapping().pack(p.comm.id(), |e| od.pdo_value(e.index)));
+            self.out.push_back(p.mapping().pack(p.comm.id(), |e| od.pdo_value(e.index)));
         }
     }
 

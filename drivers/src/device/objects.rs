@@ -27,13 +27,7 @@ pub const MODE_CST: i8 = 10;
 /// Objects RPDOs may carry.
 const RPDO_MAPPABLE: [(u16, u8); 3] = [(0x6040, 16), (0x6060, 8), (0x6071, 16)];
 /// Objects TPDOs may carry.
-const TPDO_MAPPABLE: [(u16, u8); 5] = [
-    (0x6041, 16),
-    (0x6061, 8),
-    (0x6064, 32),
-    (0x606C, 32),
-    (0x6077, 16),
-];
+const TPDO_MAPPABLE: [(u16, u8); 5] = [(0x6041, 16), (0x6061, 8), (0x6064, 32), (0x606C, 32), (0x6077, 16)];
 
 /// One PDO's communication and mapping objects, as written by SDO.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,14 +46,7 @@ impl PdoObjects {
         for (i, m) in entries.iter().enumerate() {
             e[i] = m.to_u32();
         }
-        PdoObjects {
-            comm: PdoComm {
-                cob_id,
-                transmission: 1,
-            },
-            entries: e,
-            count: entries.len() as u8,
-        }
+        PdoObjects { comm: PdoComm { cob_id, transmission: 1 }, entries: e, count: entries.len() as u8 }
     }
 
     /// The active mapping (checked when `count` was written).
@@ -126,10 +113,7 @@ impl DriveObjects {
             heartbeat_ms: 0,
             identity,
             rpdo: [
-                PdoObjects::new(
-                    cob::RPDO[0] as u32 + n,
-                    &[MapEntry::new(0x6040, 0, 16), MapEntry::new(0x6071, 0, 16)],
-                ),
+                PdoObjects::new(cob::RPDO[0] as u32 + n, &[MapEntry::new(0x6040, 0, 16), MapEntry::new(0x6071, 0, 16)]),
                 off(cob::RPDO[1]),
                 off(cob::RPDO[2]),
                 off(cob::RPDO[3]),
@@ -137,11 +121,7 @@ impl DriveObjects {
             tpdo: [
                 PdoObjects::new(
                     cob::TPDO[0] as u32 + n,
-                    &[
-                        MapEntry::new(0x6041, 0, 16),
-                        MapEntry::new(0x6064, 0, 32),
-                        MapEntry::new(0x6077, 0, 16),
-                    ],
+                    &[MapEntry::new(0x6041, 0, 16), MapEntry::new(0x6064, 0, 32), MapEntry::new(0x6077, 0, 16)],
                 ),
                 off(cob::TPDO[1]),
                 off(cob::TPDO[2]),
@@ -173,14 +153,7 @@ impl DriveObjects {
         }
     }
 
-    fn pdo_write(
-        &mut self,
-        pdos: PdoKind,
-        n: usize,
-        mapping: bool,
-        sub: u8,
-        data: &[u8],
-    ) -> Result<(), AbortCode> {
+    fn pdo_write(&mut self, pdos: PdoKind, n: usize, mapping: bool, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
         let table = match pdos {
             PdoKind::Rpdo => &mut self.rpdo,
             PdoKind::Tpdo => &mut self.tpdo,
@@ -254,13 +227,7 @@ impl DriveObjects {
         }
     }
 
-    fn pdo_read(
-        &self,
-        pdos: PdoKind,
-        n: usize,
-        mapping: bool,
-        sub: u8,
-    ) -> Result<Vec<u8>, AbortCode> {
+    fn pdo_read(&self, pdos: PdoKind, n: usize, mapping: bool, sub: u8) -> Result<Vec<u8>, AbortCode> {
         let p = match pdos {
             PdoKind::Rpdo => &self.rpdo[n],
             PdoKind::Tpdo => &self.tpdo[n],
@@ -351,8 +318,7 @@ impl ObjectDictionary for DriveObjects {
             }
         };
         match index {
-            0x1000 | 0x1001 | 0x1008 | 0x1018 | 0x6041 | 0x6061 | 0x6064 | 0x606C | 0x6076
-            | 0x6077 => {
+            0x1000 | 0x1001 | 0x1008 | 0x1018 | 0x6041 | 0x6061 | 0x6064 | 0x606C | 0x6076 | 0x6077 => {
                 self.read(index, sub)?;
                 Err(AbortCode::READ_ONLY)
             }
@@ -375,18 +341,10 @@ impl ObjectDictionary for DriveObjects {
                 self.heartbeat_ms = u16_of(data)?;
                 Ok(())
             }
-            0x1400..=0x1403 => {
-                self.pdo_write(PdoKind::Rpdo, (index - 0x1400) as usize, false, sub, data)
-            }
-            0x1600..=0x1603 => {
-                self.pdo_write(PdoKind::Rpdo, (index - 0x1600) as usize, true, sub, data)
-            }
-            0x1800..=0x1803 => {
-                self.pdo_write(PdoKind::Tpdo, (index - 0x1800) as usize, false, sub, data)
-            }
-            0x1A00..=0x1A03 => {
-                self.pdo_write(PdoKind::Tpdo, (index - 0x1A00) as usize, true, sub, data)
-            }
+            0x1400..=0x1403 => self.pdo_write(PdoKind::Rpdo, (index - 0x1400) as usize, false, sub, data),
+            0x1600..=0x1603 => self.pdo_write(PdoKind::Rpdo, (index - 0x1600) as usize, true, sub, data),
+            0x1800..=0x1803 => self.pdo_write(PdoKind::Tpdo, (index - 0x1800) as usize, false, sub, data),
+            0x1A00..=0x1A03 => self.pdo_write(PdoKind::Tpdo, (index - 0x1A00) as usize, true, sub, data),
             0x6040 => {
                 need0()?;
                 self.controlword = u16_of(data)?;

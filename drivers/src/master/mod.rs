@@ -202,13 +202,7 @@ impl Master {
             .map(|u| Drive {
                 units: *u,
                 sdo: SdoClient::new(u.node, cfg.sdo_timeout_ms),
-                plan: plan::drive_setup(
-                    u.node,
-                    period_us,
-                    cfg.heartbeat_ms,
-                    u.rated_torque_mnm,
-                    cfg.vendor_id,
-                ),
+                plan: plan::drive_setup(u.node, period_us, cfg.heartbeat_ms, u.rated_torque_mnm, cfg.vendor_id),
                 step: 0,
                 booted: false,
                 configured: false,
@@ -233,8 +227,7 @@ impl Master {
             bad_frames: 0,
         };
         for d in &m.drives {
-            m.out
-                .push_back(nmt::encode(NmtCommand::ResetCommunication, d.units.node));
+            m.out.push_back(nmt::encode(NmtCommand::ResetCommunication, d.units.node));
         }
         m
     }
@@ -346,14 +339,11 @@ impl Master {
                     }
                 } else if matches!(self.phase, Phase::Enabling | Phase::Running) {
                     // A drive that reboots mid-run has lost its set-up.
-                    self.events
-                        .push_back(MasterEvent::NmtState(node, NmtState::BootUp));
+                    self.events.push_back(MasterEvent::NmtState(node, NmtState::BootUp));
                 }
             }
             Ok(Some(HeartbeatEvent::StateChanged(s))) => {
-                if matches!(self.phase, Phase::Enabling | Phase::Running)
-                    && s != NmtState::Operational
-                {
+                if matches!(self.phase, Phase::Enabling | Phase::Running) && s != NmtState::Operational {
                     self.events.push_back(MasterEvent::NmtState(node, s));
                 }
             }
@@ -369,8 +359,7 @@ impl Master {
             self.events.push_back(MasterEvent::Configured(node));
             if self.drives.iter().all(|d| d.configured) {
                 for d in &self.drives {
-                    self.out
-                        .push_back(nmt::encode(NmtCommand::Start, d.units.node));
+                    self.out.push_back(nmt::encode(NmtCommand::Start, d.units.node));
                 }
                 self.phase = Phase::Enabling;
                 self.events.push_back(MasterEvent::Started);
@@ -378,14 +367,9 @@ impl Master {
             return;
         };
         let r = match step {
-            Step::Write {
-                index,
-                sub,
-                value,
-                len,
-            } => d
-                .sdo
-                .download(index, sub, &value.to_le_bytes()[..len as usize], now),
+            Step::Write { index, sub, value, len } => {
+                d.sdo.download(index, sub, &value.to_le_bytes()[..len as usize], now)
+            }
             Step::Read { index, sub, .. } => d.sdo.upload(index, sub, now),
         };
         while let Some(f) = d.sdo.poll_frame() {
@@ -410,9 +394,7 @@ impl Master {
                 return self.fail(MasterError::Sdo { node, step, source }, now);
             }
         };
-        if let (Some(Step::Read { index, sub, expect }), SdoDone::Uploaded { data, .. }) =
-            (d.plan.get(d.step), &done)
-        {
+        if let (Some(Step::Read { index, sub, expect }), SdoDone::Uploaded { data, .. }) = (d.plan.get(d.step), &done) {
             let mut b = [0u8; 4];
             let n = data.len().min(4);
             b[..n].copy_from_slice(&data[..n]);
@@ -429,16 +411,7 @@ impl Master {
                     Expect::Any => String::new(),
                 };
                 let (index, sub) = (*index, *sub);
-                return self.fail(
-                    MasterError::Check {
-                        node,
-                        index,
-                        sub,
-                        got,
-                        expected,
-                    },
-                    now,
-                );
+                return self.fail(MasterError::Check { node, index, sub, got, expected }, now);
             }
         }
         d.step += 1;
@@ -468,8 +441,7 @@ impl Master {
         if st != d.state {
             d.state = st;
             if let Some(s) = st {
-                self.events
-                    .push_back(MasterEvent::DriveState(d.units.node, s));
+                self.events.push_back(MasterEvent::DriveState(d.units.node, s));
             }
         }
     }
@@ -488,8 +460,7 @@ impl Master {
                 self.on_sdo(i, r, now);
             }
             if let Some(HeartbeatEvent::Lost) = self.drives[i].heartbeat.handle_timeout(now) {
-                self.events
-                    .push_back(MasterEvent::HeartbeatLost(self.drives[i].units.node));
+                self.events.push_back(MasterEvent::HeartbeatLost(self.drives[i].units.node));
             }
         }
     }
@@ -498,10 +469,7 @@ impl Master {
     pub fn next_deadline(&self) -> Option<u64> {
         let mut t = (self.phase == Phase::Booting).then_some(self.boot_deadline + 1);
         for d in &self.drives {
-            for x in [d.sdo.next_deadline(), d.heartbeat.next_deadline()]
-                .into_iter()
-                .flatten()
-            {
+            for x in [d.sdo.next_deadline(), d.heartbeat.next_deadline()].into_iter().flatten() {
                 t = Some(t.map_or(x, |t: u64| t.min(x)));
             }
         }
@@ -510,10 +478,7 @@ impl Master {
 
     /// Start a cycle: queue the SYNC. Only in the cycling phases.
     pub fn begin_cycle(&mut self) {
-        if matches!(
-            self.phase,
-            Phase::Enabling | Phase::Running | Phase::Stopping
-        ) {
+        if matches!(self.phase, Phase::Enabling | Phase::Running | Phase::Stopping) {
             self.cycle += 1;
             let f = self.sync.next_frame();
             self.out.push_back(f);
@@ -525,10 +490,7 @@ impl Master {
     /// otherwise the drives get zero.
     pub fn end_cycle(&mut self, torques: &[f64], now: u64) -> CycleReport {
         let mut report = CycleReport::default();
-        if !matches!(
-            self.phase,
-            Phase::Enabling | Phase::Running | Phase::Stopping
-        ) {
+        if !matches!(self.phase, Phase::Enabling | Phase::Running | Phase::Stopping) {
             return report;
         }
         let (mut all_done, mut failure) = (true, None);
@@ -551,18 +513,11 @@ impl Master {
                 Ok(Progress::Working) => all_done = false,
                 Err(source) => {
                     all_done = false;
-                    failure.get_or_insert(MasterError::Enable {
-                        node: d.units.node,
-                        source,
-                    });
+                    failure.get_or_insert(MasterError::Enable { node: d.units.node, source });
                 }
             }
             let running = self.phase == Phase::Running && d.state == Some(State::OperationEnabled);
-            let tau = if running {
-                torques.get(i).copied().unwrap_or(0.0)
-            } else {
-                0.0
-            };
+            let tau = if running { torques.get(i).copied().unwrap_or(0.0) } else { 0.0 };
             let (permille, clipped) = d.units.torque_to_permille(tau);
             if clipped {
                 report.clipped |= 1 << i;

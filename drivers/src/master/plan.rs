@@ -45,19 +45,11 @@ pub const RPDO1_MAP: [MapEntry; 2] = [MapEntry::new(0x6040, 0, 16), MapEntry::ne
 /// The TPDO1 mapping the master uses: statusword, position actual, torque actual
 /// (8 bytes). Velocity is derived on the host: a second TPDO with 0x606C would
 /// raise the bus load from about 52 % to about 70 % at 1 kHz.
-pub const TPDO1_MAP: [MapEntry; 3] = [
-    MapEntry::new(0x6041, 0, 16),
-    MapEntry::new(0x6064, 0, 32),
-    MapEntry::new(0x6077, 0, 16),
-];
+pub const TPDO1_MAP: [MapEntry; 3] =
+    [MapEntry::new(0x6041, 0, 16), MapEntry::new(0x6064, 0, 32), MapEntry::new(0x6077, 0, 16)];
 
 const fn w(index: u16, sub: u8, value: u32, len: u8) -> Step {
-    Step::Write {
-        index,
-        sub,
-        value,
-        len,
-    }
+    Step::Write { index, sub, value, len }
 }
 
 /// The set-up of one drive: check the profile and rated torque, CST mode, cycle
@@ -72,29 +64,13 @@ pub fn drive_setup(
     let n = node as u32;
     let rpdo = cob::RPDO[0] as u32 + n;
     let tpdo = cob::TPDO[0] as u32 + n;
-    let mut s = vec![Step::Read {
-        index: 0x1000,
-        sub: 0,
-        expect: Expect::Profile402,
-    }];
-    s.push(Step::Read {
-        index: 0x1018,
-        sub: 1,
-        expect: vendor_id.map_or(Expect::Any, Expect::Equals),
-    });
-    s.push(Step::Read {
-        index: 0x6076,
-        sub: 0,
-        expect: Expect::Equals(rated_torque_mnm),
-    });
+    let mut s = vec![Step::Read { index: 0x1000, sub: 0, expect: Expect::Profile402 }];
+    s.push(Step::Read { index: 0x1018, sub: 1, expect: vendor_id.map_or(Expect::Any, Expect::Equals) });
+    s.push(Step::Read { index: 0x6076, sub: 0, expect: Expect::Equals(rated_torque_mnm) });
     s.extend([
         w(0x6071, 0, 0, 2),
         w(0x6060, 0, MODE_CST as u8 as u32, 1),
-        Step::Read {
-            index: 0x6061,
-            sub: 0,
-            expect: Expect::Equals(MODE_CST as u8 as u32),
-        },
+        Step::Read { index: 0x6061, sub: 0, expect: Expect::Equals(MODE_CST as u8 as u32) },
         w(0x1006, 0, cycle_period_us, 4),
         // RPDO1: invalidate, clear, map, count, type 1, validate.
         w(0x1400, 1, PdoComm::INVALID | rpdo, 4),
@@ -103,20 +79,12 @@ pub fn drive_setup(
     for (i, e) in RPDO1_MAP.iter().enumerate() {
         s.push(w(0x1600, i as u8 + 1, e.to_u32(), 4));
     }
-    s.extend([
-        w(0x1600, 0, RPDO1_MAP.len() as u32, 1),
-        w(0x1400, 2, 1, 1),
-        w(0x1400, 1, rpdo, 4),
-    ]);
+    s.extend([w(0x1600, 0, RPDO1_MAP.len() as u32, 1), w(0x1400, 2, 1, 1), w(0x1400, 1, rpdo, 4)]);
     s.extend([w(0x1800, 1, PdoComm::INVALID | tpdo, 4), w(0x1A00, 0, 0, 1)]);
     for (i, e) in TPDO1_MAP.iter().enumerate() {
         s.push(w(0x1A00, i as u8 + 1, e.to_u32(), 4));
     }
-    s.extend([
-        w(0x1A00, 0, TPDO1_MAP.len() as u32, 1),
-        w(0x1800, 2, 1, 1),
-        w(0x1800, 1, tpdo, 4),
-    ]);
+    s.extend([w(0x1A00, 0, TPDO1_MAP.len() as u32, 1), w(0x1800, 2, 1, 1), w(0x1800, 1, tpdo, 4)]);
     s.push(w(0x1017, 0, heartbeat_ms as u32, 2));
     s
 }

@@ -43,14 +43,8 @@ const ROT: Mat2 = Mat2::new(0.0, -1.0, 1.0, 0.0);
 
 impl CircleField {
     /// The field of the paper's experiment (see the design notes for the constants).
-    pub const PAPER: CircleField = CircleField {
-        center: [0.26, 0.0],
-        radius: 0.085,
-        c0: 0.65,
-        k0: 0.3,
-        mu: 300.0,
-        eps: 1e-3,
-    };
+    pub const PAPER: CircleField =
+        CircleField { center: [0.26, 0.0], radius: 0.085, c0: 0.65, k0: 0.3, mu: 300.0, eps: 1e-3 };
 
     /// Centre as a vector.
     pub fn centre(&self) -> Vec2 {

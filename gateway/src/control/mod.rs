@@ -9,6 +9,4 @@ pub mod field;
 pub mod step;
 
 pub use field::{CircleField, VelocityField};
-pub use step::{
-    step, Controller, ControllerState, Gains, InnerLoop, Measurement, StepError, StepOutput,
-};
+pub use step::{step, Controller, ControllerState, Gains, InnerLoop, Measurement, StepError, StepOutput};

@@ -125,11 +125,7 @@ impl std::fmt::Display for StepError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             StepError::Singular { q } => {
-                write!(
-                    f,
-                    "Jacobian singular at q = [{:.4}, {:.4}] rad (sin q2 ≈ 0)",
-                    q[0], q[1]
-                )
+                write!(f, "Jacobian singular at q = [{:.4}, {:.4}] rad (sin q2 ≈ 0)", q[0], q[1])
             }
         }
     }
@@ -143,29 +139,17 @@ fn diag(v: [f64; 2]) -> Mat2 {
 ///
 /// Pure: no I/O, no clock, no allocation, so it runs unchanged in the real-time loop,
 /// in in-process trials and in tests.
-pub fn step(
-    c: &Controller,
-    s: &ControllerState,
-    m: &Measurement,
-) -> Result<(StepOutput, ControllerState), StepError> {
+pub fn step(c: &Controller, s: &ControllerState, m: &Measurement) -> Result<(StepOutput, ControllerState), StepError> {
     let t = c.period;
     let q = m.q;
     let y = arm::forward(&c.arm, &q);
 
     // Velocity is not measured: difference the encoder angles.
-    let qd = if s.started {
-        (q - s.q_prev) / t
-    } else {
-        Vec2::zeros()
-    };
+    let qd = if s.started { (q - s.q_prev) / t } else { Vec2::zeros() };
 
     // (10): ρ̇ = v(y) − ẏ, integrated as ρ⁺ = ρ + T v(y_prev) − (y − y_prev), so the
     // ẏ part is exact and needs no differentiated position.
-    let rho = if s.started {
-        s.rho + s.v_prev * t - (y - s.y_prev)
-    } else {
-        s.rho
-    };
+    let rho = if s.started { s.rho + s.v_prev * t - (y - s.y_prev) } else { s.rho };
 
     let v = c.field.velocity(&y);
     let dv = c.field.jacobian(&y);
@@ -209,35 +193,14 @@ pub fn step(
             // (15): ẑ̇ = −Ψ(q̇) ẑ + ω_d + Λ ξ, stepped exactly over T.
             let psi = c.friction.psi(&qd);
             let u = omega_d + lambda * xi;
-            Vec2::new(
-                dahl_step(s.z_hat[0], u[0], psi[0], t),
-                dahl_step(s.z_hat[1], u[1], psi[1], t),
-            )
+            Vec2::new(dahl_step(s.z_hat[0], u[0], psi[0], t), dahl_step(s.z_hat[1], u[1], psi[1], t))
         }
         InnerLoop::Viscous => Vec2::zeros(),
     };
 
-    let out = StepOutput {
-        tau,
-        qd,
-        y,
-        v,
-        omega_d,
-        omega_d_dot,
-        rho,
-        xi,
-        z_hat: s.z_hat,
-        e_c: c.field.contouring_error(&y),
-    };
-    let next = ControllerState {
-        rho,
-        xi,
-        z_hat,
-        q_prev: q,
-        y_prev: y,
-        v_prev: v,
-        started: true,
-    };
+    let out =
+        StepOutput { tau, qd, y, v, omega_d, omega_d_dot, rho, xi, z_hat: s.z_hat, e_c: c.field.contouring_error(&y) };
+    let next = ControllerState { rho, xi, z_hat, q_prev: q, y_prev: y, v_prev: v, started: true };
     Ok((out, next))
 }
 
@@ -248,16 +211,8 @@ mod tests {
     fn controller(inner: InnerLoop) -> Controller {
         Controller {
             arm: ArmParams::CICESE,
-            friction: DahlParams {
-                fv: [2.288, 0.175],
-                fc: [7.17, 1.734],
-                sigma0: [72.0, 17.0],
-            },
-            gains: Gains {
-                k: [10.0, 10.0],
-                ki: [100.0, 400.0],
-                kv: [15.0, 40.0],
-            },
+            friction: DahlParams { fv: [2.288, 0.175], fc: [7.17, 1.734], sigma0: [72.0, 17.0] },
+            gains: Gains { k: [10.0, 10.0], ki: [100.0, 400.0], kv: [15.0, 40.0] },
             field: CircleField::PAPER,
             inner,
             period: 1e-3,
@@ -308,13 +263,7 @@ mod tests {
     #[test]
     fn singular_posture_is_an_error_not_a_panic() {
         let c = controller(InnerLoop::Dahl);
-        let r = step(
-            &c,
-            &ControllerState::default(),
-            &Measurement {
-                q: Vec2::new(0.3, 0.0),
-            },
-        );
+        let r = step(&c, &ControllerState::default(), &Measurement { q: Vec2::new(0.3, 0.0) });
         assert!(matches!(r, Err(StepError::Singular { .. })));
     }
 

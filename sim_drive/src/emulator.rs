@@ -1,0 +1,327 @@
+//! Two emulated CiA 402 CST drives on one bus with the arm behind them, sans-IO.
+//!
+//! Frames and time in, frames out; the same object runs over vcan, over the
+//! in-memory bus and in tests.
+
+use crate::faults::{FaultKind, FaultSpec, SplitMix};
+use crate::plant::{Plant, PlantConfig};
+use arm::{ArmParams, Vec2};
+use drivers::canopen::cob;
+use drivers::device::{CstDevice, DeviceConfig, DriveObjects, Identity};
+use drivers::units::JointUnits;
+use drivers::Frame;
+use serde::Serialize;
+use std::collections::VecDeque;
+
+/// How the physics advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pacing {
+    /// Every SYNC advances exactly one period: deterministic on any machine.
+    Lockstep,
+    /// The physics follows the time between SYNCs (microsecond clock passed in).
+    Realtime,
+}
+
+/// Everything the emulator needs.
+#[derive(Debug, Clone)]
+pub struct EmulatorConfig {
+    /// The arm.
+    pub arm: ArmParams,
+    /// The plant's truth.
+    pub plant: PlantConfig,
+    /// The drives: node ids, rated torques, direction, offsets. Each drive's
+    /// encoder resolution is the plant's (`plant.counts_per_rev`).
+    pub drives: [JointUnits; 2],
+    /// Nominal period, s.
+    pub period: f64,
+    /// Lockstep or real time.
+    pub pacing: Pacing,
+    /// Quick stop after this many SYNCs without an RPDO (0 = never).
+    pub rpdo_timeout_syncs: u32,
+    /// Faults to inject.
+    pub faults: Vec<FaultSpec>,
+    /// Seed of the fault generator.
+    pub seed: u64,
+}
+
+/// What the emulator did, for its log and for tests.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Summary {
+    /// SYNCs handled.
+    pub syncs: u64,
+    /// Simulated time, s.
+    pub sim_time: f64,
+    /// Frames sent (after faults).
+    pub sent: u64,
+    /// Frames a fault swallowed.
+    pub dropped: u64,
+    /// Frames received.
+    pub received: u64,
+    /// Frames addressed to a drive that it found malformed.
+    pub bad_frames: u64,
+    /// SYNCs with torque applied on at least one joint.
+    pub torque_syncs: u64,
+    /// True joint angles at the end, rad.
+    pub q: [f64; 2],
+    /// True joint velocities at the end, rad/s.
+    pub qd: [f64; 2],
+    /// Torque acting at the end, N·m.
+    pub tau: [f64; 2],
+}
+
+/// The plant's truth at one SYNC: what the arm really did.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct TruthRecord {
+    /// SYNC number (1 = first).
+    pub sync: u64,
+    /// Simulated time, s.
+    pub t: f64,
+    /// True angles, rad.
+    pub q: [f64; 2],
+    /// True velocities, rad/s.
+    pub qd: [f64; 2],
+    /// Friction state z.
+    pub z: [f64; 2],
+    /// Torque latched at this SYNC for the coming period, N·m.
+    pub tau: [f64; 2],
+    /// Encoder counts sent in the TPDOs.
+    pub counts: [i32; 2],
+}
+
+/// The two drives and the arm.
+pub struct Emulator {
+    cfg: EmulatorConfig,
+    plant: Plant,
+    devices: [CstDevice; 2],
+    units: [JointUnits; 2],
+    rng: SplitMix,
+    last_sync_us: Option<u64>,
+    frozen: [Option<i32>; 2],
+    fault_fired: Vec<bool>,
+    delayed: VecDeque<(u64, u8, Frame)>,
+    out: VecDeque<Frame>,
+    truth: VecDeque<TruthRecord>,
+    summary: Summary,
+}
+
+impl Emulator {
+    /// Two drives that have just powered up (boot-up messages queued).
+    pub fn new(cfg: EmulatorConfig) -> Emulator {
+        let units = [0, 1].map(|i| JointUnits { counts_per_rev: cfg.plant.counts_per_rev[i], ..cfg.drives[i] });
+        let devices = [0, 1].map(|i| {
+            let u = &cfg.drives[i];
+            let identity = Identity {
+                vendor_id: 0x0000_05A1,
+                product_code: 0x0000_0402,
+                revision: 0x0001_0000,
+                serial: 1000 + u.node as u32,
+                name: format!("sim_drive CST axis {} (node {})", i + 1, u.node),
+            };
+            let od = DriveObjects::new(u.node, identity, u.rated_torque_mnm);
+            CstDevice::new(od, DeviceConfig { rpdo_timeout_syncs: cfg.rpdo_timeout_syncs })
+        });
+        let plant = Plant::new(cfg.arm, &cfg.plant, cfg.period);
+        let mut e = Emulator {
+            rng: SplitMix::new(cfg.seed),
+            fault_fired: vec![false; cfg.faults.len()],
+            cfg,
+            plant,
+            devices,
+            units,
+            last_sync_us: None,
+            frozen: [None; 2],
+            delayed: VecDeque::with_capacity(64),
+            out: VecDeque::with_capacity(64),
+            truth: VecDeque::with_capacity(16),
+            summary: Summary::default(),
+        };
+        e.set_feedback();
+        e.collect(false);
+        e
+    }
+
+    /// The plant (truth).
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// A drive, by index (config order).
+    pub fn device(&self, i: usize) -> &CstDevice {
+        &self.devices[i]
+    }
+
+    /// What happened so far.
+    pub fn summary(&self) -> Summary {
+        let mut s = self.summary;
+        let st = self.plant.state();
+        s.q = st.q.into();
+        s.qd = st.qd.into();
+        s.tau = self.plant.applied_torque().into();
+        s.sim_time = self.plant.time();
+        s.bad_frames = self.devices.iter().map(|d| d.counters().bad_frames).sum();
+        s
+    }
+
+    /// Next frame to put on the bus.
+    pub fn poll_frame(&mut self) -> Option<Frame> {
+        let f = self.out.pop_front();
+        if f.is_some() {
+            self.summary.sent += 1;
+        }
+        f
+    }
+
+    /// Next truth record (one per SYNC), for the emulator's own log.
+    pub fn poll_truth(&mut self) -> Option<TruthRecord> {
+        self.truth.pop_front()
+    }
+
+    fn active(&self, kind: FaultKind, node: u8) -> bool {
+        let cycle = self.summary.syncs;
+        self.cfg.faults.iter().any(|f| f.kind == kind && f.node == node && cycle >= f.at_cycle)
+    }
+
+    fn fault_param(&self, kind: FaultKind, node: u8) -> Option<FaultSpec> {
+        let cycle = self.summary.syncs;
+        self.cfg.faults.iter().copied().find(|f| f.kind == kind && f.node == node && cycle >= f.at_cycle)
+    }
+
+    /// Move the devices' frames to the bus, through the active faults.
+    fn collect(&mut self, at_sync: bool) {
+        let cycle = self.summary.syncs;
+        if at_sync {
+            // Release TPDOs whose delay has run out, before this SYNC's own.
+            while let Some(&(due, _, f)) = self.delayed.front() {
+                if due > cycle {
+                    break;
+                }
+                self.delayed.pop_front();
+                self.out.push_back(f);
+            }
+        }
+        for i in 0..2 {
+            let node = self.devices[i].node();
+            while let Some(f) = self.devices[i].poll_frame() {
+                if self.active(FaultKind::Silent, node)
+                    || (self.active(FaultKind::NoHeartbeat, node)
+                        // Heartbeats stop; the boot-up message (state 0x00) still goes out.
+                        && f.id() == cob::HEARTBEAT + node as u16
+                        && f.data() != [0])
+                {
+                    self.summary.dropped += 1;
+                    continue;
+                }
+                if let Some(d) = self.fault_param(FaultKind::Drop, node) {
+                    if self.rng.next_f64() < d.fraction {
+                        self.summary.dropped += 1;
+                        continue;
+                    }
+                }
+                if let Some(d) = self.fault_param(FaultKind::Delay, node) {
+                    if f.id() == cob::TPDO[0] + node as u16 {
+                        self.delayed.push_back((cycle + d.cycles as u64, node, f));
+                        continue;
+                    }
+                }
+                self.out.push_back(f);
+            }
+        }
+    }
+
+    fn set_feedback(&mut self) -> [i32; 2] {
+        let st = *self.plant.state();
+        let tau = self.plant.applied_torque();
+        let mut counts = [0i32; 2];
+        for i in 0..2 {
+            let u = &self.units[i];
+            let live = u.rad_to_counts(st.q[i]);
+            let c = if self.active(FaultKind::Freeze, self.devices[i].node()) {
+                *self.frozen[i].get_or_insert(live)
+            } else {
+                live
+            };
+            counts[i] = c;
+            let vel = (u.direction as f64 * st.qd[i] * u.counts_per_rev as f64 / std::f64::consts::TAU).round();
+            let (tq, _) = u.torque_to_permille(tau[i]);
+            self.devices[i].set_feedback(c, vel.clamp(i32::MIN as f64, i32::MAX as f64) as i32, tq);
+        }
+        counts
+    }
+
+    /// Feed one frame from the bus at time `now_us`.
+    pub fn handle_frame(&mut self, f: &Frame, now_us: u64) {
+        self.summary.received += 1;
+        let mut sync = false;
+        for i in 0..2 {
+            if self.active(FaultKind::Silent, self.devices[i].node()) {
+                continue; // a cut cable hears nothing either
+            }
+            sync |= self.devices[i].handle_frame(f, now_us);
+        }
+        if sync {
+            self.on_sync(now_us);
+        }
+        self.collect(sync);
+    }
+
+    /// A SYNC: advance the physics over the period that ended with the torque that
+    /// acted in it, latch each drive's new target torque, sample the encoders, and
+    /// send the TPDOs.
+    fn on_sync(&mut self, now_us: u64) {
+        self.summary.syncs += 1;
+        let cycle = self.summary.syncs;
+        for (k, f) in self.cfg.faults.iter().enumerate() {
+            if f.kind == FaultKind::Fault && cycle >= f.at_cycle && !self.fault_fired[k] {
+                self.fault_fired[k] = true;
+                if let Some(d) = self.devices.iter_mut().find(|d| d.node() == f.node) {
+                    d.inject_fault(drivers::canopen::emcy::DEVICE_SPECIFIC);
+                }
+            }
+        }
+        let mut tau = Vec2::zeros();
+        for i in 0..2 {
+            // A drive outside operation enabled gives 0 (no torque), as a real one.
+            let permille = self.devices[i].on_sync();
+            tau[i] = self.units[i].permille_to_torque(permille);
+        }
+        let dt = match (self.cfg.pacing, self.last_sync_us) {
+            (Pacing::Realtime, Some(last)) => (now_us.saturating_sub(last) as f64 * 1e-6).min(0.1),
+            _ => self.cfg.period,
+        };
+        self.last_sync_us = Some(now_us);
+        self.plant.command_torque(tau);
+        self.plant.on_sync_after(dt);
+        if self.plant.applied_torque() != Vec2::zeros() {
+            self.summary.torque_syncs += 1;
+        }
+        let counts = self.set_feedback();
+        for d in &mut self.devices {
+            d.transmit_tpdos();
+        }
+        let st = *self.plant.state();
+        if self.truth.len() < 4096 {
+            self.truth.push_back(TruthRecord {
+                sync: cycle,
+                t: self.plant.time(),
+                q: st.q.into(),
+                qd: st.qd.into(),
+                z: st.z.into(),
+                tau: self.plant.applied_torque().into(),
+                counts,
+            });
+        }
+    }
+
+    /// Heartbeats due at `now_us`.
+    pub fn handle_timeout(&mut self, now_us: u64) {
+        for d in &mut self.devices {
+            d.handle_timeout(now_us);
+        }
+        self.collect(false);
+    }
+
+    /// When heartbeats are next due.
+    pub fn next_deadline(&self) -> Option<u64> {
+        self.devices.iter().filter_map(|d| d.next_deadline()).min()
+    }
+}

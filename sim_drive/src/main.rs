@@ -1,0 +1,94 @@
+//! `sim_drive`: two emulated CiA 402 CST drives on a SocketCAN interface.
+
+use drivers::bus::socketcan::SocketCanBus;
+use sim_drive::config::SimSetup;
+use sim_drive::{Emulator, EmulatorConfig, FaultSpec, Pacing};
+use std::io::Write;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+const USAGE: &str = "\
+usage: sim_drive --iface IFACE --config FILE [--lockstep] [--fault SPEC]... [--seed N] [--truth FILE]
+  --lockstep     every SYNC advances the physics exactly one period (default: real time)
+  --fault SPEC   kind=drop|delay|freeze|fault|no-heartbeat|silent,node=N,at=CYCLE|at_s=S[,fraction=F][,cycles=K]
+  --truth FILE   write the plant's truth, one JSON line per SYNC
+Prints a JSON summary line on exit (SIGINT/SIGTERM end it cleanly).";
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("sim_drive: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (mut iface, mut config, mut lockstep, mut faults, mut seed, mut truth) =
+        (None, None, false, Vec::new(), None, None);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut val = || it.next().cloned().ok_or(format!("{a} needs a value\n{USAGE}"));
+        match a.as_str() {
+            "--iface" => iface = Some(val()?),
+            "--config" => config = Some(val()?),
+            "--lockstep" => lockstep = true,
+            "--fault" => faults.push(val()?),
+            "--seed" => seed = Some(val()?.parse::<u64>().map_err(|e| format!("--seed: {e}"))?),
+            "--truth" => truth = Some(val()?),
+            "-h" | "--help" => {
+                println!("{USAGE}");
+                return Ok(());
+            }
+            other => return Err(format!("unknown argument `{other}`\n{USAGE}")),
+        }
+    }
+    let iface = iface.ok_or(format!("--iface is required\n{USAGE}"))?;
+    let config = config.ok_or(format!("--config is required\n{USAGE}"))?;
+    let setup = SimSetup::load(std::path::Path::new(&config))?;
+    let mut all_faults = setup.faults.clone();
+    for f in &faults {
+        all_faults.push(FaultSpec::parse(f, setup.period)?);
+    }
+    let cfg = EmulatorConfig {
+        arm: setup.arm,
+        plant: setup.plant,
+        drives: [setup.drives[0], setup.drives[1]],
+        period: setup.period,
+        pacing: if lockstep { Pacing::Lockstep } else { Pacing::Realtime },
+        rpdo_timeout_syncs: setup.sim.rpdo_timeout_syncs,
+        faults: all_faults,
+        seed: seed.unwrap_or(setup.sim.seed),
+    };
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+    let mut bus = SocketCanBus::open(&iface, &[], false).map_err(|e| e.to_string())?;
+    let mut emu = Emulator::new(cfg);
+    let mut truth_out = match &truth {
+        Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| format!("{p}: {e}"))?)),
+        None => None,
+    };
+    let summary = sim_drive::run::serve(&mut emu, &mut bus, &STOP, |t| {
+        if let Some(w) = truth_out.as_mut() {
+            let _ = serde_json::to_writer(&mut *w, t);
+            let _ = w.write_all(b"\n");
+        }
+    })
+    .map_err(|e| e.to_string())?;
+    if let Some(mut w) = truth_out {
+        w.flush().map_err(|e| format!("truth log: {e}"))?;
+    }
+    println!("{}", serde_json::to_string(&summary).unwrap_or_default());
+    Ok(())
+}

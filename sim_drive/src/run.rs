@@ -1,0 +1,40 @@
+//! Serving the emulator on a bus: the I/O edge around the sans-IO [`Emulator`].
+
+use crate::emulator::{Emulator, Summary, TruthRecord};
+use drivers::bus::{Bus, BusError, Incoming};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Serve `emu` on `bus` until `stop` is set or the bus closes. `truth` receives
+/// every SYNC's truth record (the emulator's own log). Time is microseconds since
+/// the call.
+pub fn serve(
+    emu: &mut Emulator,
+    bus: &mut dyn Bus,
+    stop: &AtomicBool,
+    mut truth: impl FnMut(&TruthRecord),
+) -> Result<Summary, BusError> {
+    let start = Instant::now();
+    let now = || start.elapsed().as_micros() as u64;
+    loop {
+        while let Some(f) = emu.poll_frame() {
+            bus.send(&f)?;
+        }
+        while let Some(t) = emu.poll_truth() {
+            truth(&t);
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(emu.summary());
+        }
+        let t = now();
+        // Wake for the next heartbeat, and at least every 20 ms to see `stop`.
+        let wait = emu.next_deadline().map_or(20_000, |d| d.saturating_sub(t).min(20_000));
+        match bus.recv_timeout(Duration::from_micros(wait.max(1))) {
+            Ok(Some(Incoming::Frame(f))) => emu.handle_frame(&f, now()),
+            Ok(Some(Incoming::BusError { .. })) | Ok(None) => {}
+            Err(BusError::Closed) => return Ok(emu.summary()),
+            Err(e) => return Err(e),
+        }
+        emu.handle_timeout(now());
+    }
+}
