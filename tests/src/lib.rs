@@ -33,10 +33,13 @@ pub fn runner() -> String {
     std::env::var("VCAN_RUNNER").unwrap_or_else(|_| "none".into())
 }
 
-/// A binary of this workspace, next to the test executable's `deps/` folder.
+/// A binary of this workspace, in the profile folder of the running executable.
 pub fn workspace_bin(name: &str) -> std::path::PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
-    let dir = exe.parent().and_then(|d| d.parent()).expect("target profile folder");
+    let mut dir = exe.parent().expect("target folder");
+    if dir.ends_with("deps") {
+        dir = dir.parent().expect("target profile folder");
+    }
     let p = dir.join(name);
     assert!(p.exists(), "{} not built: run `cargo build --release --workspace` first", p.display());
     p

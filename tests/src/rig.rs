@@ -108,11 +108,42 @@ impl Drives {
             }
             Drives::Vcan { child, .. } => {
                 // SIGTERM: sim_drive ends cleanly and prints its summary.
-                let _ = Command::new("kill").arg("-TERM").arg(child.id().to_string()).status();
-                let out = std::mem::replace(child, Command::new("true").spawn().expect("true"))
-                    .wait_with_output()
-                    .expect("sim_drive output");
-                String::from_utf8_lossy(&out.stdout).to_string()
+                signal(child, libc::SIGTERM);
+                let mut out = String::new();
+                if let Some(mut so) = child.stdout.take() {
+                    use std::io::Read;
+                    let _ = so.read_to_string(&mut out);
+                }
+                let _ = child.wait();
+                out
+            }
+        }
+    }
+}
+
+/// Send `sig` to a child process.
+pub fn signal(child: &Child, sig: libc::c_int) {
+    // SAFETY: kill(2) with a pid this process spawned and has not yet reaped.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, sig);
+    }
+}
+
+impl Drop for Drives {
+    /// A test that panics must not leave `sim_drive` running on the bus.
+    fn drop(&mut self) {
+        match self {
+            Drives::Vcan { child, .. } => {
+                if let Ok(None) = child.try_wait() {
+                    signal(child, libc::SIGKILL);
+                    let _ = child.wait();
+                }
+            }
+            Drives::InProcess { stop, thread, .. } => {
+                stop.store(true, Ordering::Relaxed);
+                if let Some(t) = thread.take() {
+                    let _ = t.join();
+                }
             }
         }
     }
