@@ -4,6 +4,7 @@
 
 use crate::control::{CircleField, Controller, Gains, InnerLoop};
 use arm::{ArmParams, DahlParams, FrictionModel, Mat2, Vec2};
+use crate::rt::RuntimeConfig;
 use drivers::master::BusConfig;
 use drivers::units::JointUnits;
 use serde::{Deserialize, Serialize};
@@ -39,6 +40,8 @@ pub struct Setup {
     /// Faults the emulator injects.
     #[serde(default)]
     pub faults: Vec<FaultSpec>,
+    /// How the control thread runs.
+    pub runtime: RuntimeConfig,
     /// Defaults for a trial.
     pub trial: TrialSection,
 }
@@ -274,6 +277,22 @@ impl Setup {
             if v == 0 {
                 bad(format!("bus.{name}"), "must be positive".into());
             }
+        }
+        let r = &self.runtime;
+        if r.priority > 99 {
+            bad("runtime.priority".into(), format!("SCHED_FIFO priorities are 1..=99 (0 = none), got {}", r.priority));
+        }
+        if r.reply_deadline_us as f64 >= self.period * 1e6 {
+            bad(
+                "runtime.reply_deadline_us".into(),
+                format!("{} µs leaves no time in a {} µs period to compute and send", r.reply_deadline_us, self.period * 1e6),
+            );
+        }
+        if r.saturation_stop_cycles == 0 {
+            bad("runtime.saturation_stop_cycles".into(), "must be at least 1".into());
+        }
+        if r.ring_capacity < 1024 {
+            bad("runtime.ring_capacity".into(), format!("at least 1024 slots, got {}", r.ring_capacity));
         }
         if b.missing_reply_cycles == 0 {
             bad("bus.missing_reply_cycles".into(), "must be at least 1".into());

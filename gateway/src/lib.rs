@@ -2,6 +2,11 @@
 
 pub mod config;
 pub mod control;
+pub mod log;
 pub mod metrics;
 pub mod record;
+pub mod rt;
+pub mod run;
+pub mod safety;
+pub mod session;
 pub mod trial;

@@ -1,18 +1,25 @@
-//! `gateway`: run trials, check configs.
+//! `gateway`: trials against the emulator, runs on real drives, config checks.
 
-use gateway::config::Setup;
+use gateway::config::{Setup, DEFAULT_TOML};
 use gateway::control::InnerLoop;
-use gateway::metrics::{contouring, improvement_percent};
-use gateway::trial::run_in_process;
+use gateway::metrics::improvement_percent;
+use gateway::run::{run_trial, watch_signals, Drives, TrialResult, TrialSpec};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
 const USAGE: &str = "\
 usage:
-  gateway trial [--config FILE] [--controller dahl|viscous|both] [--seconds S]
-      Run the paper's experiment against the emulated arm in this process and
-      print the contouring-error table (default: the embedded cicese-arm.toml,
-      both inner loops, the config's trial length).
+  gateway trial [--config FILE] [--controller dahl|viscous|both] [--seconds S] [--out DIR] [--iface IFACE]
+      The paper's experiment against the emulated drives: in this process by default
+      (no CAN needed), or over SocketCAN against a `sim_drive --lockstep` child with
+      --iface. Writes DIR/dahl.mcap and DIR/viscous.mcap (default DIR: trials/) and
+      prints the contouring-error table from the logged /control records.
+  gateway run --config FILE --iface IFACE [--controller dahl|viscous] [--seconds S] [--out DIR] --yes
+      Real drives: real-time 1 kHz pacing, SCHED_FIFO/mlockall when permitted.
+      Refuses an invalid config; enables nothing without --yes.
   gateway check-config FILE
       Validate a config and list every problem.
 ";
@@ -20,7 +27,8 @@ usage:
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
-        Some("trial") => trial(&args[1..]),
+        Some("trial") => trial(&args[1..], false),
+        Some("run") => trial(&args[1..], true),
         Some("check-config") => check_config(&args[1..]),
         Some("-h" | "--help" | "help") => {
             print!("{USAGE}");
@@ -37,15 +45,24 @@ fn main() -> ExitCode {
     }
 }
 
-/// Options of `gateway trial`.
-struct TrialArgs {
+struct Args {
     config: Option<PathBuf>,
     inner: Vec<InnerLoop>,
     seconds: Option<f64>,
+    out: PathBuf,
+    iface: Option<String>,
+    yes: bool,
 }
 
-fn parse_trial(args: &[String]) -> Result<TrialArgs, String> {
-    let mut out = TrialArgs { config: None, inner: vec![InnerLoop::Dahl, InnerLoop::Viscous], seconds: None };
+fn parse(args: &[String]) -> Result<Args, String> {
+    let mut out = Args {
+        config: None,
+        inner: vec![InnerLoop::Dahl, InnerLoop::Viscous],
+        seconds: None,
+        out: PathBuf::from("trials"),
+        iface: None,
+        yes: false,
+    };
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let mut value = || it.next().cloned().ok_or_else(|| format!("{a} needs a value"));
@@ -67,65 +84,163 @@ fn parse_trial(args: &[String]) -> Result<TrialArgs, String> {
                 }
                 out.seconds = Some(s);
             }
-            other => return Err(format!("trial: unknown option `{other}`\n{USAGE}")),
+            "--out" => out.out = PathBuf::from(value()?),
+            "--iface" => out.iface = Some(value()?),
+            "--yes" => out.yes = true,
+            other => return Err(format!("unknown option `{other}`\n{USAGE}")),
         }
     }
     Ok(out)
 }
 
-fn load(config: Option<&PathBuf>) -> Result<Setup, String> {
-    match config {
-        Some(p) => Setup::load(p).map_err(|e| e.to_string()),
-        None => Ok(Setup::embedded_default()),
+/// A progress bar on stderr: redrawn in place on a terminal, a line per quarter
+/// otherwise (CI logs).
+fn progress_bar(label: &str, done: u64, total: u64, last: &mut Option<u64>) {
+    // SAFETY: isatty only inspects the descriptor.
+    let tty = unsafe { libc::isatty(2) } == 1;
+    let pct = if total == 0 { 100 } else { (done * 100 / total).min(100) };
+    let due = match *last {
+        None => true,
+        Some(l) if tty => pct != l,
+        Some(l) => pct >= l + 25 || (pct == 100 && l != 100),
+    };
+    if due {
+        *last = Some(pct);
+        let n = (pct / 5) as usize;
+        eprint!("\r  {label:<8} [{}{}] {pct:>3}%", "#".repeat(n), ".".repeat(20 - n));
+        if pct == 100 || !tty {
+            eprintln!();
+        }
+        let _ = std::io::stderr().flush();
     }
 }
 
-fn trial(args: &[String]) -> Result<(), String> {
-    let a = parse_trial(args)?;
-    let setup = load(a.config.as_ref())?;
-    let seconds = a.seconds.unwrap_or(setup.trial.seconds);
-    println!("{}: {seconds} s at {} Hz, in-process emulated drives", setup.name, 1.0 / setup.period);
-    let mut rows = Vec::new();
-    for inner in &a.inner {
-        let started = std::time::Instant::now();
-        let out = run_in_process(&setup, &setup.plant, *inner, seconds);
-        let wall = started.elapsed().as_secs_f64();
-        if let Some(e) = out.stopped {
-            return Err(format!("{} trial stopped at cycle {}: {e}", inner.name(), out.records.len()));
+fn trial(args: &[String], hardware: bool) -> Result<(), String> {
+    let a = parse(args)?;
+    let (setup, text) = match &a.config {
+        Some(p) => {
+            let s = Setup::load(p).map_err(|e| e.to_string())?;
+            (s, std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?)
         }
-        let s = contouring(&out.records, seconds / 2.0).ok_or("trial produced no steady-state records")?;
-        rows.push((*inner, s.peak, s.rms, wall));
+        None if hardware => return Err("run: --config FILE is required for real drives".into()),
+        None => (Setup::embedded_default(), DEFAULT_TOML.to_string()),
+    };
+    let drives = match (&a.iface, hardware) {
+        (None, false) => Drives::InProcess,
+        (Some(i), false) => Drives::EmulatorOn(i.clone()),
+        (Some(i), true) => Drives::Hardware(i.clone()),
+        (None, true) => return Err("run: --iface IFACE is required (e.g. can0)".into()),
+    };
+    if hardware {
+        if a.inner.len() != 1 {
+            return Err("run: choose one --controller (dahl or viscous) for real drives".into());
+        }
+        if !a.yes {
+            return Err(format!(
+                "run: this enables the drives on {} and moves the arm. The config is valid. \
+                 Clear the workspace and repeat with --yes.",
+                a.iface.as_deref().unwrap_or("?")
+            ));
+        }
     }
+    let seconds = a.seconds.unwrap_or(setup.trial.seconds);
+    let stop = Arc::new(AtomicBool::new(false));
+    watch_signals(stop.clone());
+    let where_ = match &drives {
+        Drives::InProcess => "emulated drives in this process (lockstep)".to_string(),
+        Drives::EmulatorOn(i) => format!("sim_drive --lockstep on {i}"),
+        Drives::Hardware(i) => format!("drives on {i}, real time"),
+    };
+    println!("{}: {seconds} s at {} Hz, {where_}", setup.name, 1.0 / setup.period);
+    let mut results: Vec<(InnerLoop, TrialResult)> = Vec::new();
+    for inner in &a.inner {
+        let spec = TrialSpec {
+            setup: setup.clone(),
+            setup_toml: text.clone(),
+            inner: *inner,
+            seconds,
+            log_path: a.out.join(format!("{}.mcap", inner.name())),
+            drives: drives.clone(),
+        };
+        let total = (seconds / setup.period).round() as u64;
+        let mut last = None;
+        let r = run_trial(&spec, stop.clone(), |k| progress_bar(inner.name(), k, total, &mut last))?;
+        for w in &r.warnings {
+            eprintln!("gateway: warning: {w}");
+        }
+        results.push((*inner, r));
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
+    }
+    print_table(&results, seconds);
+    let failed: Vec<String> = results
+        .iter()
+        .filter(|(_, r)| r.outcome.reason != gateway::log::StopReason::Completed)
+        .map(|(i, r)| {
+            let detail = r.outcome.master_error.as_deref().map(|e| format!(" ({e})")).unwrap_or_default();
+            format!("{} trial: safe stop: {}{detail}; log {}", i.name(), r.outcome.reason, r.log_path.display())
+        })
+        .collect();
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(failed.join("\n"))
+    }
+}
+
+fn print_table(results: &[(InnerLoop, TrialResult)], seconds: f64) {
     println!();
-    println!("steady state (t ≥ {:.1} s)   peak |e_c|    RMS e_c    paper peak   wall", seconds / 2.0);
-    for (inner, peak, rms, wall) in &rows {
+    println!("steady state (t ≥ {:.1} s, from the logged /control records)", seconds / 2.0);
+    println!("  {:<9} {:>12} {:>10} {:>12}   {:<8} {:>8} {:>9}  log", "loop", "peak |e_c|", "RMS e_c", "paper peak", "end", "records", "wall");
+    for (inner, r) in results {
         let paper = match inner {
             InnerLoop::Dahl => "0.86 mm",
             InnerLoop::Viscous => "2.40 mm",
         };
+        let (peak, rms) = r.contouring.map_or(("-".into(), "-".into()), |c| {
+            (format!("{:.3} mm", c.peak * 1e3), format!("{:.3} mm", c.rms * 1e3))
+        });
+        let end = if r.outcome.reason == gateway::log::StopReason::Completed { "complete" } else { "stopped" };
         println!(
-            "  {:<24} {:>8.3} mm  {:>7.3} mm   {:>9}  {:>5.2} s",
+            "  {:<9} {:>12} {:>10} {:>12}   {:<8} {:>8} {:>7.2} s  {} ({} kB)",
             inner.name(),
-            peak * 1e3,
-            rms * 1e3,
+            peak,
+            rms,
             paper,
-            wall
+            end,
+            r.records,
+            r.wall,
+            r.log_path.display(),
+            r.log_stats.bytes / 1024
         );
     }
-    let peak_of = |k: InnerLoop| rows.iter().find(|r| r.0 == k).map(|r| r.1);
-    if let (Some(v), Some(d)) = (peak_of(InnerLoop::Viscous), peak_of(InnerLoop::Dahl)) {
-        println!("  improvement (peak)       {:>8.1} %                  64.16 %", improvement_percent(v, d));
+    let peak = |k: InnerLoop| results.iter().find(|r| r.0 == k).and_then(|r| r.1.contouring).map(|c| c.peak);
+    let rms = |k: InnerLoop| results.iter().find(|r| r.0 == k).and_then(|r| r.1.contouring).map(|c| c.rms);
+    if let (Some(v), Some(d)) = (peak(InnerLoop::Viscous), peak(InnerLoop::Dahl)) {
+        let rms_imp = match (rms(InnerLoop::Viscous), rms(InnerLoop::Dahl)) {
+            (Some(a), Some(b)) => format!("{:.1} %", improvement_percent(a, b)),
+            _ => "-".into(),
+        };
+        println!("  {:<9} {:>10.1} % {:>10} {:>12}", "better", improvement_percent(v, d), rms_imp, "64.16 %");
     }
-    Ok(())
 }
 
 fn check_config(args: &[String]) -> Result<(), String> {
-    let [file] = args else {
-        return Err(format!("check-config takes one FILE\n{USAGE}"));
-    };
+    let [file] = args else { return Err(format!("check-config takes one FILE\n{USAGE}")) };
     let setup = Setup::load(std::path::Path::new(file)).map_err(|e| e.to_string())?;
     let (a, crit) = setup.stability_margin();
     println!("{file}: ok ({})", setup.name);
     println!("  inner-loop ratio T·(λmax(M⁻¹Kv) + Λ) = {a:.3} (stable below {crit:.3})");
+    for (i, d) in setup.drives.iter().enumerate() {
+        println!(
+            "  joint {}: node {}, {} counts/rev, 1 ‰ = {:.4} N·m, limit ±{} N·m",
+            i + 1,
+            d.node,
+            d.counts_per_rev,
+            d.rated_torque_mnm as f64 * 1e-6,
+            setup.limits.torque_max[i]
+        );
+    }
     Ok(())
 }

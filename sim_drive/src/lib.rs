@@ -6,6 +6,7 @@
 //! CiA 402 state machines from `drivers` in front of it, with fault injection.
 
 pub mod config;
+pub mod direct;
 pub mod emulator;
 pub mod faults;
 pub mod plant;

@@ -1,0 +1,135 @@
+//! Reading trial logs back: complete files and files cut short by a killed process.
+
+use crate::record::ControlRecord;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// A `/control` record as read from JSON.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Deserialize)]
+#[serde(default)]
+pub struct ControlIn {
+    /// Cycle.
+    pub cycle: u64,
+    /// Time, s.
+    pub t: f64,
+    /// q.
+    pub q: [f64; 2],
+    /// q̇ estimate.
+    pub qd: [f64; 2],
+    /// y.
+    pub y: [f64; 2],
+    /// v(y).
+    pub v: [f64; 2],
+    /// ω_d.
+    pub omega_d: [f64; 2],
+    /// τ.
+    pub tau: [f64; 2],
+    /// ρ.
+    pub rho: [f64; 2],
+    /// ξ.
+    pub xi: [f64; 2],
+    /// ẑ.
+    pub z_hat: [f64; 2],
+    /// e_c.
+    pub e_c: f64,
+    /// Saturation bits.
+    pub saturated: u8,
+}
+
+impl ControlIn {
+    /// As the in-memory record type.
+    pub fn record(&self) -> ControlRecord {
+        ControlRecord {
+            cycle: self.cycle,
+            t: self.t,
+            q: self.q,
+            qd: self.qd,
+            y: self.y,
+            v: self.v,
+            omega_d: self.omega_d,
+            tau: self.tau,
+            rho: self.rho,
+            xi: self.xi,
+            z_hat: self.z_hat,
+            e_c: self.e_c,
+            saturated: self.saturated,
+        }
+    }
+}
+
+/// Everything read from one log.
+#[derive(Debug, Clone, Default)]
+pub struct TrialLog {
+    /// `/control`, in order.
+    pub control: Vec<ControlRecord>,
+    /// `/timing` as JSON values.
+    pub timing: Vec<serde_json::Value>,
+    /// `/can` as JSON values.
+    pub can: Vec<serde_json::Value>,
+    /// `/events` as JSON values.
+    pub events: Vec<serde_json::Value>,
+    /// The `trial` metadata record (config, versions), if it was read.
+    pub metadata: BTreeMap<String, String>,
+    /// False when the file ended early (a killed trial): what is here was recovered.
+    pub complete: bool,
+    /// Why reading stopped early, when it did.
+    pub truncated_at: Option<String>,
+}
+
+/// Read a trial log; a truncated file gives what it holds up to the cut.
+pub fn read_log(path: &Path) -> Result<TrialLog, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
+        return Err(format!("{}: not an MCAP file ({} bytes)", path.display(), bytes.len()));
+    }
+    let mut log = TrialLog { complete: true, ..Default::default() };
+    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    for m in stream {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                log.complete = false;
+                log.truncated_at = Some(e.to_string());
+                break;
+            }
+        };
+        match m.channel.topic.as_str() {
+            "/control" => {
+                if let Ok(c) = serde_json::from_slice::<ControlIn>(&m.data) {
+                    log.control.push(c.record());
+                }
+            }
+            t @ ("/timing" | "/can" | "/events") => {
+                if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&m.data) {
+                    match t {
+                        "/timing" => log.timing.push(v),
+                        "/can" => log.can.push(v),
+                        _ => log.events.push(v),
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    // The end magic and summary are written last: without them the file was cut.
+    if bytes.len() < 16 || &bytes[bytes.len() - 8..] != b"\x89MCAP0\r\n" {
+        log.complete = false;
+        log.truncated_at.get_or_insert_with(|| "no footer (the writer did not finish)".into());
+    }
+    log.metadata = read_metadata(&bytes).unwrap_or_default();
+    Ok(log)
+}
+
+/// The `trial` metadata record, scanning records linearly (works on cut files).
+fn read_metadata(bytes: &[u8]) -> Option<BTreeMap<String, String>> {
+    let reader = mcap::read::LinearReader::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into()).ok()?;
+    for rec in reader {
+        match rec {
+            Ok(mcap::records::Record::Metadata(m)) if m.name == "trial" => return Some(m.metadata),
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    None
+}

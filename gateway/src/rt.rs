@@ -1,0 +1,139 @@
+//! Real-time plumbing: scheduling, memory locking, CPU affinity, and absolute
+//! `clock_nanosleep` deadlines on CLOCK_MONOTONIC.
+
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+
+/// `[runtime]`: how the control thread is run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RuntimeConfig {
+    /// SCHED_FIFO priority (1..=99) for the control thread; 0 = leave the default.
+    pub priority: u8,
+    /// Pin the control thread to this CPU.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE) so that no page fault stalls a cycle.
+    pub lock_memory: bool,
+    /// Collect TPDOs until this far into the period, µs, then compute with what came.
+    pub reply_deadline_us: u32,
+    /// Stop after this many consecutive cycles of saturated torque on a joint.
+    pub saturation_stop_cycles: u32,
+    /// Slots in the ring between the control thread and the logger.
+    pub ring_capacity: usize,
+}
+
+/// Now on CLOCK_MONOTONIC, ns.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes the timespec it is given.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleep until the absolute CLOCK_MONOTONIC time `deadline_ns`.
+pub fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec { tv_sec: (deadline_ns / 1_000_000_000) as _, tv_nsec: (deadline_ns % 1_000_000_000) as _ };
+    loop {
+        // SAFETY: a valid absolute timespec; interrupted sleeps are resumed.
+        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if r != libc::EINTR {
+            break;
+        }
+    }
+}
+
+/// Absolute-deadline pacing: wake at t0 + k·T; when a cycle overruns, skip the
+/// missed periods (count them) rather than run late cycles back to back.
+#[derive(Debug, Clone, Copy)]
+pub struct Pacer {
+    period_ns: u64,
+    next_ns: u64,
+    overruns: u64,
+}
+
+impl Pacer {
+    /// First deadline one period from now.
+    pub fn new(period: Duration) -> Pacer {
+        let period_ns = period.as_nanos() as u64;
+        Pacer { period_ns, next_ns: monotonic_ns() + period_ns, overruns: 0 }
+    }
+
+    /// Sleep to the next deadline; returns how late the wake-up was, ns.
+    pub fn wait(&mut self) -> u64 {
+        sleep_until(self.next_ns);
+        let now = monotonic_ns();
+        let late = now.saturating_sub(self.next_ns);
+        self.next_ns += self.period_ns;
+        if now >= self.next_ns {
+            let missed = (now - self.next_ns) / self.period_ns + 1;
+            self.overruns += missed;
+            self.next_ns += missed * self.period_ns;
+        }
+        late
+    }
+
+    /// The deadline being waited for next, ns.
+    pub fn next_deadline_ns(&self) -> u64 {
+        self.next_ns
+    }
+
+    /// Periods skipped so far.
+    pub fn overruns(&self) -> u64 {
+        self.overruns
+    }
+}
+
+/// Apply the runtime settings to the calling thread. Returns a warning per setting
+/// that could not be applied (not permitted here, e.g. without CAP_SYS_NICE or
+/// rtprio/memlock limits); the loop still runs, just without that guarantee.
+pub fn apply(cfg: &RuntimeConfig) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if cfg.lock_memory {
+        // SAFETY: mlockall takes flags only.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+            warnings.push(format!(
+                "mlockall failed ({}): pages may fault in the loop; raise `ulimit -l` (memlock) or grant CAP_IPC_LOCK",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    if cfg.priority > 0 {
+        let p = libc::sched_param { sched_priority: cfg.priority as i32 };
+        // SAFETY: pid 0 = this thread; a valid sched_param.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) } != 0 {
+            warnings.push(format!(
+                "SCHED_FIFO priority {} not permitted ({}): running with normal scheduling; grant CAP_SYS_NICE or an rtprio limit",
+                cfg.priority,
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    if let Some(cpu) = cfg.cpu {
+        // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes within it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                warnings.push(format!("cannot pin to CPU {cpu} ({})", std::io::Error::last_os_error()));
+            }
+        }
+    }
+    warnings
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pacer_skips_missed_periods() {
+        let mut p = Pacer::new(Duration::from_millis(1));
+        p.wait();
+        std::thread::sleep(Duration::from_millis(5));
+        p.wait();
+        // At least 3 whole periods were missed during the 5 ms stall.
+        assert!(p.overruns() >= 3, "overruns {}", p.overruns());
+        assert!(p.next_deadline_ns() > monotonic_ns());
+    }
+}

@@ -1,0 +1,76 @@
+//! The emulator as a bus endpoint in the caller's own thread: each frame sent is
+//! handled at once and the drives' answers queue up for the next receive. Same
+//! emulator code as over vcan and the memory bus, without thread hand-offs, so an
+//! in-process lockstep trial runs as fast as the physics allows.
+
+use crate::emulator::{Emulator, EmulatorConfig, Summary};
+use drivers::bus::{Bus, BusError, BusStats, Incoming};
+use drivers::Frame;
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// The two emulated drives, reached directly.
+pub struct DirectBus {
+    emu: Emulator,
+    rx: VecDeque<Frame>,
+    start: Instant,
+    stats: BusStats,
+}
+
+impl DirectBus {
+    /// Power up the drives.
+    pub fn new(cfg: EmulatorConfig) -> DirectBus {
+        let mut b = DirectBus { emu: Emulator::new(cfg), rx: VecDeque::with_capacity(256), start: Instant::now(), stats: BusStats::default() };
+        b.collect();
+        b
+    }
+
+    fn now(&self) -> u64 {
+        self.start.elapsed().as_micros() as u64
+    }
+
+    fn collect(&mut self) {
+        while let Some(f) = self.emu.poll_frame() {
+            self.rx.push_back(f);
+        }
+        while self.emu.poll_truth().is_some() {}
+    }
+
+    /// The emulator (plant truth, drive states).
+    pub fn emulator(&self) -> &Emulator {
+        &self.emu
+    }
+
+    /// What the emulator did.
+    pub fn summary(&self) -> Summary {
+        self.emu.summary()
+    }
+}
+
+impl Bus for DirectBus {
+    fn send(&mut self, f: &Frame) -> Result<(), BusError> {
+        self.stats.sent += 1;
+        let now = self.now();
+        self.emu.handle_frame(f, now);
+        self.collect();
+        Ok(())
+    }
+
+    fn recv_timeout(&mut self, _timeout: Duration) -> Result<Option<Incoming>, BusError> {
+        if self.rx.is_empty() {
+            let now = self.now();
+            self.emu.handle_timeout(now);
+            self.collect();
+        }
+        let f = self.rx.pop_front();
+        if f.is_some() {
+            self.stats.received += 1;
+        }
+        // Nothing more can arrive until the caller sends: no point waiting.
+        Ok(f.map(Incoming::Frame))
+    }
+
+    fn stats(&self) -> BusStats {
+        self.stats
+    }
+}
