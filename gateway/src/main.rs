@@ -168,6 +168,18 @@ fn trial(args: &[String], hardware: bool) -> Result<(), String> {
         for w in &r.warnings {
             eprintln!("gateway: warning: {w}");
         }
+        if let Some(e) = &r.emulator {
+            println!("  {} sim_drive: {e}", inner.name());
+        }
+        if r.outcome.reason != gateway::log::StopReason::Completed {
+            println!(
+                "  {} safe stop after {} control cycles: {} (drives {})",
+                inner.name(),
+                r.outcome.control_cycles,
+                r.outcome.reason,
+                if r.outcome.stopped_cleanly { "at no torque" } else { "did not confirm the stop" }
+            );
+        }
         results.push((*inner, r));
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             break;

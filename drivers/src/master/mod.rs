@@ -167,6 +167,7 @@ struct Drive {
     tpdo: PdoMapping,
     rpdo: PdoMapping,
     missed: u32,
+    nmt_operational: bool,
 }
 
 /// The master; see the module docs for the sequence.
@@ -213,6 +214,7 @@ impl Master {
                 tpdo,
                 rpdo,
                 missed: 0,
+                nmt_operational: false,
             })
             .collect();
         let mut m = Master {
@@ -343,7 +345,13 @@ impl Master {
                 }
             }
             Ok(Some(HeartbeatEvent::StateChanged(s))) => {
-                if matches!(self.phase, Phase::Enabling | Phase::Running) && s != NmtState::Operational {
+                // A heartbeat sent just before the drive handled NMT start still says
+                // pre-operational: only leaving operational, once reached, counts.
+                let d = &mut self.drives[i];
+                if s == NmtState::Operational {
+                    d.nmt_operational = true;
+                } else if d.nmt_operational && matches!(self.phase, Phase::Enabling | Phase::Running) {
+                    d.nmt_operational = false;
                     self.events.push_back(MasterEvent::NmtState(node, s));
                 }
             }

@@ -1,0 +1,74 @@
+//! The control cycle allocates nothing: a counting global allocator, armed on the
+//! control thread only, around 2000 running cycles (controller, CANopen master,
+//! ring pushes, and the in-process emulator behind the bus).
+
+use gateway::config::Setup;
+use gateway::control::InnerLoop;
+use gateway::run::emulator_config;
+use gateway::session::{Pacing, Session};
+use sim_drive::direct::DirectBus;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if ARMED.with(Cell::get) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if ARMED.with(Cell::get) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn running_cycles_do_not_allocate() {
+    let setup = Setup::embedded_default();
+    let (producer, consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
+    let bus = DirectBus::new(emulator_config(&setup));
+    let mut s = Session::new(&setup, InnerLoop::Dahl, Pacing::Lockstep, 10.0, bus, producer);
+    let stop = AtomicBool::new(false);
+    s.bring_up(&stop).expect("set-up");
+    // Enable (and a few control cycles to warm up anything lazy).
+    let mut k = 0;
+    while k < 100 {
+        assert!(s.cycle(gateway::rt::monotonic_ns(), 0, 0, &stop));
+        k += 1;
+    }
+    let before = consumer.slots();
+    ARMED.with(|a| a.set(true));
+    for _ in 0..2000 {
+        s.cycle(gateway::rt::monotonic_ns(), 0, 0, &stop);
+    }
+    ARMED.with(|a| a.set(false));
+    let n = ALLOCS.load(Ordering::Relaxed);
+    // The cycles did run and log: about 8 items each (control, timing, 5 frames).
+    let logged = consumer.slots() - before;
+    assert!(logged >= 2000 * 7, "only {logged} log items in 2000 cycles");
+    assert_eq!(n, 0, "{n} allocations in 2000 control cycles");
+    // Sanity: the counter does count when armed.
+    ARMED.with(|a| a.set(true));
+    let v = vec![1u8; 16];
+    ARMED.with(|a| a.set(false));
+    drop(v);
+    assert_eq!(ALLOCS.load(Ordering::Relaxed), 1);
+}

@@ -1,0 +1,194 @@
+//! The gateway over vcan against a `sim_drive --lockstep` child: same trajectory as
+//! in-process, every injected fault ends in the safe stop, killed processes leave
+//! readable logs, bad configs never reach the bus.
+
+use drivers::bus::socketcan::SocketCanBus;
+use drivers::bus::{Bus, Incoming};
+use gateway::log::read_log;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+use system_tests::{repo_root, vcan_ifaces, workspace_bin};
+
+fn gateway(args: &[&str]) -> Output {
+    Command::new(workspace_bin("gateway")).args(args).output().expect("run gateway")
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gw-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The default config with extra TOML appended (faults), written to `dir`.
+fn config_with(dir: &Path, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(repo_root().join("config/cicese-arm.toml")).unwrap();
+    let p = dir.join("setup.toml");
+    std::fs::write(&p, format!("{text}\n{extra}\n")).unwrap();
+    p
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+#[test]
+#[ignore = "vcan: run through tests/with-vcan (see README)"]
+fn default_trial_over_vcan_matches_in_process() {
+    let iface = vcan_ifaces(1)[0].clone();
+    let (a, b) = (tmpdir("inproc"), tmpdir("vcan"));
+    let o1 = gateway(&["trial", "--seconds", "4", "--out", a.to_str().unwrap()]);
+    let o2 = gateway(&["trial", "--seconds", "4", "--out", b.to_str().unwrap(), "--iface", &iface]);
+    assert!(o1.status.success(), "{}", text(&o1));
+    assert!(o2.status.success(), "{}", text(&o2));
+    for name in ["dahl.mcap", "viscous.mcap"] {
+        let la = read_log(&a.join(name)).unwrap();
+        let lb = read_log(&b.join(name)).unwrap();
+        assert!(la.complete && lb.complete);
+        assert_eq!(la.control.len(), 4000);
+        assert_eq!(la.control.len(), lb.control.len());
+        for (x, y) in la.control.iter().zip(&lb.control) {
+            assert_eq!(x.q, y.q, "{name} cycle {}: q differs", x.cycle);
+            assert_eq!(x.tau, y.tau, "{name} cycle {}: tau differs", x.cycle);
+        }
+        // The closing table's figures are the logged records' figures.
+        let s = gateway::metrics::contouring(&lb.control, 2.0).unwrap();
+        let printed = format!("{:.3} mm", s.peak * 1e3);
+        assert!(String::from_utf8_lossy(&o2.stdout).contains(&printed), "table lacks {printed}:\n{}", text(&o2));
+        assert!(la.metadata.get("config").is_some_and(|c| c.contains("[control.gains]")));
+    }
+}
+
+/// Run a trial over vcan with `faults`; returns (output, log of the dahl trial).
+fn faulted(iface: &str, name: &str, faults: &str) -> (Output, gateway::log::TrialLog) {
+    let dir = tmpdir(name);
+    let cfg = config_with(&dir, faults);
+    let o = gateway(&[
+        "trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--seconds", "6", "--out",
+        dir.to_str().unwrap(), "--iface", iface,
+    ]);
+    let log = read_log(&dir.join("dahl.mcap")).expect("log readable");
+    (o, log)
+}
+
+fn stop_reason(log: &gateway::log::TrialLog) -> Option<String> {
+    log.events.iter().find(|e| e["event"] == "safe_stop").map(|e| e["reason"]["reason"].as_str().unwrap_or("").to_string())
+}
+
+#[test]
+#[ignore = "vcan: run through tests/with-vcan (see README)"]
+fn every_fault_ends_in_the_safe_stop() {
+    let iface = vcan_ifaces(1)[0].clone();
+    // (fault, expected reason, control cycles allowed after the fault's SYNC)
+    let cases = [
+        ("kind = \"fault\"\nnode = 2\nat_cycle = 1500", "emcy", 3),
+        ("kind = \"silent\"\nnode = 1\nat_cycle = 1500", "missing_replies", 5 + 2),
+        ("kind = \"delay\"\nnode = 2\nat_cycle = 1500\ncycles = 3", "missing_replies", 5 + 2),
+        ("kind = \"drop\"\nnode = 1\nat_cycle = 1500\nfraction = 1.0", "missing_replies", 5 + 2),
+        ("kind = \"no-heartbeat\"\nnode = 1\nat_cycle = 0", "heartbeat_lost", u64::MAX),
+        ("kind = \"freeze\"\nnode = 1\nat_cycle = 1500", "", u64::MAX),
+    ];
+    for (i, (fault, reason, within)) in cases.iter().enumerate() {
+        let (o, log) = faulted(&iface, &format!("fault{i}"), &format!("[[faults]]\n{fault}"));
+        let out = text(&o);
+        assert!(!o.status.success(), "{fault}: the trial should not complete:\n{out}");
+        let got = stop_reason(&log).unwrap_or_else(|| panic!("{fault}: no safe_stop event in the log:\n{out}"));
+        if !reason.is_empty() {
+            assert_eq!(&got, reason, "{fault}:\n{out}");
+        }
+        assert!(log.complete, "{fault}: log not finalised");
+        assert!(log.events.iter().any(|e| e["event"] == "stopped") || got == "missing_replies", "{fault}: drives never confirmed the stop");
+        // The drives ended with zero torque (the emulator's own summary).
+        let sim = out.lines().find(|l| l.contains("sim_drive: {")).unwrap_or_else(|| panic!("{fault}: no sim_drive summary\n{out}"));
+        assert!(sim.contains("\"tau\":[0.0,0.0]"), "{fault}: torque at the end: {sim}");
+        if *within != u64::MAX {
+            // Control cycle c runs at about SYNC c + (enable cycles); allow 10 for those.
+            let n = log.control.len() as u64;
+            assert!(n <= 1500 + within, "{fault}: {n} control cycles, stop was due within {within} of 1500");
+        }
+        println!("{fault:?}: stopped after {} control cycles: {got}", log.control.len());
+    }
+}
+
+#[test]
+#[ignore = "vcan: run through tests/with-vcan (see README)"]
+fn killing_sim_drive_mid_trial_stops_safely() {
+    let iface = vcan_ifaces(1)[0].clone();
+    let dir = tmpdir("killsim");
+    let child = Command::new(workspace_bin("gateway"))
+        .args(["trial", "--controller", "dahl", "--seconds", "30", "--out", dir.to_str().unwrap(), "--iface", &iface])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    let sim_cfg = dir.join("dahl.sim.toml");
+    let k = Command::new("pkill").args(["-9", "-f", sim_cfg.to_str().unwrap()]).status().unwrap();
+    assert!(k.success(), "sim_drive was not running");
+    let start = Instant::now();
+    let o = child.wait_with_output().unwrap();
+    assert!(start.elapsed() < Duration::from_secs(20), "the gateway hung after its emulator died");
+    assert!(!o.status.success());
+    let log = read_log(&dir.join("dahl.mcap")).unwrap();
+    assert!(log.complete);
+    assert_eq!(stop_reason(&log).as_deref(), Some("missing_replies"), "{}", text(&o));
+    assert!(!log.control.is_empty());
+}
+
+#[test]
+#[ignore = "vcan: run through tests/with-vcan (see README)"]
+fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
+    let iface = vcan_ifaces(1)[0].clone();
+    let dir = tmpdir("killgw");
+    let mut listener = SocketCanBus::open(&iface, &[], false).unwrap();
+    let mut child = Command::new(workspace_bin("gateway"))
+        .args(["trial", "--controller", "dahl", "--seconds", "60", "--out", dir.to_str().unwrap(), "--iface", &iface])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(4));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    // The orphaned emulated drives see no more RPDOs: EMCY 0x8250 (RPDO timeout).
+    let mut emcy = Vec::new();
+    let until = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < until && emcy.len() < 2 {
+        if let Ok(Some(Incoming::Frame(f))) = listener.recv_timeout(Duration::from_millis(50)) {
+            if (f.id() == 0x081 || f.id() == 0x082) && f.data()[..2] == [0x50, 0x82] {
+                emcy.push(f.id());
+            }
+        }
+    }
+    let _ = Command::new("pkill").args(["-TERM", "-f", dir.join("dahl.sim.toml").to_str().unwrap()]).status();
+    emcy.sort();
+    assert_eq!(emcy, vec![0x081, 0x082], "both drives quick-stop with EMCY 0x8250");
+    let log = read_log(&dir.join("dahl.mcap")).expect("a killed trial's log still opens");
+    assert!(!log.complete, "a SIGKILLed writer cannot have written the footer");
+    // Chunks are flushed every second: after 4 s most of the trial is there.
+    assert!(log.control.len() > 100, "only {} control records recovered", log.control.len());
+    let last = log.control.last().unwrap();
+    assert_eq!(last.cycle + 1, log.control.len() as u64, "records recovered in order, none missing");
+    println!("recovered {} control records ({:?})", log.control.len(), log.truncated_at);
+}
+
+#[test]
+#[ignore = "vcan: run through tests/with-vcan (see README)"]
+fn bad_configs_never_reach_the_bus() {
+    let iface = vcan_ifaces(1)[0].clone();
+    let dir = tmpdir("badcfg");
+    let base = std::fs::read_to_string(repo_root().join("config/cicese-arm.toml")).unwrap();
+    let mut listener = SocketCanBus::open(&iface, &[], false).unwrap();
+    let bad = [("m2 = 3.880", "m2 = -3.880"), ("kv = [15.0, 40.0]", "kv = [15.0, 4000.0]"), ("node = 2 ", "node = 1 ")];
+    for (k, (from, to)) in bad.iter().enumerate() {
+        assert!(base.contains(from), "{from}");
+        let p = dir.join(format!("bad{k}.toml"));
+        std::fs::write(&p, base.replacen(from, to, 1)).unwrap();
+        let o = gateway(&["trial", "--config", p.to_str().unwrap(), "--iface", &iface, "--out", dir.to_str().unwrap()]);
+        assert!(!o.status.success());
+        assert!(text(&o).contains(p.to_str().unwrap()), "message names the file: {}", text(&o));
+    }
+    let heard = listener.recv_timeout(Duration::from_millis(500)).unwrap();
+    assert_eq!(heard, None, "a bad config put a frame on the bus");
+}
