@@ -17,10 +17,21 @@ pub struct RuntimeConfig {
     pub lock_memory: bool,
     /// Collect TPDOs until this far into the period, µs, then compute with what came.
     pub reply_deadline_us: u32,
+    /// Lockstep pacing: wait this long for a cycle's TPDOs before counting them
+    /// missing, ms. Long enough that a loaded machine never misses a reply that was
+    /// coming (stalls of 130 ms were seen in the emulated test VM), which would
+    /// break lockstep determinism; a dead drive is then caught first by the
+    /// heartbeat consumer, a drive that only stops its TPDOs by this.
+    #[serde(default = "default_lockstep_reply_timeout_ms")]
+    pub lockstep_reply_timeout_ms: u32,
     /// Stop after this many consecutive cycles of saturated torque on a joint.
     pub saturation_stop_cycles: u32,
     /// Slots in the ring between the control thread and the logger.
     pub ring_capacity: usize,
+}
+
+fn default_lockstep_reply_timeout_ms() -> u32 {
+    1000
 }
 
 /// Now on CLOCK_MONOTONIC, ns.

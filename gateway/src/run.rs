@@ -6,7 +6,7 @@ use crate::control::InnerLoop;
 use crate::log::{read_log, LogStats, Logger, StopReason};
 use crate::metrics::{contouring, ContouringSummary};
 use crate::session::{Outcome, Pacing, Session};
-use drivers::bus::socketcan::SocketCanBus;
+use drivers::bus::socketcan::{check_interface, SocketCanBus};
 use drivers::bus::Bus;
 use sim_drive::direct::DirectBus;
 use sim_drive::{EmulatorConfig, Pacing as SimPacing};
@@ -75,6 +75,7 @@ pub fn emulator_config(setup: &Setup) -> EmulatorConfig {
         period: setup.period,
         pacing: SimPacing::Lockstep,
         rpdo_timeout_syncs: setup.sim.rpdo_timeout_syncs,
+        rpdo_timeout_ms: setup.sim.rpdo_timeout_ms,
         faults: setup.faults.clone(),
         seed: setup.sim.seed,
     }
@@ -154,6 +155,10 @@ fn loop_thread<B: Bus + Send + 'static>(
 /// Run one trial. `stop` ends it early (signals); `on_progress` sees control cycles.
 pub fn run_trial(spec: &TrialSpec, stop: Arc<AtomicBool>, mut on_progress: impl FnMut(u64)) -> Result<TrialResult, String> {
     let started = Instant::now();
+    // Before any file or frame: an interface that is missing or down is refused.
+    if let Drives::EmulatorOn(iface) | Drives::Hardware(iface) = &spec.drives {
+        check_interface(iface)?;
+    }
     if let Some(dir) = spec.log_path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }

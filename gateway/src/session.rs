@@ -59,6 +59,7 @@ pub struct Session<B: Bus> {
     pacing: Pacing,
     period: f64,
     reply_deadline_ns: u64,
+    lockstep_timeout_ns: u64,
     control_cycles_target: u64,
     control_cycles: u64,
     t0_ns: u64,
@@ -92,6 +93,7 @@ impl<B: Bus> Session<B> {
             pacing,
             period: setup.period,
             reply_deadline_ns: setup.runtime.reply_deadline_us as u64 * 1000,
+            lockstep_timeout_ns: setup.runtime.lockstep_reply_timeout_ms as u64 * 1_000_000,
             control_cycles_target: (seconds / setup.period).round() as u64,
             control_cycles: 0,
             t0_ns,
@@ -224,9 +226,11 @@ impl<B: Bus> Session<B> {
             return false;
         }
         // Read: TPDOs until all came or the reply deadline.
+        // The safe stop always runs on the wall clock (see `run`), so a dead drive
+        // cannot stretch it.
         let deadline = match self.pacing {
-            Pacing::Realtime => wake_ns + self.reply_deadline_ns,
-            Pacing::Lockstep => wake_ns + 500_000_000,
+            Pacing::Lockstep if self.stop_reason.is_none() => wake_ns + self.lockstep_timeout_ns,
+            _ => wake_ns + self.reply_deadline_ns,
         };
         let wait_start = monotonic_ns();
         while !self.master.replies_complete() {
@@ -332,19 +336,28 @@ impl<B: Bus> Session<B> {
         };
         let mut overruns = 0;
         if outcome_early.is_none() {
-            let mut pacer = Pacer::new(Duration::from_secs_f64(self.period));
+            let period = Duration::from_secs_f64(self.period);
+            let mut pacer = Pacer::new(period);
             loop {
-                let (wake, late) = match self.pacing {
-                    Pacing::Realtime => {
-                        let late = pacer.wait();
-                        overruns = pacer.overruns();
-                        (monotonic_ns(), late)
-                    }
-                    Pacing::Lockstep => (monotonic_ns(), 0),
-                };
                 if self.stop_reason.is_some() && self.stop_after.is_none() {
                     self.stop_after = Some(self.master.cycle() + 500);
+                    if self.pacing == Pacing::Lockstep {
+                        // The stop is paced on the wall clock: the drives' and the
+                        // master's timeouts are in real time, and a drive that no
+                        // longer answers must not cost a lockstep wait per cycle.
+                        pacer = Pacer::new(period);
+                    }
                 }
+                let (wake, late) = match self.pacing {
+                    Pacing::Lockstep if self.stop_reason.is_none() => (monotonic_ns(), 0),
+                    _ => {
+                        let late = pacer.wait();
+                        if self.pacing == Pacing::Realtime {
+                            overruns = pacer.overruns();
+                        }
+                        (monotonic_ns(), late)
+                    }
+                };
                 let more = self.cycle(wake, late, overruns, stop);
                 progress.store(self.control_cycles, Ordering::Relaxed);
                 if !more {

@@ -19,11 +19,19 @@ pub struct SimSection {
     pub seed: u64,
     /// Quick stop with EMCY 0x8250 after this many SYNCs without an RPDO.
     pub rpdo_timeout_syncs: u32,
+    /// Quick stop with EMCY 0x8250 after this many ms of wall clock without an RPDO,
+    /// also when SYNCs stop (the master died).
+    #[serde(default = "default_rpdo_timeout_ms")]
+    pub rpdo_timeout_ms: u64,
+}
+
+fn default_rpdo_timeout_ms() -> u64 {
+    200
 }
 
 impl Default for SimSection {
     fn default() -> Self {
-        SimSection { seed: 1, rpdo_timeout_syncs: 10 }
+        SimSection { seed: 1, rpdo_timeout_syncs: 10, rpdo_timeout_ms: default_rpdo_timeout_ms() }
     }
 }
 

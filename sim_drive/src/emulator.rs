@@ -38,6 +38,9 @@ pub struct EmulatorConfig {
     pub pacing: Pacing,
     /// Quick stop after this many SYNCs without an RPDO (0 = never).
     pub rpdo_timeout_syncs: u32,
+    /// Quick stop after this much wall-clock time without an RPDO, ms (0 = never):
+    /// the watchdog that still fires when the master dies and SYNCs stop.
+    pub rpdo_timeout_ms: u64,
     /// Faults to inject.
     pub faults: Vec<FaultSpec>,
     /// Seed of the fault generator.
@@ -118,7 +121,7 @@ impl Emulator {
                 name: format!("sim_drive CST axis {} (node {})", i + 1, u.node),
             };
             let od = DriveObjects::new(u.node, identity, u.rated_torque_mnm);
-            CstDevice::new(od, DeviceConfig { rpdo_timeout_syncs: cfg.rpdo_timeout_syncs })
+            CstDevice::new(od, DeviceConfig { rpdo_timeout_syncs: cfg.rpdo_timeout_syncs, rpdo_timeout_us: cfg.rpdo_timeout_ms * 1000 })
         });
         let plant = Plant::new(cfg.arm, &cfg.plant, cfg.period);
         let mut e = Emulator {

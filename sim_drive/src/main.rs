@@ -65,6 +65,7 @@ fn run() -> Result<(), String> {
         period: setup.period,
         pacing: if lockstep { Pacing::Lockstep } else { Pacing::Realtime },
         rpdo_timeout_syncs: setup.sim.rpdo_timeout_syncs,
+        rpdo_timeout_ms: setup.sim.rpdo_timeout_ms,
         faults: all_faults,
         seed: seed.unwrap_or(setup.sim.seed),
     };

@@ -35,6 +35,7 @@ pub fn emulator_config(setup: &Setup, faults: &[FaultSpec]) -> EmulatorConfig {
         period: setup.period,
         pacing: Pacing::Lockstep,
         rpdo_timeout_syncs: setup.sim.rpdo_timeout_syncs,
+        rpdo_timeout_ms: setup.sim.rpdo_timeout_ms,
         faults: faults.to_vec(),
         seed: setup.sim.seed,
     }

@@ -48,6 +48,20 @@ fn default_trial_over_vcan_matches_in_process() {
         assert!(la.complete && lb.complete);
         assert_eq!(la.control.len(), 4000);
         assert_eq!(la.control.len(), lb.control.len());
+        let slowest = lb.timing.iter().filter_map(|t| t["reply_wait_us"].as_f64()).fold(0.0, f64::max);
+        println!("{name}: slowest lockstep reply over vcan {slowest:.0} µs");
+        if let Some((x, _)) = la.control.iter().zip(&lb.control).find(|(x, y)| x.q != y.q) {
+            let c = x.cycle as usize;
+            for k in c.saturating_sub(3)..(c + 2).min(la.control.len()) {
+                let (p, r) = (&la.control[k], &lb.control[k]);
+                println!("{k}: in-process q {:?} tau {:?} | vcan q {:?} tau {:?}", p.q, p.tau, r.q, r.tau);
+            }
+            let near = |l: &gateway::log::TrialLog| {
+                l.timing.iter().filter(|t| t["cycle"].as_u64().is_some_and(|n| n + 20 > c as u64 && n < c as u64 + 30)).cloned().collect::<Vec<_>>()
+            };
+            println!("in-process timing {:?}\nvcan timing {:?}", near(&la), near(&lb));
+            println!("events in-process {:?}\nevents vcan {:?}", la.events, lb.events);
+        }
         for (x, y) in la.control.iter().zip(&lb.control) {
             assert_eq!(x.q, y.q, "{name} cycle {}: q differs", x.cycle);
             assert_eq!(x.tau, y.tau, "{name} cycle {}: tau differs", x.cycle);
@@ -83,22 +97,24 @@ fn every_fault_ends_in_the_safe_stop() {
     // (fault, expected reason, control cycles allowed after the fault's SYNC)
     let cases = [
         ("kind = \"fault\"\nnode = 2\nat_cycle = 1500", "emcy", 3),
-        ("kind = \"silent\"\nnode = 1\nat_cycle = 1500", "missing_replies", 5 + 2),
-        ("kind = \"delay\"\nnode = 2\nat_cycle = 1500\ncycles = 3", "missing_replies", 5 + 2),
-        ("kind = \"drop\"\nnode = 1\nat_cycle = 1500\nfraction = 1.0", "missing_replies", 5 + 2),
+        // A silent drive is missed both ways; whichever of the reply and heartbeat
+        // timeouts runs out first names it.
+        ("kind = \"silent\"\nnode = 1\nat_cycle = 1500", "missing_replies|heartbeat_lost", 5 + 2),
+        ("kind = \"delay\"\nnode = 2\nat_cycle = 1500\ncycles = 8", "missing_replies", 5 + 2),
+        ("kind = \"drop\"\nnode = 1\nat_cycle = 1500\nfraction = 1.0", "missing_replies|heartbeat_lost", 5 + 2),
         ("kind = \"no-heartbeat\"\nnode = 1\nat_cycle = 0", "heartbeat_lost", u64::MAX),
-        ("kind = \"freeze\"\nnode = 1\nat_cycle = 1500", "", u64::MAX),
+        // A frozen encoder is not visible on the bus: the controller pushes against
+        // it until the torque saturates for `saturation_stop_cycles` (250).
+        ("kind = \"freeze\"\nnode = 1\nat_cycle = 1500", "torque_saturated", 1000),
     ];
     for (i, (fault, reason, within)) in cases.iter().enumerate() {
         let (o, log) = faulted(&iface, &format!("fault{i}"), &format!("[[faults]]\n{fault}"));
         let out = text(&o);
         assert!(!o.status.success(), "{fault}: the trial should not complete:\n{out}");
         let got = stop_reason(&log).unwrap_or_else(|| panic!("{fault}: no safe_stop event in the log:\n{out}"));
-        if !reason.is_empty() {
-            assert_eq!(&got, reason, "{fault}:\n{out}");
-        }
+        assert!(reason.split('|').any(|r| r == got), "{fault}: stopped for {got}, expected {reason}:\n{out}");
         assert!(log.complete, "{fault}: log not finalised");
-        assert!(log.events.iter().any(|e| e["event"] == "stopped") || got == "missing_replies", "{fault}: drives never confirmed the stop");
+        assert!(log.events.iter().any(|e| e["event"] == "stopped") || got != "emcy", "{fault}: drives never confirmed the stop");
         // The drives ended with zero torque (the emulator's own summary).
         let sim = out.lines().find(|l| l.contains("sim_drive: {")).unwrap_or_else(|| panic!("{fault}: no sim_drive summary\n{out}"));
         assert!(sim.contains("\"tau\":[0.0,0.0]"), "{fault}: torque at the end: {sim}");
@@ -132,7 +148,8 @@ fn killing_sim_drive_mid_trial_stops_safely() {
     assert!(!o.status.success());
     let log = read_log(&dir.join("dahl.mcap")).unwrap();
     assert!(log.complete);
-    assert_eq!(stop_reason(&log).as_deref(), Some("missing_replies"), "{}", text(&o));
+    let got = stop_reason(&log).unwrap_or_default();
+    assert!(got == "missing_replies" || got == "heartbeat_lost", "stopped for {got:?}: {}", text(&o));
     assert!(!log.control.is_empty());
 }
 

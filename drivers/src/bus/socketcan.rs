@@ -37,6 +37,29 @@ impl SocketCanBus {
     }
 }
 
+/// Check that `iface` exists, is a CAN interface and is up, from sysfs; the
+/// message says how to fix it. A socket opens on a down interface and only its
+/// first send fails, so the gateway asks first, before it touches the bus.
+pub fn check_interface(iface: &str) -> Result<(), String> {
+    let dir = std::path::Path::new("/sys/class/net").join(iface);
+    let read = |name: &str| std::fs::read_to_string(dir.join(name)).map(|s| s.trim().to_string());
+    let Ok(kind) = read("type") else {
+        return Err(format!("interface {iface}: no such network interface (see `ip link show`)"));
+    };
+    // ARPHRD_CAN = 280.
+    if kind != "280" {
+        return Err(format!("interface {iface}: not a CAN interface (link type {kind}, CAN is 280)"));
+    }
+    let flags = read("flags").ok().and_then(|f| u32::from_str_radix(f.trim_start_matches("0x"), 16).ok());
+    match flags {
+        Some(f) if f & 1 != 0 => Ok(()),
+        Some(_) => Err(format!(
+            "interface {iface}: down; bring it up first, e.g. `ip link set {iface} type can bitrate 1000000 && ip link set {iface} up`"
+        )),
+        None => Err(format!("interface {iface}: cannot read its flags in {}", dir.display())),
+    }
+}
+
 /// Our frame as the socketcan crate's: the transport edge.
 pub fn to_socketcan(f: &Frame) -> Option<CanFrame> {
     CanFrame::new(StandardId::new(f.id())?, f.data())

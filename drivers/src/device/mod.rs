@@ -53,6 +53,11 @@ pub struct DeviceConfig {
     /// Quick stop (and EMCY 0x8250) after this many SYNCs without an RPDO while
     /// operation enabled; 0 disables the watchdog.
     pub rpdo_timeout_syncs: u32,
+    /// Quick stop (and EMCY 0x8250) after this much wall-clock time without an RPDO
+    /// while operation enabled, µs; 0 disables it. SYNCs count time only while a
+    /// master sends them: when the master dies, SYNCs stop too, and a real drive's
+    /// communication watchdog still runs on its own clock.
+    pub rpdo_timeout_us: u64,
 }
 
 /// One emulated CiA 402 CST drive node.
@@ -66,6 +71,7 @@ pub struct CstDevice {
     power: PowerStateMachine,
     heartbeat: HeartbeatProducer,
     rpdo_since_sync: bool,
+    last_rpdo_us: u64,
     missed_syncs: u32,
     sync_count: u32,
     out: VecDeque<Frame>,
@@ -86,6 +92,7 @@ impl CstDevice {
             power: PowerStateMachine::new(),
             heartbeat: HeartbeatProducer::new(node, 0),
             rpdo_since_sync: false,
+            last_rpdo_us: 0,
             missed_syncs: 0,
             sync_count: 0,
             out: VecDeque::with_capacity(64),
@@ -170,7 +177,7 @@ impl CstDevice {
 
     /// Feed one received frame. Returns `true` for a SYNC: the owner must then run
     /// [`CstDevice::on_sync`], update the physics and [`CstDevice::transmit_tpdos`].
-    pub fn handle_frame(&mut self, f: &Frame, _now: u64) -> bool {
+    pub fn handle_frame(&mut self, f: &Frame, now: u64) -> bool {
         let node = self.od.node;
         let id = f.id();
         if id == cob::NMT {
@@ -253,6 +260,7 @@ impl CstDevice {
                 }
             }
             self.rpdo_since_sync = true;
+            self.last_rpdo_us = now;
             self.sync_power();
         }
         false
@@ -314,10 +322,23 @@ impl CstDevice {
         if let Some(f) = self.heartbeat.poll(now, self.nmt.state()) {
             self.out.push_back(f);
         }
+        let limit = self.cfg.rpdo_timeout_us;
+        if limit > 0
+            && self.power.state() == State::OperationEnabled
+            && now.saturating_sub(self.last_rpdo_us) > limit
+        {
+            self.power.handle_controlword(crate::cia402::controlword::QUICK_STOP);
+            self.emergency(emcy::RPDO_TIMEOUT, ERR_COMMUNICATION);
+        }
     }
 
-    /// When the heartbeat is next due.
+    /// When the heartbeat or the RPDO watchdog is next due.
     pub fn next_deadline(&self) -> Option<u64> {
-        self.heartbeat.next_deadline()
+        let watchdog = (self.cfg.rpdo_timeout_us > 0 && self.power.state() == State::OperationEnabled)
+            .then(|| self.last_rpdo_us + self.cfg.rpdo_timeout_us + 1);
+        match (self.heartbeat.next_deadline(), watchdog) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
     }
 }
