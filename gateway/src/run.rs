@@ -3,7 +3,7 @@
 
 use crate::config::Setup;
 use crate::control::InnerLoop;
-use crate::log::{read_log, LogStats, Logger, StopReason};
+use crate::log::{read_log_with, LogStats, Logger, StopReason};
 use crate::metrics::{contouring, ContouringSummary};
 use crate::session::{Outcome, Pacing, Session};
 use drivers::bus::socketcan::{check_interface, SocketCanBus};
@@ -203,7 +203,7 @@ pub fn run_trial(spec: &TrialSpec, stop: Arc<AtomicBool>, mut on_progress: impl 
         let _ = std::fs::remove_file(cfg);
     }
     let log_stats = logger.finish()?;
-    let log = read_log(&spec.log_path)?;
+    let log = read_log_with(&spec.log_path, false)?;
     let seconds_logged = log.control.last().map_or(0.0, |r| r.t);
     let contouring = contouring(&log.control, seconds_logged.min(spec.seconds) / 2.0);
     Ok(TrialResult {

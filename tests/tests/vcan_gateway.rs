@@ -48,7 +48,7 @@ fn default_trial_over_vcan_matches_in_process() {
         assert!(la.complete && lb.complete);
         assert_eq!(la.control.len(), 4000);
         assert_eq!(la.control.len(), lb.control.len());
-        let slowest = lb.timing.iter().filter_map(|t| t["reply_wait_us"].as_f64()).fold(0.0, f64::max);
+        let slowest = lb.timing.iter().map(|t| t.reply_wait_us).fold(0.0, f64::max);
         println!("{name}: slowest lockstep reply over vcan {slowest:.0} µs");
         if let Some((x, _)) = la.control.iter().zip(&lb.control).find(|(x, y)| x.q != y.q) {
             let c = x.cycle as usize;
@@ -57,7 +57,7 @@ fn default_trial_over_vcan_matches_in_process() {
                 println!("{k}: in-process q {:?} tau {:?} | vcan q {:?} tau {:?}", p.q, p.tau, r.q, r.tau);
             }
             let near = |l: &gateway::log::TrialLog| {
-                l.timing.iter().filter(|t| t["cycle"].as_u64().is_some_and(|n| n + 20 > c as u64 && n < c as u64 + 30)).cloned().collect::<Vec<_>>()
+                l.timing.iter().filter(|t| t.cycle + 20 > c as u64 && t.cycle < c as u64 + 30).copied().collect::<Vec<_>>()
             };
             println!("in-process timing {:?}\nvcan timing {:?}", near(&la), near(&lb));
             println!("events in-process {:?}\nevents vcan {:?}", la.events, lb.events);

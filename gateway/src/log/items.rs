@@ -1,10 +1,10 @@
 //! What the real-time loop hands the logger: plain `Copy` values, one ring slot each.
 
 use crate::record::ControlRecord;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// `/timing`: how one cycle went against the clock.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct TimingRecord {
     /// Cycle number.
     pub cycle: u64,
@@ -23,7 +23,7 @@ pub struct TimingRecord {
 }
 
 /// `/can`: one frame on the bus, either way.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct CanRecord {
     /// Trial time, s.
     pub t: f64,

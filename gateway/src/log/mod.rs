@@ -10,5 +10,5 @@ pub mod schema;
 pub mod writer;
 
 pub use items::{CanRecord, Event, LogItem, StopReason, TimingRecord};
-pub use read::{read_log, TrialLog};
+pub use read::{read_log, read_log_with, TrialLog};
 pub use writer::{LogStats, Logger};

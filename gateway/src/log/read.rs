@@ -1,5 +1,6 @@
 //! Reading trial logs back: complete files and files cut short by a killed process.
 
+use crate::log::items::{CanRecord, TimingRecord};
 use crate::record::ControlRecord;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -62,10 +63,12 @@ impl ControlIn {
 pub struct TrialLog {
     /// `/control`, in order.
     pub control: Vec<ControlRecord>,
-    /// `/timing` as JSON values.
-    pub timing: Vec<serde_json::Value>,
-    /// `/can` as JSON values.
-    pub can: Vec<serde_json::Value>,
+    /// `/timing`, in order.
+    pub timing: Vec<TimingRecord>,
+    /// `/can`, in order (empty when not asked for).
+    pub can: Vec<CanRecord>,
+    /// Messages that did not parse as their channel's schema (counted, skipped).
+    pub bad_messages: u64,
     /// `/events` as JSON values.
     pub events: Vec<serde_json::Value>,
     /// The `trial` metadata record (config, versions), if it was read.
@@ -76,8 +79,14 @@ pub struct TrialLog {
     pub truncated_at: Option<String>,
 }
 
-/// Read a trial log; a truncated file gives what it holds up to the cut.
+/// Read a whole trial log; a truncated file gives what it holds up to the cut.
 pub fn read_log(path: &Path) -> Result<TrialLog, String> {
+    read_log_with(path, true)
+}
+
+/// Read a trial log, with or without its `/can` channel (the largest, and not
+/// needed for contouring figures).
+pub fn read_log_with(path: &Path, with_can: bool) -> Result<TrialLog, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
         return Err(format!("{}: not an MCAP file ({} bytes)", path.display(), bytes.len()));
@@ -95,20 +104,22 @@ pub fn read_log(path: &Path) -> Result<TrialLog, String> {
             }
         };
         match m.channel.topic.as_str() {
-            "/control" => {
-                if let Ok(c) = serde_json::from_slice::<ControlIn>(&m.data) {
-                    log.control.push(c.record());
-                }
-            }
-            t @ ("/timing" | "/can" | "/events") => {
-                if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&m.data) {
-                    match t {
-                        "/timing" => log.timing.push(v),
-                        "/can" => log.can.push(v),
-                        _ => log.events.push(v),
-                    }
-                }
-            }
+            "/control" => match serde_json::from_slice::<ControlIn>(&m.data) {
+                Ok(c) => log.control.push(c.record()),
+                Err(_) => log.bad_messages += 1,
+            },
+            "/timing" => match serde_json::from_slice::<TimingRecord>(&m.data) {
+                Ok(t) => log.timing.push(t),
+                Err(_) => log.bad_messages += 1,
+            },
+            "/can" if with_can => match serde_json::from_slice::<CanRecord>(&m.data) {
+                Ok(c) => log.can.push(c),
+                Err(_) => log.bad_messages += 1,
+            },
+            "/events" => match serde_json::from_slice::<serde_json::Value>(&m.data) {
+                Ok(v) => log.events.push(v),
+                Err(_) => log.bad_messages += 1,
+            },
             _ => {}
         }
     }

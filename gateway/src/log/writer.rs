@@ -21,7 +21,7 @@ pub const CHUNK_BYTES: u64 = 256 * 1024;
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
 /// What the logger wrote.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct LogStats {
     /// Messages per channel: control, timing, can, events.
     pub messages: [u64; 4],
@@ -29,6 +29,17 @@ pub struct LogStats {
     pub timed_flushes: u64,
     /// File size at the end, bytes.
     pub bytes: u64,
+    /// CPU time the logger thread used, s (its share of the trial is the logging
+    /// cost a host pays beside the control thread).
+    pub cpu_seconds: f64,
+}
+
+/// CPU time of the calling thread, s.
+fn thread_cpu_seconds() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes the timespec it is given.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 /// Channel ids in the file.
@@ -43,6 +54,12 @@ fn open(path: &Path, metadata: &BTreeMap<String, String>) -> Result<(Writer<BufW
     let f = File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let opts = WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
+        // Level 1: the logs are mostly repeated JSON keys, which the fastest level
+        // already takes to ~1/4; higher levels cost the logger CPU for little.
+        .compression_level(1)
+        // Compress in the logger thread itself: zstd's worker threads would be
+        // unpinned threads competing with the control thread for its CPU.
+        .compression_threads(0)
         .chunk_size(Some(CHUNK_BYTES))
         .profile("")
         .library(format!("servo-gateway {}", env!("CARGO_PKG_VERSION")));
@@ -124,6 +141,7 @@ impl Logger {
                 }
                 w.finish().map_err(|e| format!("{}: {e}", p.display()))?;
                 drop(w);
+                stats.cpu_seconds = thread_cpu_seconds();
                 stats.bytes = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
                 Ok(stats)
             })

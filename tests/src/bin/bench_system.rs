@@ -1,0 +1,295 @@
+//! The whole system against its limits, in one run: the gateway's real-time loop
+//! (against the in-process emulated drives) beside a bare `clock_nanosleep` loop and
+//! `cyclictest` at the same period and priority, interleaved in rounds so that the
+//! machine's mood is shared; CAN bus load of the frame set in use; simulated seconds
+//! per wall second of trials; MCAP bytes and logger CPU per trial second.
+//!
+//!     cargo run --release -p system-tests --bin bench_system -- [--seconds S] [--rounds R]
+//!     tests/with-vcan -- target/release/bench_system --vcan-only   (the vcan row)
+//!
+//! Figures are medians over the rounds, with the spread (min–max) of the rounds'
+//! own figures beside them.
+
+use drivers::bus::socketcan::check_interface;
+use drivers::master::plan::{RPDO1_MAP, TPDO1_MAP};
+use drivers::Frame;
+use gateway::config::{Setup, DEFAULT_TOML};
+use gateway::control::InnerLoop;
+use gateway::log::LogItem;
+use gateway::rt::{apply, Pacer, RuntimeConfig};
+use gateway::run::{emulator_config, run_trial, Drives, TrialSpec};
+use gateway::session::{Pacing, Session};
+use sim_drive::direct::DirectBus;
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, AtomicU64};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Percentiles of a sample, µs.
+#[derive(Debug, Clone, Copy)]
+struct Dist {
+    median: f64,
+    p99: f64,
+    p999: f64,
+    max: f64,
+}
+
+fn dist(mut v: Vec<f64>) -> Dist {
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    Dist { median: at(0.5), p99: at(0.99), p999: at(0.999), max: v[v.len() - 1] }
+}
+
+/// Median and spread of one figure over the rounds.
+fn summary(mut v: Vec<f64>) -> (f64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (v[v.len() / 2], v[0], v[v.len() - 1])
+}
+
+fn cell(v: Vec<f64>) -> String {
+    let (m, lo, hi) = summary(v);
+    format!("{m:>8.1} ({lo:.1}–{hi:.1})")
+}
+
+/// A text histogram of `v` (µs) in log-spaced buckets.
+fn histogram(title: &str, v: &[f64]) {
+    let edges = [1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, f64::INFINITY];
+    let mut counts = [0usize; 11];
+    for &x in v {
+        let k = edges.iter().position(|&e| x < e).unwrap_or(10);
+        counts[k] += 1;
+    }
+    println!("  {title} ({} samples)", v.len());
+    let mut lo = 0.0;
+    let top = *counts.iter().max().unwrap_or(&1).max(&1) as f64;
+    for (k, &c) in counts.iter().enumerate() {
+        if c > 0 {
+            let bar = "#".repeat(((c as f64 / top) * 40.0).ceil() as usize);
+            let hi = edges[k];
+            let label = if hi.is_finite() { format!("{lo:>5}–{hi:<5} µs") } else { format!("{lo:>5}+       µs") };
+            println!("    {label} {c:>8}  {bar}");
+        }
+        lo = edges[k];
+    }
+}
+
+/// The bare floor: wake at absolute 1 ms deadlines and do nothing else.
+fn bare_loop(rt: &RuntimeConfig, cycles: usize) -> Vec<f64> {
+    let rt = *rt;
+    std::thread::spawn(move || {
+        let _ = apply(&rt);
+        let mut pacer = Pacer::new(Duration::from_millis(1));
+        let mut late = Vec::with_capacity(cycles);
+        for _ in 0..cycles {
+            late.push(pacer.wait() as f64 * 1e-3);
+        }
+        late
+    })
+    .join()
+    .expect("bare loop")
+}
+
+/// `cyclictest` at the same period and priority; its histogram (1 µs buckets)
+/// expanded to samples. None when it is not installed.
+fn cyclictest(priority: u8, cycles: usize) -> Option<Vec<f64>> {
+    let out = Command::new("cyclictest")
+        .args(["-q", "-m", "-t", "1", "-i", "1000", "-h", "5000"])
+        .arg(format!("-p{priority}"))
+        .arg(format!("-l{cycles}"))
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    let mut v = Vec::with_capacity(cycles);
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        let mut f = line.split_whitespace();
+        if let (Some(a), Some(b)) = (f.next(), f.next()) {
+            if let (Ok(us), Ok(n)) = (a.parse::<u64>(), b.parse::<usize>()) {
+                v.extend(std::iter::repeat_n(us as f64, n));
+            }
+        }
+    }
+    (!v.is_empty()).then_some(v)
+}
+
+/// The gateway's loop, real-time paced, against the in-process emulated drives, for
+/// `seconds`: (wake-up latency, cycle work) per control cycle, µs.
+fn gateway_loop(setup: &Setup, seconds: f64) -> (Vec<f64>, Vec<f64>, Vec<String>) {
+    let (producer, mut consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
+    let bus = DirectBus::new(emulator_config(setup));
+    let session = Session::new(setup, InnerLoop::Dahl, Pacing::Realtime, seconds, bus, producer);
+    let stop = Arc::new(AtomicBool::new(false));
+    let rt = setup.runtime;
+    let s2 = stop.clone();
+    let control = std::thread::spawn(move || {
+        let warnings = apply(&rt);
+        let progress = AtomicU64::new(0);
+        let (outcome, _) = session.run(&s2, &progress);
+        (outcome, warnings)
+    });
+    let (mut late, mut work) = (Vec::new(), Vec::new());
+    let mut drain = |late: &mut Vec<f64>, work: &mut Vec<f64>| {
+        while let Ok(item) = consumer.pop() {
+            if let LogItem::Timing(t) = item {
+                late.push(t.wake_latency_us);
+                work.push(t.work_us);
+            }
+        }
+    };
+    while !control.is_finished() {
+        drain(&mut late, &mut work);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (outcome, warnings) = control.join().expect("control thread");
+    drain(&mut late, &mut work);
+    assert_eq!(outcome.ring_drops, 0, "the bench's own drain fell behind");
+    (late, work, warnings)
+}
+
+fn spec(setup: &Setup, drives: Drives, seconds: f64, name: &str) -> TrialSpec {
+    TrialSpec {
+        setup: setup.clone(),
+        setup_toml: DEFAULT_TOML.to_string(),
+        inner: InnerLoop::Dahl,
+        seconds,
+        log_path: std::env::temp_dir().join(format!("bench-{name}-{}.mcap", std::process::id())),
+        drives,
+    }
+}
+
+/// Lockstep trials: (simulated s per wall s, MCAP bytes per trial s, logger CPU share).
+fn trial_rates(setup: &Setup, drives: Drives, rounds: usize, name: &str) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let seconds = 10.0;
+    let (mut rate, mut bytes, mut cpu) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        let s = spec(setup, drives.clone(), seconds, name);
+        let t = Instant::now();
+        let r = run_trial(&s, Arc::new(AtomicBool::new(false)), |_| {}).expect("trial");
+        let wall = t.elapsed().as_secs_f64();
+        let _ = std::fs::remove_file(&s.log_path);
+        rate.push(seconds / wall);
+        bytes.push(r.log_stats.bytes as f64 / seconds);
+        cpu.push(r.log_stats.cpu_seconds / seconds * 100.0);
+    }
+    (rate, bytes, cpu)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let value = |flag: &str, default: f64| {
+        args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+    };
+    let seconds = value("--seconds", 20.0);
+    let rounds = value("--rounds", 3.0) as usize;
+    let vcan_only = args.iter().any(|a| a == "--vcan-only");
+    let setup = Setup::embedded_default();
+    let period_us = setup.period * 1e6;
+    println!("bench_system: {} (2 cores here: see BENCHMARKS.md)", chrono_free_date());
+
+    if !vcan_only {
+        // 1. Timing: rounds of bare loop, cyclictest, gateway loop.
+        let cycles = (seconds / setup.period) as usize;
+        let (mut bare_all, mut ct_all, mut gw_late_all, mut gw_work_all) = (vec![], vec![], vec![], vec![]);
+        let (mut bare_r, mut ct_r, mut gw_r, mut work_r) = (vec![], vec![], vec![], vec![]);
+        let mut warnings = Vec::new();
+        for round in 0..rounds {
+            eprintln!("round {}/{rounds}: bare loop, cyclictest, gateway loop, {seconds} s each", round + 1);
+            let b = bare_loop(&setup.runtime, cycles);
+            bare_r.push(dist(b.clone()));
+            bare_all.extend(b);
+            if let Some(c) = cyclictest(setup.runtime.priority, cycles) {
+                ct_r.push(dist(c.clone()));
+                ct_all.extend(c);
+            }
+            let (late, work, w) = gateway_loop(&setup, seconds);
+            warnings = w;
+            gw_r.push(dist(late.clone()));
+            work_r.push(dist(work.clone()));
+            gw_late_all.extend(late);
+            gw_work_all.extend(work);
+        }
+        for w in &warnings {
+            println!("warning: {w}");
+        }
+        println!("\nwake-up latency, µs: median over {rounds} rounds of {seconds} s (min–max of the rounds)");
+        println!("  {:<36} {:>22} {:>22} {:>22} {:>22}", "loop", "median", "p99", "p99.9", "max");
+        let row = |name: &str, r: &[Dist]| {
+            println!(
+                "  {name:<36} {:>22} {:>22} {:>22} {:>22}",
+                cell(r.iter().map(|d| d.median).collect()),
+                cell(r.iter().map(|d| d.p99).collect()),
+                cell(r.iter().map(|d| d.p999).collect()),
+                cell(r.iter().map(|d| d.max).collect())
+            )
+        };
+        row("bare clock_nanosleep loop", &bare_r);
+        if ct_r.is_empty() {
+            println!("  {:<36} not installed (Debian package rt-tests)", "cyclictest");
+        } else {
+            row("cyclictest (same period, priority)", &ct_r);
+        }
+        row("gateway loop", &gw_r);
+        let p99 = |r: &[Dist]| summary(r.iter().map(|d| d.p99).collect()).0;
+        let med = |r: &[Dist]| summary(r.iter().map(|d| d.median).collect()).0;
+        println!("  ratio gateway / bare: median {:.2}, p99 {:.2}", med(&gw_r) / med(&bare_r), p99(&gw_r) / p99(&bare_r));
+        if !ct_r.is_empty() {
+            println!("  ratio gateway / cyclictest: p99 {:.2} (target ≤ 1.2)", p99(&gw_r) / p99(&ct_r));
+        }
+        println!("\ncycle work (SYNC to RPDOs out, in-process emulated drives included), µs");
+        row("gateway cycle work", &work_r);
+        let w = summary(work_r.iter().map(|d| d.median).collect()).0;
+        let wmax = summary(work_r.iter().map(|d| d.max).collect()).0;
+        println!(
+            "  share of the {period_us:.0} µs period: median {:.2} %, max {:.1} % (target < 2 %)",
+            w / period_us * 100.0,
+            wmax / period_us * 100.0
+        );
+        println!();
+        histogram("bare loop wake-up latency", &bare_all);
+        if !ct_all.is_empty() {
+            histogram("cyclictest wake-up latency", &ct_all);
+        }
+        histogram("gateway wake-up latency", &gw_late_all);
+        histogram("gateway cycle work", &gw_work_all);
+
+        // 2. Bus load of the frame set in use.
+        let bits = |len: usize| Frame::new(0x80, &[0u8; 8][..len]).map_or(0, |f| f.worst_case_bits());
+        let rpdo_len: usize = RPDO1_MAP.iter().map(|e| e.bits as usize / 8).sum();
+        let tpdo_len: usize = TPDO1_MAP.iter().map(|e| e.bits as usize / 8).sum();
+        let (sync, rpdo, tpdo, hb) = (bits(0), bits(rpdo_len), bits(tpdo_len), bits(1));
+        let drives = setup.drives.len() as u32;
+        let cyclic = sync + drives * (rpdo + tpdo);
+        let budget = (period_us * setup.bus.bitrate as f64 / 1e6) as u32;
+        let hb_per_cycle = drives as f64 * hb as f64 * setup.period * 1e3 / setup.bus.heartbeat_ms as f64;
+        println!("\nCAN bus, worst case with bit stuffing, {} kbit/s, one {period_us:.0} µs cycle ({budget} bits)", setup.bus.bitrate / 1000);
+        println!("  SYNC {sync} + {drives} × (RPDO {rpdo_len} B {rpdo} + TPDO {tpdo_len} B {tpdo}) = {cyclic} bits = {:.1} % (target ≤ 52 %)", cyclic as f64 / budget as f64 * 100.0);
+        println!("  with heartbeats ({} ms): {:.1} %", setup.bus.heartbeat_ms, (cyclic as f64 + hb_per_cycle) / budget as f64 * 100.0);
+        println!("  drives that fit one bus at 1 kHz: {}", (budget - sync) / (rpdo + tpdo));
+
+        // 3. Trials in-process.
+        let (rate, bytes, cpu) = trial_rates(&setup, Drives::InProcess, rounds.max(3), "inproc");
+        println!("\ntrials (10 s, Dahl, lockstep), median (min–max) of {} runs", rounds.max(3));
+        println!("  in-process: {} simulated s per wall s (target ≥ 50)", cell(rate));
+        println!("  MCAP: {} kB per trial second; logger thread CPU {} % of trial time", cell(bytes.iter().map(|b| b / 1e3).collect()), cell(cpu));
+    }
+    // 4. Over vcan, when there is one.
+    let iface = std::env::var("CAN_IFACES").ok().and_then(|l| l.split(',').next().map(str::to_string)).unwrap_or_else(|| "vcan0".into());
+    match check_interface(&iface) {
+        Ok(()) => {
+            let (rate, _, _) = trial_rates(&setup, Drives::EmulatorOn(iface.clone()), 3, "vcan");
+            println!("  over {iface} (sim_drive --lockstep child): {} simulated s per wall s", cell(rate));
+        }
+        Err(e) => println!("  over vcan: not measured here ({e}); run `tests/with-vcan -- target/release/bench_system --vcan-only`"),
+    }
+}
+
+/// Today's date from `date`, without a date crate.
+fn chrono_free_date() -> String {
+    Command::new("date")
+        .arg("-u")
+        .arg("+%Y-%m-%d %H:%M UTC")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default()
+}
