@@ -5,6 +5,7 @@ pub mod control;
 pub mod log;
 pub mod metrics;
 pub mod record;
+pub mod report;
 pub mod rt;
 pub mod run;
 pub mod safety;

@@ -22,6 +22,10 @@ usage:
       Refuses an invalid config; enables nothing without --yes.
   gateway check-config FILE
       Validate a config and list every problem.
+  gateway report FILE.mcap [FILE2.mcap ...] [--out DIR] [--steady-from S]
+      Review trial logs (truncated ones too): summary.md, summary.json and the
+      figures (PNG and SVG) in DIR (default: report/ beside the first log); with
+      two or more logs, a comparison against the first.
 ";
 
 fn main() -> ExitCode {
@@ -30,6 +34,7 @@ fn main() -> ExitCode {
         Some("trial") => trial(&args[1..], false),
         Some("run") => trial(&args[1..], true),
         Some("check-config") => check_config(&args[1..]),
+        Some("report") => report(&args[1..]),
         Some("-h" | "--help" | "help") => {
             print!("{USAGE}");
             Ok(())
@@ -113,6 +118,37 @@ fn progress_bar(label: &str, done: u64, total: u64, last: &mut Option<u64>) {
         }
         let _ = std::io::stderr().flush();
     }
+}
+
+fn report(args: &[String]) -> Result<(), String> {
+    let (mut logs, mut out, mut from) = (Vec::new(), None, None);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--out" => out = Some(PathBuf::from(it.next().ok_or("--out needs a directory")?)),
+            "--steady-from" => {
+                let v = it.next().ok_or("--steady-from needs a time in s")?;
+                let s: f64 = v.parse().map_err(|_| format!("--steady-from: not a number: `{v}`"))?;
+                if !(s.is_finite() && s >= 0.0) {
+                    return Err(format!("--steady-from: must be ≥ 0, got {s}"));
+                }
+                from = Some(s);
+            }
+            o if o.starts_with("--") => return Err(format!("unknown option `{o}`\n{USAGE}")),
+            f => logs.push(PathBuf::from(f)),
+        }
+    }
+    if logs.is_empty() {
+        return Err(format!("report: give at least one log file\n{USAGE}"));
+    }
+    let out = out.unwrap_or_else(|| logs[0].parent().unwrap_or(std::path::Path::new(".")).join("report"));
+    let r = gateway::report::report(&logs, &out, from)?;
+    for n in &r.notes {
+        eprintln!("gateway: note: {n}");
+    }
+    print!("{}", r.markdown);
+    println!("wrote {} files to {}", r.files.len(), out.display());
+    Ok(())
 }
 
 fn trial(args: &[String], hardware: bool) -> Result<(), String> {

@@ -23,6 +23,9 @@ pub fn setup() -> Setup {
     s.bus.sdo_timeout_ms = 2000;
     s.bus.boot_timeout_ms = 10_000;
     s.bus.enable_step_timeout_ms = 5000;
+    // The drives' wall-clock RPDO watchdog is tested on its own; elsewhere a test
+    // thread that is scheduled late must not quick-stop the drives.
+    s.sim.rpdo_timeout_ms = 0;
     s
 }
 

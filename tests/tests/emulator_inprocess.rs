@@ -181,6 +181,40 @@ fn rpdo_timeout_quick_stops_with_emcy_8250() {
 }
 
 #[test]
+fn rpdo_watchdog_on_wall_time_quick_stops_when_syncs_stop_too() {
+    // A master that dies takes its SYNCs with it: the drives' watchdog must still
+    // run on their own clock.
+    let mut s = setup();
+    s.sim.rpdo_timeout_ms = 100;
+    let drives = Drives::in_process(emulator_config(&s, &[]));
+    let mut tap = drives.endpoint();
+    let mut bus = drives.endpoint();
+    let run = run_master(&s, bus.as_mut(), 50, hold_posture(&s), |_, _| false);
+    assert_eq!(run.phase, Some(Phase::Stopped));
+    for cw in [0x06u8, 0x07, 0x0F] {
+        for node in [1u16, 2] {
+            bus.send(&Frame::new(0x200 + node, &[cw, 0, 0, 0]).unwrap()).unwrap();
+        }
+        bus.send(&Frame::new(0x080, &[]).unwrap()).unwrap();
+    }
+    let enabled = std::time::Instant::now();
+    // Then silence: no SYNC, no RPDO. The EMCYs come after ≥ 100 ms.
+    let mut emcys = Vec::new();
+    while emcys.len() < 2 && enabled.elapsed() < std::time::Duration::from_secs(5) {
+        if let Ok(Some(drivers::bus::Incoming::Frame(f))) = tap.recv_timeout(std::time::Duration::from_millis(20)) {
+            if (f.id() == 0x081 || f.id() == 0x082) && Emcy::decode(&f).is_ok_and(|e| e.1.code == RPDO_TIMEOUT) {
+                emcys.push((f.id(), enabled.elapsed()));
+            }
+        }
+    }
+    assert_eq!(emcys.len(), 2, "both drives quick-stop: {emcys:?}");
+    for (_, after) in &emcys {
+        assert!(*after >= std::time::Duration::from_millis(100), "watchdog fired early: {emcys:?}");
+    }
+    drives.finish();
+}
+
+#[test]
 fn bad_input_from_the_bus_is_answered_and_survived() {
     let s = setup();
     let drives = Drives::in_process(emulator_config(&s, &[]));

@@ -1,0 +1,388 @@
+//! The report's figures, as PNG and SVG: the paper's Figs. 4–8 and the timing
+//! histogram. Text is drawn with a bundled font, so no system fonts are needed.
+
+use crate::control::{CircleField, VelocityField};
+use crate::log::TrialLog;
+use crate::record::ControlRecord;
+use arm::Vec2;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+use std::path::{Path, PathBuf};
+
+/// DejaVu Sans Mono (DejaVu fonts licence, see `assets/DejaVu-LICENSE.txt`).
+static FONT: &[u8] = include_bytes!("../../assets/DejaVuSansMono.ttf");
+
+/// One trial as the figures need it.
+pub struct Trace<'a> {
+    /// Legend label.
+    pub label: String,
+    /// The log.
+    pub log: &'a TrialLog,
+}
+
+const COLOURS: [RGBColor; 6] =
+    [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14), RGBColor(23, 190, 207)];
+
+/// Figure size in pixels.
+pub const SIZE: (u32, u32) = (1000, 600);
+
+fn err<E: std::fmt::Debug>(e: E) -> String {
+    format!("plot: {e:?}")
+}
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The bundled font is valid; a failure would only cost the labels.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// Min–max decimation to about `n` points: keeps every peak (a contouring-error
+/// spike must not vanish from the picture).
+pub fn decimate(p: &[(f64, f64)], n: usize) -> Vec<(f64, f64)> {
+    if p.len() <= n || n < 4 {
+        return p.to_vec();
+    }
+    let per = p.len().div_ceil(n / 2);
+    let mut out = Vec::with_capacity(n + 2);
+    for chunk in p.chunks(per) {
+        let lo = chunk.iter().min_by(|a, b| a.1.total_cmp(&b.1)).copied().unwrap_or(chunk[0]);
+        let hi = chunk.iter().max_by(|a, b| a.1.total_cmp(&b.1)).copied().unwrap_or(chunk[0]);
+        if lo.0 <= hi.0 {
+            out.extend([lo, hi]);
+        } else {
+            out.extend([hi, lo]);
+        }
+    }
+    out
+}
+
+/// One line on a panel.
+struct Line {
+    label: String,
+    colour: RGBColor,
+    points: Vec<(f64, f64)>,
+    thin: bool,
+}
+
+/// One time-series panel.
+struct Panel {
+    title: String,
+    y_desc: String,
+    lines: Vec<Line>,
+    /// Horizontal reference lines (limits), dashed grey.
+    refs: Vec<f64>,
+}
+
+fn range(lines: &[Line], refs: &[f64]) -> ((f64, f64), (f64, f64)) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (x, y) in lines.iter().flat_map(|l| l.points.iter()) {
+        if x.is_finite() && y.is_finite() {
+            (x0, x1, y0, y1) = (x0.min(*x), x1.max(*x), y0.min(*y), y1.max(*y));
+        }
+    }
+    for r in refs {
+        (y0, y1) = (y0.min(*r), y1.max(*r));
+    }
+    if !x0.is_finite() {
+        return ((0.0, 1.0), (-1.0, 1.0));
+    }
+    let pad = ((y1 - y0) * 0.05).max(1e-9);
+    ((x0, x1.max(x0 + 1e-9)), (y0 - pad, y1 + pad))
+}
+
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> Result<(), String> {
+    let ((x0, x1), (y0, y1)) = range(&p.lines, &p.refs);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart.configure_mesh().x_desc("t [s]").y_desc(p.y_desc.as_str()).label_style(("sans-serif", 13)).draw().map_err(err)?;
+    for r in &p.refs {
+        chart
+            .draw_series(DashedLineSeries::new([(x0, *r), (x1, *r)], 6, 4, RGBColor(120, 120, 120).stroke_width(1)))
+            .map_err(err)?;
+    }
+    for l in &p.lines {
+        let style = l.colour.stroke_width(if l.thin { 1 } else { 2 });
+        let c = l.colour;
+        chart
+            .draw_series(LineSeries::new(l.points.iter().copied(), style))
+            .map_err(err)?
+            .label(l.label.as_str())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    if p.lines.iter().any(|l| !l.label.is_empty()) {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+fn series(r: &[ControlRecord], f: impl Fn(&ControlRecord) -> f64) -> Vec<(f64, f64)> {
+    decimate(&r.iter().map(|x| (x.t, f(x))).collect::<Vec<_>>(), 3000)
+}
+
+fn per_trace(traces: &[Trace], f: impl Fn(&ControlRecord) -> f64 + Copy, suffix: &str) -> Vec<Line> {
+    traces
+        .iter()
+        .enumerate()
+        .map(|(k, t)| Line {
+            label: format!("{}{suffix}", t.label),
+            colour: COLOURS[k % COLOURS.len()],
+            points: series(&t.log.control, f),
+            thin: false,
+        })
+        .collect()
+}
+
+fn draw_panels<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[Panel]) -> Result<(), String> {
+    root.fill(&WHITE).map_err(err)?;
+    let areas = root.split_evenly((panels.len(), 1));
+    for (a, p) in areas.iter().zip(panels) {
+        draw_panel(a, p)?;
+    }
+    Ok(())
+}
+
+fn draw_path<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, traces: &[Trace], field: &CircleField) -> Result<(), String> {
+    root.fill(&WHITE).map_err(err)?;
+    let c = field.center;
+    // A square window around the circle and every path, so the circle looks round.
+    let (mut lo, mut hi) = ([c[0] - 1.6 * field.radius, c[1] - 1.6 * field.radius], [c[0] + 1.6 * field.radius, c[1] + 1.6 * field.radius]);
+    for r in traces.iter().flat_map(|t| t.log.control.iter()) {
+        for i in 0..2 {
+            if r.y[i].is_finite() {
+                lo[i] = lo[i].min(r.y[i]);
+                hi[i] = hi[i].max(r.y[i]);
+            }
+        }
+    }
+    let half = ((hi[0] - lo[0]).max(hi[1] - lo[1]) / 2.0) * 1.05;
+    let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+    let (w, h) = root.dim_in_pixel();
+    let side = w.min(h);
+    let area = root.margin(0, 0, (w - side) / 2, (w - side) / 2);
+    let mut chart = ChartBuilder::on(&area)
+        .caption("tip path y over the desired field v(y) (paper Figs. 4, 6, 8)", ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d((mid[0] - half)..(mid[0] + half), (mid[1] - half)..(mid[1] + half))
+        .map_err(err)?;
+    chart.configure_mesh().x_desc("y1 [m]").y_desc("y2 [m]").label_style(("sans-serif", 13)).draw().map_err(err)?;
+    // The field's arrows on a grid, length ∝ speed (capped).
+    let n = 17;
+    let step = 2.0 * half / n as f64;
+    let grey = RGBColor(150, 150, 150);
+    let mut arrows = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            let y = Vec2::new(mid[0] - half + (i as f64 + 0.5) * step, mid[1] - half + (j as f64 + 0.5) * step);
+            let v = field.velocity(&y);
+            let s = v.norm();
+            if !(s.is_finite() && s > 1e-9) {
+                continue;
+            }
+            let len = 0.8 * step * (s / field.c0.max(field.k0)).min(1.0).max(0.3);
+            let d = v / s * len;
+            let tip = y + d;
+            let back = -d * 0.3;
+            let left = Vec2::new(tip[0] + back[0] - back[1] * 0.5, tip[1] + back[1] + back[0] * 0.5);
+            let right = Vec2::new(tip[0] + back[0] + back[1] * 0.5, tip[1] + back[1] - back[0] * 0.5);
+            arrows.push(PathElement::new(vec![(y[0], y[1]), (tip[0], tip[1])], grey.stroke_width(1)));
+            arrows.push(PathElement::new(vec![(left[0], left[1]), (tip[0], tip[1]), (right[0], right[1])], grey.stroke_width(1)));
+        }
+    }
+    chart.draw_series(arrows).map_err(err)?;
+    let circle: Vec<(f64, f64)> = (0..=360)
+        .map(|k| {
+            let a = (k as f64).to_radians();
+            (c[0] + field.radius * a.cos(), c[1] + field.radius * a.sin())
+        })
+        .collect();
+    chart
+        .draw_series(DashedLineSeries::new(circle, 8, 5, BLACK.stroke_width(2)))
+        .map_err(err)?
+        .label("desired circle")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+    for (k, t) in traces.iter().enumerate() {
+        let col = COLOURS[k % COLOURS.len()];
+        let pts: Vec<(f64, f64)> = t.log.control.iter().map(|r| (r.y[0], r.y[1])).collect();
+        let pts = if pts.len() > 4000 { pts.iter().step_by(pts.len() / 4000).copied().collect() } else { pts };
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
+            .map_err(err)?
+            .label(t.label.as_str())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], col.stroke_width(2)));
+        if let Some(first) = pts.first() {
+            chart.draw_series([Circle::new(*first, 5, col.filled())]).map_err(err)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+/// Log-spaced histogram bins from 0.1 µs to 100 ms.
+fn log_bins() -> Vec<f64> {
+    (0..=60).map(|k| 0.1 * 10f64.powf(k as f64 / 10.0)).collect()
+}
+
+fn draw_histograms<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, traces: &[Trace]) -> Result<(), String> {
+    root.fill(&WHITE).map_err(err)?;
+    let areas = root.split_evenly((2, 1));
+    let edges = log_bins();
+    let kinds: [(&str, fn(&crate::log::TimingRecord) -> f64); 2] =
+        [("wake-up latency [µs]", |t| t.wake_latency_us), ("cycle work [µs]", |t| t.work_us)];
+    for (area, (name, f)) in areas.iter().zip(kinds) {
+        let counts: Vec<Vec<u64>> = traces
+            .iter()
+            .map(|t| {
+                let mut c = vec![0u64; edges.len() - 1];
+                for x in t.log.timing.iter().map(f) {
+                    let x = x.max(edges[0]);
+                    if let Some(k) = edges.windows(2).position(|w| x >= w[0] && x < w[1]) {
+                        c[k] += 1;
+                    }
+                }
+                c
+            })
+            .collect();
+        let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1) as f64;
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("{name}, per cycle (log bins)"), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d((edges[0]..edges[edges.len() - 1]).log_scale(), 0.0..top * 1.1)
+            .map_err(err)?;
+        chart.configure_mesh().x_desc(name).y_desc("cycles").label_style(("sans-serif", 13)).draw().map_err(err)?;
+        for (k, (t, c)) in traces.iter().zip(&counts).enumerate() {
+            let col = COLOURS[k % COLOURS.len()];
+            let bars = c.iter().enumerate().filter(|(_, n)| **n > 0).map(|(i, n)| {
+                Rectangle::new([(edges[i], 0.0), (edges[i + 1], *n as f64)], col.mix(0.5).filled())
+            });
+            chart
+                .draw_series(bars)
+                .map_err(err)?
+                .label(t.label.as_str())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], col.mix(0.5).filled()));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+macro_rules! both {
+    ($out:expr, $dir:expr, $name:expr, $size:expr, |$root:ident| $body:expr) => {{
+        let png = $dir.join(format!("{}.png", $name));
+        {
+            let $root = BitMapBackend::new(&png, $size).into_drawing_area();
+            $body?;
+            $root.present().map_err(err)?;
+        }
+        let svg = $dir.join(format!("{}.svg", $name));
+        {
+            let $root = SVGBackend::new(&svg, $size).into_drawing_area();
+            $body?;
+            $root.present().map_err(err)?;
+        }
+        $out.push(png);
+        $out.push(svg);
+    }};
+}
+
+/// Draw every figure of `traces` into `dir`; returns the files written. With two
+/// or more traces every figure overlays them.
+/// `steady_from` starts the zoomed steady-state panel of the contouring error.
+pub fn draw_all(
+    dir: &Path,
+    traces: &[Trace],
+    field: &CircleField,
+    torque_max: [f64; 2],
+    steady_from: f64,
+) -> Result<Vec<PathBuf>, String> {
+    register_font();
+    let mut out = Vec::new();
+    let mut zoom = per_trace(traces, |r| r.e_c * 1e3, "");
+    for l in &mut zoom {
+        l.points.retain(|p| p.0 >= steady_from);
+    }
+    let ec = [
+        Panel {
+            title: "contouring error e_c = r0 − ‖y − yc‖ (paper Figs. 5, 7)".into(),
+            y_desc: "e_c [mm]".into(),
+            lines: per_trace(traces, |r| r.e_c * 1e3, ""),
+            refs: vec![],
+        },
+        Panel { title: format!("steady state, t ≥ {steady_from:.2} s (±1 mm dashed)"), y_desc: "e_c [mm]".into(), lines: zoom, refs: vec![-1.0, 1.0] },
+    ];
+    both!(out, dir, "contouring_error", (1000, 800), |root| draw_panels(&root, &ec));
+    both!(out, dir, "path", (800, 800), |root| draw_path(&root, traces, field));
+    let joint = |j: usize| {
+        let mut lines = per_trace(traces, move |r| r.qd[j], " dq/dt");
+        for (k, t) in traces.iter().enumerate() {
+            let c = COLOURS[k % COLOURS.len()];
+            // ω_d thin and darker, beside its own trial's velocity.
+            let dark = RGBColor(c.0 / 2, c.1 / 2, c.2 / 2);
+            lines.push(Line { label: format!("{} ω_d", t.label), colour: dark, points: series(&t.log.control, move |r| r.omega_d[j]), thin: true });
+        }
+        Panel { title: format!("joint {} velocity against ω_d", j + 1), y_desc: "rad/s".into(), lines, refs: vec![] }
+    };
+    let vel = [joint(0), joint(1)];
+    both!(out, dir, "joint_velocities", (1000, 800), |root| draw_panels(&root, &vel));
+    let torque = |j: usize| Panel {
+        title: format!("joint {} torque sent (limits dashed)", j + 1),
+        y_desc: "N·m".into(),
+        lines: per_trace(traces, move |r| r.tau[j], ""),
+        refs: vec![-torque_max[j], torque_max[j]],
+    };
+    let tq = [torque(0), torque(1)];
+    both!(out, dir, "torques", (1000, 800), |root| draw_panels(&root, &tq));
+    let dahl = |j: usize| Panel {
+        title: format!("joint {} Dahl observer state ẑ of (15)", j + 1),
+        y_desc: "ẑ [mrad]".into(),
+        lines: per_trace(traces, move |r| r.z_hat[j] * 1e3, ""),
+        refs: vec![],
+    };
+    let dz = [dahl(0), dahl(1)];
+    both!(out, dir, "dahl_state", (1000, 800), |root| draw_panels(&root, &dz));
+    both!(out, dir, "timing", (1000, 800), |root| draw_histograms(&root, traces));
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimation_keeps_the_peaks() {
+        let p: Vec<(f64, f64)> = (0..10_000).map(|k| (k as f64, if k == 4321 { 9.0 } else { (k as f64).sin() })).collect();
+        let d = decimate(&p, 500);
+        assert!(d.len() <= 502);
+        assert!(d.iter().any(|x| x.1 == 9.0));
+        assert!(d.windows(2).all(|w| w[0].0 <= w[1].0), "time order kept");
+    }
+}

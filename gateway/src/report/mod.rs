@@ -1,0 +1,184 @@
+//! `gateway report`: offline review of trial logs: a summary (Markdown and JSON)
+//! and the figures, for one log or several side by side.
+
+pub mod figures;
+pub mod summary;
+
+use crate::config::Setup;
+use crate::log::{read_log, TrialLog};
+use crate::metrics::improvement_percent;
+use figures::{draw_all, Trace};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+pub use summary::{summarize, TrialSummary};
+
+/// What a report run produced.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// One summary per log, in the order given.
+    pub trials: Vec<TrialSummary>,
+    /// The Markdown text (also written to `summary.md`).
+    pub markdown: String,
+    /// Files written.
+    pub files: Vec<PathBuf>,
+    /// Notes about the input (truncated logs, config not readable…).
+    pub notes: Vec<String>,
+}
+
+/// One log read for the report, with the set-up it was run with.
+struct Loaded {
+    log: TrialLog,
+    setup: Setup,
+    file: String,
+}
+
+fn load(path: &Path, notes: &mut Vec<String>) -> Result<Loaded, String> {
+    let log = read_log(path)?;
+    let file = path.display().to_string();
+    if log.control.is_empty() {
+        let why = log.truncated_at.as_deref().map(|w| format!(" (reading stopped: {w})")).unwrap_or_default();
+        return Err(format!("{file}: no /control records: nothing to report{why}"));
+    }
+    if !log.complete {
+        notes.push(format!(
+            "{file}: truncated log (the trial was killed?): recovered {} control records, {:.3} s of the trial, up to: {}",
+            log.control.len(),
+            log.control.last().map_or(0.0, |r| r.t),
+            log.truncated_at.as_deref().unwrap_or("the end of the file")
+        ));
+    }
+    let setup = match log.metadata.get("config") {
+        Some(text) => Setup::parse(text, &format!("{file} (trial metadata)")).unwrap_or_else(|e| {
+            notes.push(format!("{file}: the logged config does not load ({e}); figures use the default set-up"));
+            Setup::embedded_default()
+        }),
+        None => {
+            notes.push(format!("{file}: no trial metadata; figures use the default set-up"));
+            Setup::embedded_default()
+        }
+    };
+    Ok(Loaded { log, setup, file })
+}
+
+fn mm(x: Option<f64>) -> String {
+    x.map_or("–".into(), |v| format!("{:.3}", v * 1e3))
+}
+
+fn secs(x: Option<f64>) -> String {
+    x.map_or("never".into(), |v| format!("{v:.3} s"))
+}
+
+fn markdown(trials: &[TrialSummary], notes: &[String]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Trial report\n");
+    for n in notes {
+        let _ = writeln!(s, "> {n}\n");
+    }
+    for t in trials {
+        let _ = writeln!(s, "## {} — {} ({})\n", t.controller, t.file, t.setup);
+        let state = if t.complete { "complete".to_string() } else { format!("truncated: {}", t.truncated_at.as_deref().unwrap_or("?")) };
+        let _ = writeln!(s, "- log: {state}; {} control records, {:.3} s", t.records, t.seconds);
+        let _ = writeln!(s, "- end: {}", t.stop_reason.as_deref().unwrap_or("no safe-stop event logged"));
+        let _ = writeln!(s, "- steady state from {:.3} s: peak |e_c| {} mm, RMS e_c {} mm", t.steady_from, mm(t.peak_ec), mm(t.rms_ec));
+        let _ = writeln!(s, "- |e_c| stays under 1 mm from: {}", secs(t.settle_1mm));
+        let _ = writeln!(
+            s,
+            "- velocity-field error ‖v(y) − ẏ‖ (steady state): RMS {} mm/s, peak {} mm/s",
+            mm(t.field_error_rms),
+            mm(t.field_error_peak)
+        );
+        for (j, q) in t.torque.iter().enumerate() {
+            let _ = writeln!(s, "- joint {} torque: peak {:.2} N·m, RMS {:.2} N·m, saturated in {} cycles", j + 1, q.peak, q.rms, q.saturated_cycles);
+        }
+        let p = |x: &summary::Percentiles| format!("median {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1}", x.median, x.p99, x.p999, x.max);
+        let _ = writeln!(s, "- wake-up latency µs: {} ({} cycles)", p(&t.wake_latency_us), t.wake_latency_us.n);
+        let _ = writeln!(s, "- cycle work µs: {}", p(&t.work_us));
+        let _ = writeln!(s, "- overruns: {}; ring drops: {}; unreadable messages: {}", t.overruns, t.ring_drops, t.bad_messages);
+        let b = &t.bus;
+        let _ = writeln!(
+            s,
+            "- CAN: {} frames sent, {} received; load at {} kbit/s (worst-case stuffing): mean {:.1} %, busiest period {:.1} %",
+            b.tx_frames,
+            b.rx_frames,
+            b.bitrate / 1000,
+            b.mean_load_percent,
+            b.peak_period_load_percent
+        );
+        if t.faults.is_empty() {
+            let _ = writeln!(s, "- faults: none");
+        } else {
+            let _ = writeln!(s, "- faults:");
+            for f in &t.faults {
+                let _ = writeln!(s, "  - {f}");
+            }
+        }
+        let _ = writeln!(s);
+    }
+    if trials.len() >= 2 {
+        let base = &trials[0];
+        let _ = writeln!(s, "## Comparison (improvement against the first log, {})\n", base.controller);
+        let _ = writeln!(s, "| log | controller | peak \\|e_c\\| mm | RMS e_c mm | under 1 mm from | peak better | RMS better |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+        for t in trials {
+            let better = |a: Option<f64>, b: Option<f64>| match (a, b) {
+                (Some(a), Some(b)) if a > 0.0 => format!("{:.1} %", improvement_percent(a, b)),
+                _ => "–".into(),
+            };
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} |",
+                t.file,
+                t.controller,
+                mm(t.peak_ec),
+                mm(t.rms_ec),
+                secs(t.settle_1mm),
+                better(base.peak_ec, t.peak_ec),
+                better(base.rms_ec, t.rms_ec)
+            );
+        }
+        let _ = writeln!(s, "\nThe paper (real arm): viscous-only 2.4 mm, Dahl 0.86 mm peak, 64.16 % better.\n");
+    }
+    s
+}
+
+/// Report on `logs` into `out`; `steady_from` overrides the steady-state window.
+pub fn report(logs: &[PathBuf], out: &Path, steady_from: Option<f64>) -> Result<Report, String> {
+    if logs.is_empty() {
+        return Err("report: no log files given".into());
+    }
+    let mut notes = Vec::new();
+    let loaded: Vec<Loaded> = logs.iter().map(|p| load(p, &mut notes)).collect::<Result<_, _>>()?;
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let trials: Vec<TrialSummary> = loaded
+        .iter()
+        .map(|l| {
+            let mut t = summarize(&l.log, &l.file, steady_from, l.setup.bus.bitrate, l.setup.period);
+            t.setup = l.setup.name.clone();
+            t
+        })
+        .collect();
+    let markdown = markdown(&trials, &notes);
+    let mut files = Vec::new();
+    let md = out.join("summary.md");
+    std::fs::write(&md, &markdown).map_err(|e| format!("{}: {e}", md.display()))?;
+    files.push(md);
+    let json = out.join("summary.json");
+    let body = serde_json::json!({ "trials": trials, "notes": notes });
+    std::fs::write(&json, serde_json::to_string_pretty(&body).map_err(|e| e.to_string())?)
+        .map_err(|e| format!("{}: {e}", json.display()))?;
+    files.push(json);
+    // Labels: the controller, and the file name when two logs share a controller.
+    let names: Vec<String> = loaded.iter().map(|l| l.log.metadata.get("controller").cloned().unwrap_or_else(|| "?".into())).collect();
+    let traces: Vec<Trace> = loaded
+        .iter()
+        .zip(&names)
+        .map(|(l, n)| {
+            let dup = names.iter().filter(|m| *m == n).count() > 1;
+            let stem = Path::new(&l.file).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+            Trace { label: if dup { format!("{n} ({stem})") } else { n.clone() }, log: &l.log }
+        })
+        .collect();
+    let first = &loaded[0].setup;
+    files.extend(draw_all(out, &traces, &first.field, first.limits.torque_max, trials[0].steady_from)?);
+    Ok(Report { trials, markdown, files, notes })
+}

@@ -1,0 +1,301 @@
+//! The figures of one trial log, computed from its records alone (pure functions).
+
+use crate::log::{CanRecord, TimingRecord, TrialLog};
+use crate::metrics::contouring;
+use crate::record::ControlRecord;
+use serde::Serialize;
+
+/// Median, tail percentiles and maximum of a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Percentiles {
+    /// Samples.
+    pub n: usize,
+    /// Median.
+    pub median: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+/// Nearest-rank percentiles of `v` (sorted in place); zeros when empty.
+pub fn percentiles(v: &mut [f64]) -> Percentiles {
+    if v.is_empty() {
+        return Percentiles::default();
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    Percentiles { n: v.len(), median: at(0.5), p99: at(0.99), p999: at(0.999), max: v[v.len() - 1] }
+}
+
+/// Per-joint torque figures.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct TorqueFigures {
+    /// Peak |τ| over the whole trial, N·m.
+    pub peak: f64,
+    /// RMS τ over the whole trial, N·m.
+    pub rms: f64,
+    /// Cycles in which the command was saturated.
+    pub saturated_cycles: u64,
+}
+
+/// CAN traffic figures.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct BusFigures {
+    /// Frames sent by the gateway.
+    pub tx_frames: u64,
+    /// Frames received.
+    pub rx_frames: u64,
+    /// Bit rate the load is computed for, bit/s.
+    pub bitrate: u32,
+    /// Mean load, worst-case stuffing, % of the bit rate.
+    pub mean_load_percent: f64,
+    /// Busiest control period, % of its bits.
+    pub peak_period_load_percent: f64,
+}
+
+/// Everything the report says about one trial.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrialSummary {
+    /// The log file.
+    pub file: String,
+    /// Inner loop (from the log's metadata).
+    pub controller: String,
+    /// Set-up name.
+    pub setup: String,
+    /// Whether the file was finalised; otherwise what was recovered.
+    pub complete: bool,
+    /// Why reading stopped early.
+    pub truncated_at: Option<String>,
+    /// `/control` records.
+    pub records: usize,
+    /// Trial time covered by the records, s.
+    pub seconds: f64,
+    /// Steady-state window start, s.
+    pub steady_from: f64,
+    /// Peak |e_c| in the window, m.
+    pub peak_ec: Option<f64>,
+    /// RMS e_c in the window, m.
+    pub rms_ec: Option<f64>,
+    /// First time after which |e_c| stays under 1 mm, s (None: it never does).
+    pub settle_1mm: Option<f64>,
+    /// ‖v(y) − ẏ‖ in the window (ẏ from differenced tip positions): RMS, m/s.
+    pub field_error_rms: Option<f64>,
+    /// ‖v(y) − ẏ‖ in the window: peak, m/s.
+    pub field_error_peak: Option<f64>,
+    /// Per joint.
+    pub torque: [TorqueFigures; 2],
+    /// Wake-up latency, µs.
+    pub wake_latency_us: Percentiles,
+    /// Cycle work, µs.
+    pub work_us: Percentiles,
+    /// Periods missed.
+    pub overruns: u64,
+    /// Log items the ring could not take.
+    pub ring_drops: u64,
+    /// Bus traffic.
+    pub bus: BusFigures,
+    /// The safe stop's reason, when the log names one.
+    pub stop_reason: Option<String>,
+    /// EMCY, heartbeat losses and drive faults, as "t s: what".
+    pub faults: Vec<String>,
+    /// Messages that did not parse.
+    pub bad_messages: u64,
+}
+
+/// The first time after which |e_c| stays below `bound`, m; None if the last record
+/// is still above it.
+pub fn settle_time(records: &[ControlRecord], bound: f64) -> Option<f64> {
+    match records.iter().rposition(|r| r.e_c.abs() >= bound) {
+        None => records.first().map(|r| r.t),
+        Some(i) if i + 1 < records.len() => Some(records[i + 1].t),
+        Some(_) => None,
+    }
+}
+
+/// ‖v(y_k) − (y_k − y_{k−1})/(t_k − t_{k−1})‖ for the records from `from` on.
+pub fn field_errors(records: &[ControlRecord], from: f64) -> Vec<f64> {
+    records
+        .windows(2)
+        .filter(|w| w[1].t >= from && w[1].t > w[0].t)
+        .map(|w| {
+            let dt = w[1].t - w[0].t;
+            let yd = [(w[1].y[0] - w[0].y[0]) / dt, (w[1].y[1] - w[0].y[1]) / dt];
+            ((w[1].v[0] - yd[0]).powi(2) + (w[1].v[1] - yd[1]).powi(2)).sqrt()
+        })
+        .collect()
+}
+
+/// Torque figures of joint `j`.
+pub fn torque_figures(records: &[ControlRecord], j: usize) -> TorqueFigures {
+    let n = records.len().max(1) as f64;
+    TorqueFigures {
+        peak: records.iter().map(|r| r.tau[j].abs()).fold(0.0, f64::max),
+        rms: (records.iter().map(|r| r.tau[j] * r.tau[j]).sum::<f64>() / n).sqrt(),
+        saturated_cycles: records.iter().filter(|r| r.saturated & (1 << j) != 0).count() as u64,
+    }
+}
+
+/// Bus figures: every frame's worst-case bits (55 + 10·DLC) against the bit rate,
+/// over the whole log and per control period.
+pub fn bus_figures(can: &[CanRecord], bitrate: u32, period: f64) -> BusFigures {
+    let bits = |c: &CanRecord| 55.0 + 10.0 * c.len.min(8) as f64;
+    let mut out = BusFigures { bitrate, ..Default::default() };
+    out.tx_frames = can.iter().filter(|c| c.tx).count() as u64;
+    out.rx_frames = can.len() as u64 - out.tx_frames;
+    if can.len() < 2 || bitrate == 0 || period <= 0.0 {
+        return out;
+    }
+    // Per period, anchored at each SYNC the gateway sent (id 0x80): the frames of
+    // one cycle are the SYNC and everything up to the next SYNC. Periods are counted
+    // in SYNCs, not wall time, so lockstep trials (faster than real time) are
+    // measured as they would run at the real period.
+    let (mut peak, mut total, mut periods) = (0.0f64, 0.0f64, 0u64);
+    let mut cur: Option<f64> = None;
+    for c in can {
+        if c.tx && c.id == 0x80 {
+            if let Some(b) = cur {
+                peak = peak.max(b);
+                total += b;
+                periods += 1;
+            }
+            cur = Some(0.0);
+        }
+        if let Some(b) = cur.as_mut() {
+            *b += bits(c);
+        }
+    }
+    let budget = period * bitrate as f64;
+    if periods > 0 {
+        out.mean_load_percent = total / (periods as f64 * budget) * 100.0;
+    }
+    out.peak_period_load_percent = peak / budget * 100.0;
+    out
+}
+
+/// Timing percentiles from `/timing` records.
+pub fn timing_figures(timing: &[TimingRecord]) -> (Percentiles, Percentiles) {
+    let mut late: Vec<f64> = timing.iter().map(|t| t.wake_latency_us).collect();
+    let mut work: Vec<f64> = timing.iter().map(|t| t.work_us).collect();
+    (percentiles(&mut late), percentiles(&mut work))
+}
+
+fn event_text(e: &serde_json::Value) -> Option<String> {
+    let t = e["t"].as_f64().unwrap_or(f64::NAN);
+    let node = e["node"].as_u64().unwrap_or(0);
+    let what = match e["event"].as_str()? {
+        "emcy" => format!("EMCY 0x{:04X} from node {node}", e["code"].as_u64().unwrap_or(0)),
+        "heartbeat_lost" => format!("heartbeat of node {node} lost"),
+        "drive_state" if e["statusword"].as_u64().is_some_and(|s| s & 0x08 != 0) => {
+            format!("node {node} in Fault (statusword 0x{:04X})", e["statusword"].as_u64().unwrap_or(0))
+        }
+        _ => return None,
+    };
+    Some(format!("{t:.3} s: {what}"))
+}
+
+/// Summarise `log` (read from `file`); `steady_from` overrides the window start
+/// (default: the second half of the recorded trial); `bitrate` and `period` come
+/// from the log's own config.
+pub fn summarize(log: &TrialLog, file: &str, steady_from: Option<f64>, bitrate: u32, period: f64) -> TrialSummary {
+    let c = &log.control;
+    let seconds = c.last().map_or(0.0, |r| r.t + period);
+    let from = steady_from.unwrap_or(seconds / 2.0);
+    let cs = contouring(c, from);
+    let mut fe = field_errors(c, from);
+    let fe_rms = (!fe.is_empty()).then(|| (fe.iter().map(|x| x * x).sum::<f64>() / fe.len() as f64).sqrt());
+    let fe_peak = percentiles(&mut fe);
+    let (wake, work) = timing_figures(&log.timing);
+    let stop_reason = log
+        .events
+        .iter()
+        .find(|e| e["event"] == "safe_stop")
+        .and_then(|e| e["reason"]["reason"].as_str().map(str::to_string));
+    TrialSummary {
+        file: file.to_string(),
+        controller: log.metadata.get("controller").cloned().unwrap_or_else(|| "?".into()),
+        setup: String::new(),
+        complete: log.complete,
+        truncated_at: log.truncated_at.clone(),
+        records: c.len(),
+        seconds,
+        steady_from: from,
+        peak_ec: cs.map(|s| s.peak),
+        rms_ec: cs.map(|s| s.rms),
+        settle_1mm: settle_time(c, 1e-3),
+        field_error_rms: fe_rms,
+        field_error_peak: (fe_peak.n > 0).then_some(fe_peak.max),
+        torque: [torque_figures(c, 0), torque_figures(c, 1)],
+        wake_latency_us: wake,
+        work_us: work,
+        overruns: log.timing.iter().map(|t| t.overruns).max().unwrap_or(0),
+        ring_drops: log.timing.iter().map(|t| t.ring_drops).max().unwrap_or(0),
+        bus: bus_figures(&log.can, bitrate, period),
+        stop_reason,
+        faults: log.events.iter().filter_map(event_text).collect(),
+        bad_messages: log.bad_messages,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(t: f64, e_c: f64) -> ControlRecord {
+        ControlRecord { t, e_c, ..Default::default() }
+    }
+
+    #[test]
+    fn percentiles_by_nearest_rank() {
+        let mut v: Vec<f64> = (1..=1000).map(f64::from).collect();
+        let p = percentiles(&mut v);
+        assert_eq!((p.median, p.p99, p.p999, p.max), (500.0, 990.0, 999.0, 1000.0));
+        assert_eq!(percentiles(&mut []).n, 0);
+    }
+
+    #[test]
+    fn settle_time_is_after_the_last_excursion() {
+        let r = [rec(0.0, 0.005), rec(1.0, 0.0005), rec(2.0, -0.002), rec(3.0, 0.0001), rec(4.0, 0.0)];
+        assert_eq!(settle_time(&r, 1e-3), Some(3.0));
+        assert_eq!(settle_time(&r[..3], 1e-3), None);
+        assert_eq!(settle_time(&r[3..], 1e-3), Some(3.0));
+    }
+
+    #[test]
+    fn field_error_of_a_tip_moving_with_the_field_is_zero() {
+        // y moves at exactly v for 1 ms steps.
+        let v = [0.3, -0.1];
+        let r: Vec<ControlRecord> = (0..10)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                ControlRecord { t, y: [0.2 + v[0] * t, 0.1 + v[1] * t], v, ..Default::default() }
+            })
+            .collect();
+        assert!(field_errors(&r, 0.0).iter().all(|e| e.abs() < 1e-12));
+    }
+
+    #[test]
+    fn bus_load_of_the_minimal_frame_set() {
+        // SYNC + 2 × RPDO (4 B) + 2 × TPDO (8 B) each 1 ms: 515 bits per 1000.
+        let mut can = Vec::new();
+        for k in 0..100 {
+            let t = k as f64 * 1e-3;
+            can.push(CanRecord { t, tx: true, id: 0x80, len: 0, ..Default::default() });
+            for n in 1..=2 {
+                can.push(CanRecord { t: t + 1e-4, tx: false, id: 0x180 + n, len: 8, ..Default::default() });
+                can.push(CanRecord { t: t + 2e-4, tx: true, id: 0x200 + n, len: 4, ..Default::default() });
+            }
+        }
+        let b = bus_figures(&can, 1_000_000, 1e-3);
+        assert_eq!((b.tx_frames, b.rx_frames), (300, 200));
+        assert!((b.peak_period_load_percent - 51.5).abs() < 1e-9, "{b:?}");
+        assert!((b.mean_load_percent - 51.5).abs() < 1e-9, "{b:?}");
+        // A heartbeat in one period raises that period only.
+        can.insert(7, CanRecord { t: 0.0015, tx: false, id: 0x701, len: 1, ..Default::default() });
+        let b = bus_figures(&can, 1_000_000, 1e-3);
+        assert!((b.peak_period_load_percent - 58.0).abs() < 1e-9, "{b:?}");
+        assert!((b.mean_load_percent - (51.5 + 6.5 / 99.0)).abs() < 1e-9, "{b:?}");
+    }
+}
