@@ -57,7 +57,10 @@ fn master_cycle(c: &mut Criterion) {
         .iter()
         .map(|u| {
             let id = Identity { vendor_id: 1, product_code: 1, revision: 1, serial: 1, name: "d".into() };
-            CstDevice::new(DriveObjects::new(u.node, id, u.rated_torque_mnm), DeviceConfig { rpdo_timeout_syncs: 0, rpdo_timeout_us: 0 })
+            CstDevice::new(
+                DriveObjects::new(u.node, id, u.rated_torque_mnm),
+                DeviceConfig { rpdo_timeout_syncs: 0, rpdo_timeout_us: 0 },
+            )
         })
         .collect();
     // Bring up in-process: route frames directly until running.

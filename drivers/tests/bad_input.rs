@@ -15,7 +15,8 @@ use proptest::prelude::*;
 
 fn device(node: u8) -> CstDevice {
     let id = Identity { vendor_id: 1, product_code: 2, revision: 3, serial: 4, name: "drive".into() };
-    let mut d = CstDevice::new(DriveObjects::new(node, id, 5_000), DeviceConfig { rpdo_timeout_syncs: 3, rpdo_timeout_us: 0 });
+    let mut d =
+        CstDevice::new(DriveObjects::new(node, id, 5_000), DeviceConfig { rpdo_timeout_syncs: 3, rpdo_timeout_us: 0 });
     while d.poll_frame().is_some() {}
     d
 }

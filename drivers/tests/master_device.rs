@@ -35,7 +35,10 @@ fn device(u: &JointUnits) -> CstDevice {
         serial: u.node as u32,
         name: format!("drive {}", u.node),
     };
-    CstDevice::new(DriveObjects::new(u.node, id, u.rated_torque_mnm), DeviceConfig { rpdo_timeout_syncs: 5, rpdo_timeout_us: 0 })
+    CstDevice::new(
+        DriveObjects::new(u.node, id, u.rated_torque_mnm),
+        DeviceConfig { rpdo_timeout_syncs: 5, rpdo_timeout_us: 0 },
+    )
 }
 
 /// Everything on one thread: a master, two devices, an observer recording the bus.

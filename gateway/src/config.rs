@@ -3,8 +3,8 @@
 //! cannot work, listing every problem with the file, line and field.
 
 use crate::control::{CircleField, Controller, Gains, InnerLoop};
-use arm::{ArmParams, DahlParams, FrictionModel, Mat2, Vec2};
 use crate::rt::RuntimeConfig;
+use arm::{ArmParams, DahlParams, FrictionModel, Mat2, Vec2};
 use drivers::master::BusConfig;
 use drivers::units::JointUnits;
 use serde::{Deserialize, Serialize};
@@ -285,7 +285,11 @@ impl Setup {
         if r.reply_deadline_us as f64 >= self.period * 1e6 {
             bad(
                 "runtime.reply_deadline_us".into(),
-                format!("{} µs leaves no time in a {} µs period to compute and send", r.reply_deadline_us, self.period * 1e6),
+                format!(
+                    "{} µs leaves no time in a {} µs period to compute and send",
+                    r.reply_deadline_us,
+                    self.period * 1e6
+                ),
             );
         }
         if r.saturation_stop_cycles == 0 {

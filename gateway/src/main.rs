@@ -240,7 +240,10 @@ fn trial(args: &[String], hardware: bool) -> Result<(), String> {
 fn print_table(results: &[(InnerLoop, TrialResult)], seconds: f64) {
     println!();
     println!("steady state (t ≥ {:.1} s, from the logged /control records)", seconds / 2.0);
-    println!("  {:<9} {:>12} {:>10} {:>12}   {:<8} {:>8} {:>9}  log", "loop", "peak |e_c|", "RMS e_c", "paper peak", "end", "records", "wall");
+    println!(
+        "  {:<9} {:>12} {:>10} {:>12}   {:<8} {:>8} {:>9}  log",
+        "loop", "peak |e_c|", "RMS e_c", "paper peak", "end", "records", "wall"
+    );
     for (inner, r) in results {
         let paper = match inner {
             InnerLoop::Dahl => "0.86 mm",

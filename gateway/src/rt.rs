@@ -42,6 +42,14 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CPU time of the calling thread, ns (a system call, not the vDSO: ~0.2 µs).
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes the timespec it is given.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Sleep until the absolute CLOCK_MONOTONIC time `deadline_ns`.
 pub fn sleep_until(deadline_ns: u64) {
     let ts = libc::timespec { tv_sec: (deadline_ns / 1_000_000_000) as _, tv_nsec: (deadline_ns % 1_000_000_000) as _ };
@@ -95,6 +103,47 @@ impl Pacer {
     }
 }
 
+/// Ask the kernel for no deep CPU idle states while this process runs, by holding
+/// `/dev/cpu_dma_latency` open with 0 µs written (what cyclictest does): waking from
+/// a deep C-state costs tens of µs on every cycle. Returns a warning when refused.
+fn hold_cpu_dma_latency() -> Option<String> {
+    use std::io::Write;
+    static HELD: std::sync::OnceLock<std::fs::File> = std::sync::OnceLock::new();
+    if HELD.get().is_some() {
+        return None;
+    }
+    let r = std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency").and_then(|mut f| {
+        f.write_all(&0i32.to_ne_bytes())?;
+        Ok(f)
+    });
+    match r {
+        Ok(f) => {
+            let _ = HELD.set(f);
+            None
+        }
+        Err(e) => {
+            Some(format!("/dev/cpu_dma_latency not held at 0 µs ({e}): deep idle states may add wake-up latency"))
+        }
+    }
+}
+
+/// The calling thread's scheduling policy and priority, as text ("SCHED_FIFO 80").
+pub fn current_policy() -> String {
+    // SAFETY: pid 0 = this thread; sched_param is written by the call.
+    let (policy, prio) = unsafe {
+        let mut p = libc::sched_param { sched_priority: 0 };
+        let pol = libc::sched_getscheduler(0);
+        libc::sched_getparam(0, &mut p);
+        (pol, p.sched_priority)
+    };
+    match policy {
+        libc::SCHED_FIFO => format!("SCHED_FIFO {prio}"),
+        libc::SCHED_RR => format!("SCHED_RR {prio}"),
+        libc::SCHED_OTHER => "SCHED_OTHER".into(),
+        p => format!("policy {p}"),
+    }
+}
+
 /// Apply the runtime settings to the calling thread. Returns a warning per setting
 /// that could not be applied (not permitted here, e.g. without CAP_SYS_NICE or
 /// rtprio/memlock limits); the loop still runs, just without that guarantee.
@@ -110,6 +159,7 @@ pub fn apply(cfg: &RuntimeConfig) -> Vec<String> {
         }
     }
     if cfg.priority > 0 {
+        warnings.extend(hold_cpu_dma_latency());
         let p = libc::sched_param { sched_priority: cfg.priority as i32 };
         // SAFETY: pid 0 = this thread; a valid sched_param.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) } != 0 {

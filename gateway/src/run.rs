@@ -153,7 +153,11 @@ fn loop_thread<B: Bus + Send + 'static>(
 }
 
 /// Run one trial. `stop` ends it early (signals); `on_progress` sees control cycles.
-pub fn run_trial(spec: &TrialSpec, stop: Arc<AtomicBool>, mut on_progress: impl FnMut(u64)) -> Result<TrialResult, String> {
+pub fn run_trial(
+    spec: &TrialSpec,
+    stop: Arc<AtomicBool>,
+    mut on_progress: impl FnMut(u64),
+) -> Result<TrialResult, String> {
     let started = Instant::now();
     // Before any file or frame: an interface that is missing or down is refused.
     if let Drives::EmulatorOn(iface) | Drives::Hardware(iface) = &spec.drives {
@@ -232,7 +236,8 @@ pub fn watch_signals(stop: Arc<AtomicBool>) {
             let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else { return };
             rt.block_on(async move {
                 use tokio::signal::unix::{signal, SignalKind};
-                let (Ok(mut int), Ok(mut term)) = (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) else {
+                let (Ok(mut int), Ok(mut term)) = (signal(SignalKind::interrupt()), signal(SignalKind::terminate()))
+                else {
                     return;
                 };
                 tokio::select! {

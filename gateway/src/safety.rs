@@ -25,7 +25,9 @@ impl Supervisor {
     /// drives are enabled (before that, state changes are the enable sequence).
     pub fn check_event(&self, e: &MasterEvent, running: bool) -> Option<StopReason> {
         match e {
-            MasterEvent::Emcy(node, emcy) if !emcy.is_reset() => Some(StopReason::Emcy { node: *node, code: emcy.code }),
+            MasterEvent::Emcy(node, emcy) if !emcy.is_reset() => {
+                Some(StopReason::Emcy { node: *node, code: emcy.code })
+            }
             MasterEvent::HeartbeatLost(node) => Some(StopReason::HeartbeatLost { node: *node }),
             MasterEvent::DriveState(node, s) if running && *s != State::OperationEnabled => {
                 Some(StopReason::DriveState { node: *node, statusword: s.statusword() })

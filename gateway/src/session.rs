@@ -9,7 +9,7 @@ use crate::config::Setup;
 use crate::control::{step, Controller, ControllerState, InnerLoop, Measurement};
 use crate::log::{CanRecord, Event, LogItem, StopReason, TimingRecord};
 use crate::record::ControlRecord;
-use crate::rt::{monotonic_ns, Pacer};
+use crate::rt::{monotonic_ns, thread_cpu_ns, Pacer};
 use crate::safety::Supervisor;
 use crate::trial::saturate;
 use arm::Vec2;
@@ -79,7 +79,14 @@ fn secs(t0: u64, now: u64) -> f64 {
 
 impl<B: Bus> Session<B> {
     /// A session for `setup` with `inner`, for `seconds` of control.
-    pub fn new(setup: &Setup, inner: InnerLoop, pacing: Pacing, seconds: f64, bus: B, ring: rtrb::Producer<LogItem>) -> Session<B> {
+    pub fn new(
+        setup: &Setup,
+        inner: InnerLoop,
+        pacing: Pacing,
+        seconds: f64,
+        bus: B,
+        ring: rtrb::Producer<LogItem>,
+    ) -> Session<B> {
         let t0_ns = monotonic_ns();
         let master = Master::new(setup.bus.clone(), &setup.drives, (setup.period * 1e6).round() as u32, t0_ns / 1000);
         Session {
@@ -217,6 +224,7 @@ impl<B: Bus> Session<B> {
         if self.master.phase() == Phase::Stopped {
             return false;
         }
+        let cpu0 = thread_cpu_ns();
         if stop.load(Ordering::Relaxed) {
             self.begin_stop(StopReason::Signal);
         }
@@ -307,6 +315,7 @@ impl<B: Bus> Session<B> {
             t,
             wake_latency_us: latency_ns as f64 * 1e-3,
             work_us: (done - wake_ns) as f64 * 1e-3,
+            work_cpu_us: thread_cpu_ns().saturating_sub(cpu0) as f64 * 1e-3,
             reply_wait_us: reply_wait as f64 * 1e-3,
             overruns,
             ring_drops: self.drops,

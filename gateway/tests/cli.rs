@@ -48,7 +48,38 @@ fn run_refuses_without_yes_and_without_config() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--config"));
     let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/cicese-arm.toml");
-    let o = Command::new(env!("CARGO_BIN_EXE_gateway")).args(["run", "--config", cfg, "--iface", "can0", "--controller", "dahl"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_gateway"))
+        .args(["run", "--config", cfg, "--iface", "can0", "--controller", "dahl"])
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--yes"), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn sigint_and_sigterm_end_the_trial_in_the_safe_stop_with_a_complete_log() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        let dir = std::env::temp_dir().join(format!("gw-sig{sig}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        // Long enough that the signal comes mid-trial (in-process runs ~100× real time).
+        let child = Command::new(env!("CARGO_BIN_EXE_gateway"))
+            .args(["trial", "--controller", "dahl", "--seconds", "3000", "--out", dir.to_str().unwrap()])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        // SAFETY: kill sends a signal to our own child.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
+        let o = child.wait_with_output().unwrap();
+        let out = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert!(!o.status.success(), "an interrupted trial is not a success:\n{out}");
+        assert!(out.contains("signal"), "the reason is printed:\n{out}");
+        let log = gateway::log::read_log(&dir.join("dahl.mcap")).unwrap();
+        assert!(log.complete, "log finalised");
+        let stop = log.events.iter().find(|e| e["event"] == "safe_stop").expect("safe_stop event");
+        assert_eq!(stop["reason"]["reason"], "signal");
+        assert!(log.events.iter().any(|e| e["event"] == "stopped"), "the drives confirmed the stop");
+        assert!(log.control.len() > 1000 && log.control.len() < 3_000_000, "{} records", log.control.len());
+    }
 }

@@ -82,14 +82,15 @@ fn numbers_agree_with_the_raw_control_records() {
     assert!(md.contains(&format!("{:.1} %", 100.0 * (a - b) / a)), "{md}");
 }
 
-/// Pixels in the middle 60 % of the picture that are not white.
+/// Pixels inside the plot areas (the picture less a 10 % border of titles and
+/// tick labels) that are not white.
 fn ink(png: &Path) -> (u32, u32, usize, Vec<[u8; 3]>) {
     let img = image::open(png).unwrap_or_else(|e| panic!("{}: {e}", png.display())).to_rgb8();
     let (w, h) = img.dimensions();
     let mut n = 0;
     let mut colours = Vec::new();
-    for y in h / 5..h * 4 / 5 {
-        for x in w / 5..w * 4 / 5 {
+    for y in h / 10..h * 9 / 10 {
+        for x in w / 10..w * 9 / 10 {
             let p = img.get_pixel(x, y).0;
             if p != [255, 255, 255] {
                 n += 1;
@@ -133,7 +134,13 @@ fn a_truncated_log_is_reported_with_what_was_recovered() {
     let t = &r.trials[0];
     assert!(!t.complete);
     assert!(t.records > 500 && t.records < 3000, "{} records", t.records);
-    assert!(r.notes.iter().any(|n| n.contains("truncated") && n.contains(&format!("recovered {} control records", t.records))), "{:?}", r.notes);
+    assert!(
+        r.notes
+            .iter()
+            .any(|n| n.contains("truncated") && n.contains(&format!("recovered {} control records", t.records))),
+        "{:?}",
+        r.notes
+    );
     assert!(r.markdown.contains("truncated"));
 }
 

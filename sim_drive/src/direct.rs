@@ -20,7 +20,12 @@ pub struct DirectBus {
 impl DirectBus {
     /// Power up the drives.
     pub fn new(cfg: EmulatorConfig) -> DirectBus {
-        let mut b = DirectBus { emu: Emulator::new(cfg), rx: VecDeque::with_capacity(256), start: Instant::now(), stats: BusStats::default() };
+        let mut b = DirectBus {
+            emu: Emulator::new(cfg),
+            rx: VecDeque::with_capacity(256),
+            start: Instant::now(),
+            stats: BusStats::default(),
+        };
         b.collect();
         b
     }

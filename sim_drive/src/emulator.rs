@@ -121,7 +121,13 @@ impl Emulator {
                 name: format!("sim_drive CST axis {} (node {})", i + 1, u.node),
             };
             let od = DriveObjects::new(u.node, identity, u.rated_torque_mnm);
-            CstDevice::new(od, DeviceConfig { rpdo_timeout_syncs: cfg.rpdo_timeout_syncs, rpdo_timeout_us: cfg.rpdo_timeout_ms * 1000 })
+            CstDevice::new(
+                od,
+                DeviceConfig {
+                    rpdo_timeout_syncs: cfg.rpdo_timeout_syncs,
+                    rpdo_timeout_us: cfg.rpdo_timeout_ms * 1000,
+                },
+            )
         });
         let plant = Plant::new(cfg.arm, &cfg.plant, cfg.period);
         let mut e = Emulator {

@@ -57,7 +57,11 @@ fn default_trial_over_vcan_matches_in_process() {
                 println!("{k}: in-process q {:?} tau {:?} | vcan q {:?} tau {:?}", p.q, p.tau, r.q, r.tau);
             }
             let near = |l: &gateway::log::TrialLog| {
-                l.timing.iter().filter(|t| t.cycle + 20 > c as u64 && t.cycle < c as u64 + 30).copied().collect::<Vec<_>>()
+                l.timing
+                    .iter()
+                    .filter(|t| t.cycle + 20 > c as u64 && t.cycle < c as u64 + 30)
+                    .copied()
+                    .collect::<Vec<_>>()
             };
             println!("in-process timing {:?}\nvcan timing {:?}", near(&la), near(&lb));
             println!("events in-process {:?}\nevents vcan {:?}", la.events, lb.events);
@@ -79,15 +83,27 @@ fn faulted(iface: &str, name: &str, faults: &str) -> (Output, gateway::log::Tria
     let dir = tmpdir(name);
     let cfg = config_with(&dir, faults);
     let o = gateway(&[
-        "trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--seconds", "6", "--out",
-        dir.to_str().unwrap(), "--iface", iface,
+        "trial",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--controller",
+        "dahl",
+        "--seconds",
+        "6",
+        "--out",
+        dir.to_str().unwrap(),
+        "--iface",
+        iface,
     ]);
     let log = read_log(&dir.join("dahl.mcap")).expect("log readable");
     (o, log)
 }
 
 fn stop_reason(log: &gateway::log::TrialLog) -> Option<String> {
-    log.events.iter().find(|e| e["event"] == "safe_stop").map(|e| e["reason"]["reason"].as_str().unwrap_or("").to_string())
+    log.events
+        .iter()
+        .find(|e| e["event"] == "safe_stop")
+        .map(|e| e["reason"]["reason"].as_str().unwrap_or("").to_string())
 }
 
 #[test]
@@ -114,9 +130,15 @@ fn every_fault_ends_in_the_safe_stop() {
         let got = stop_reason(&log).unwrap_or_else(|| panic!("{fault}: no safe_stop event in the log:\n{out}"));
         assert!(reason.split('|').any(|r| r == got), "{fault}: stopped for {got}, expected {reason}:\n{out}");
         assert!(log.complete, "{fault}: log not finalised");
-        assert!(log.events.iter().any(|e| e["event"] == "stopped") || got != "emcy", "{fault}: drives never confirmed the stop");
+        assert!(
+            log.events.iter().any(|e| e["event"] == "stopped") || got != "emcy",
+            "{fault}: drives never confirmed the stop"
+        );
         // The drives ended with zero torque (the emulator's own summary).
-        let sim = out.lines().find(|l| l.contains("sim_drive: {")).unwrap_or_else(|| panic!("{fault}: no sim_drive summary\n{out}"));
+        let sim = out
+            .lines()
+            .find(|l| l.contains("sim_drive: {"))
+            .unwrap_or_else(|| panic!("{fault}: no sim_drive summary\n{out}"));
         assert!(sim.contains("\"tau\":[0.0,0.0]"), "{fault}: torque at the end: {sim}");
         if *within != u64::MAX {
             // Control cycle c runs at about SYNC c + (enable cycles); allow 10 for those.

@@ -323,10 +323,7 @@ impl CstDevice {
             self.out.push_back(f);
         }
         let limit = self.cfg.rpdo_timeout_us;
-        if limit > 0
-            && self.power.state() == State::OperationEnabled
-            && now.saturating_sub(self.last_rpdo_us) > limit
-        {
+        if limit > 0 && self.power.state() == State::OperationEnabled && now.saturating_sub(self.last_rpdo_us) > limit {
             self.power.handle_controlword(crate::cia402::controlword::QUICK_STOP);
             self.emergency(emcy::RPDO_TIMEOUT, ERR_COMMUNICATION);
         }

@@ -12,8 +12,11 @@ pub struct TimingRecord {
     pub t: f64,
     /// How late the loop woke after its deadline, µs (0 in lockstep).
     pub wake_latency_us: f64,
-    /// Time from waking to the RPDOs sent, µs.
+    /// Time from waking to the RPDOs sent, µs (wall clock: includes preemption).
     pub work_us: f64,
+    /// CPU time the control thread spent in the cycle, µs.
+    #[serde(default)]
+    pub work_cpu_us: f64,
     /// Time spent waiting for the drives' TPDOs, µs.
     pub reply_wait_us: f64,
     /// Periods missed so far (overruns, skipped rather than caught up).
@@ -111,7 +114,9 @@ impl std::fmt::Display for StopReason {
             }
             StopReason::JointLimit { joint } => write!(f, "joint {joint} outside its limits"),
             StopReason::Workspace => write!(f, "tip outside the workspace"),
-            StopReason::TorqueSaturated { joint, cycles } => write!(f, "joint {joint}: torque saturated for {cycles} cycles"),
+            StopReason::TorqueSaturated { joint, cycles } => {
+                write!(f, "joint {joint}: torque saturated for {cycles} cycles")
+            }
             StopReason::NmtState { node } => write!(f, "node {node}: left NMT operational"),
             StopReason::Singular => write!(f, "Jacobian singular: no torque can be computed"),
             StopReason::Master => write!(f, "CANopen master failed"),

@@ -36,10 +36,7 @@ pub struct LogStats {
 
 /// CPU time of the calling thread, s.
 fn thread_cpu_seconds() -> f64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes the timespec it is given.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    crate::rt::thread_cpu_ns() as f64 * 1e-9
 }
 
 /// Channel ids in the file.
@@ -87,7 +84,11 @@ pub struct Logger {
 
 impl Logger {
     /// Start writing `path` from `ring`; `metadata` (config, versions) goes in first.
-    pub fn start(path: &Path, metadata: BTreeMap<String, String>, mut ring: rtrb::Consumer<LogItem>) -> Result<Logger, String> {
+    pub fn start(
+        path: &Path,
+        metadata: BTreeMap<String, String>,
+        mut ring: rtrb::Consumer<LogItem>,
+    ) -> Result<Logger, String> {
         let (mut w, ch) = open(path, &metadata)?;
         let done = Arc::new(AtomicBool::new(false));
         let d = done.clone();
@@ -119,7 +120,8 @@ impl Logger {
                         };
                         let t = t.map_err(|e| e.to_string())?;
                         let ns = (t.max(0.0) * 1e9) as u64;
-                        let header = MessageHeader { channel_id: chan, sequence: seq[k], log_time: ns, publish_time: ns };
+                        let header =
+                            MessageHeader { channel_id: chan, sequence: seq[k], log_time: ns, publish_time: ns };
                         seq[k] = seq[k].wrapping_add(1);
                         w.write_to_known_channel(&header, &buf).map_err(|e| format!("{}: {e}", p.display()))?;
                         stats.messages[k] += 1;

@@ -21,8 +21,14 @@ pub struct Trace<'a> {
     pub log: &'a TrialLog,
 }
 
-const COLOURS: [RGBColor; 6] =
-    [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14), RGBColor(23, 190, 207)];
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+];
 
 /// Figure size in pixels.
 pub const SIZE: (u32, u32) = (1000, 600);
@@ -102,7 +108,14 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
         .y_label_area_size(70)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(err)?;
-    chart.configure_mesh().x_desc("t [s]").y_desc(p.y_desc.as_str()).label_style(("sans-serif", 13)).draw().map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("t [s]")
+        .y_desc(p.y_desc.as_str())
+        .light_line_style(TRANSPARENT)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
     for r in &p.refs {
         chart
             .draw_series(DashedLineSeries::new([(x0, *r), (x1, *r)], 6, 4, RGBColor(120, 120, 120).stroke_width(1)))
@@ -155,11 +168,18 @@ fn draw_panels<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[Pane
     Ok(())
 }
 
-fn draw_path<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, traces: &[Trace], field: &CircleField) -> Result<(), String> {
+fn draw_path<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    traces: &[Trace],
+    field: &CircleField,
+) -> Result<(), String> {
     root.fill(&WHITE).map_err(err)?;
     let c = field.center;
     // A square window around the circle and every path, so the circle looks round.
-    let (mut lo, mut hi) = ([c[0] - 1.6 * field.radius, c[1] - 1.6 * field.radius], [c[0] + 1.6 * field.radius, c[1] + 1.6 * field.radius]);
+    let (mut lo, mut hi) = (
+        [c[0] - 1.6 * field.radius, c[1] - 1.6 * field.radius],
+        [c[0] + 1.6 * field.radius, c[1] + 1.6 * field.radius],
+    );
     for r in traces.iter().flat_map(|t| t.log.control.iter()) {
         for i in 0..2 {
             if r.y[i].is_finite() {
@@ -180,7 +200,14 @@ fn draw_path<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, traces: &[Trace]
         .y_label_area_size(60)
         .build_cartesian_2d((mid[0] - half)..(mid[0] + half), (mid[1] - half)..(mid[1] + half))
         .map_err(err)?;
-    chart.configure_mesh().x_desc("y1 [m]").y_desc("y2 [m]").label_style(("sans-serif", 13)).draw().map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("y1 [m]")
+        .y_desc("y2 [m]")
+        .light_line_style(TRANSPARENT)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
     // The field's arrows on a grid, length ∝ speed (capped).
     let n = 17;
     let step = 2.0 * half / n as f64;
@@ -201,7 +228,10 @@ fn draw_path<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, traces: &[Trace]
             let left = Vec2::new(tip[0] + back[0] - back[1] * 0.5, tip[1] + back[1] + back[0] * 0.5);
             let right = Vec2::new(tip[0] + back[0] + back[1] * 0.5, tip[1] + back[1] - back[0] * 0.5);
             arrows.push(PathElement::new(vec![(y[0], y[1]), (tip[0], tip[1])], grey.stroke_width(1)));
-            arrows.push(PathElement::new(vec![(left[0], left[1]), (tip[0], tip[1]), (right[0], right[1])], grey.stroke_width(1)));
+            arrows.push(PathElement::new(
+                vec![(left[0], left[1]), (tip[0], tip[1]), (right[0], right[1])],
+                grey.stroke_width(1),
+            ));
         }
     }
     chart.draw_series(arrows).map_err(err)?;
@@ -266,18 +296,31 @@ fn draw_histograms<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, traces: &[
             .collect();
         let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1) as f64;
         let mut chart = ChartBuilder::on(area)
-            .caption(format!("{name}, per cycle (log bins)"), ("sans-serif", 18))
+            .caption(
+                format!("{name}, per cycle (log bins; lockstep trials do not sleep: latency 0)"),
+                ("sans-serif", 16),
+            )
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(70)
             .build_cartesian_2d((edges[0]..edges[edges.len() - 1]).log_scale(), 0.0..top * 1.1)
             .map_err(err)?;
-        chart.configure_mesh().x_desc(name).y_desc("cycles").label_style(("sans-serif", 13)).draw().map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(name)
+            .y_desc("cycles")
+            .y_label_formatter(&|v| format!("{v:.0}"))
+            .light_line_style(TRANSPARENT)
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
         for (k, (t, c)) in traces.iter().zip(&counts).enumerate() {
             let col = COLOURS[k % COLOURS.len()];
-            let bars = c.iter().enumerate().filter(|(_, n)| **n > 0).map(|(i, n)| {
-                Rectangle::new([(edges[i], 0.0), (edges[i + 1], *n as f64)], col.mix(0.5).filled())
-            });
+            let bars = c
+                .iter()
+                .enumerate()
+                .filter(|(_, n)| **n > 0)
+                .map(|(i, n)| Rectangle::new([(edges[i], 0.0), (edges[i + 1], *n as f64)], col.mix(0.5).filled()));
             chart
                 .draw_series(bars)
                 .map_err(err)?
@@ -337,7 +380,12 @@ pub fn draw_all(
             lines: per_trace(traces, |r| r.e_c * 1e3, ""),
             refs: vec![],
         },
-        Panel { title: format!("steady state, t ≥ {steady_from:.2} s (±1 mm dashed)"), y_desc: "e_c [mm]".into(), lines: zoom, refs: vec![-1.0, 1.0] },
+        Panel {
+            title: format!("steady state, t ≥ {steady_from:.2} s (±1 mm dashed)"),
+            y_desc: "e_c [mm]".into(),
+            lines: zoom,
+            refs: vec![-1.0, 1.0],
+        },
     ];
     both!(out, dir, "contouring_error", (1000, 800), |root| draw_panels(&root, &ec));
     both!(out, dir, "path", (800, 800), |root| draw_path(&root, traces, field));
@@ -347,7 +395,12 @@ pub fn draw_all(
             let c = COLOURS[k % COLOURS.len()];
             // ω_d thin and darker, beside its own trial's velocity.
             let dark = RGBColor(c.0 / 2, c.1 / 2, c.2 / 2);
-            lines.push(Line { label: format!("{} ω_d", t.label), colour: dark, points: series(&t.log.control, move |r| r.omega_d[j]), thin: true });
+            lines.push(Line {
+                label: format!("{} ω_d", t.label),
+                colour: dark,
+                points: series(&t.log.control, move |r| r.omega_d[j]),
+                thin: true,
+            });
         }
         Panel { title: format!("joint {} velocity against ω_d", j + 1), y_desc: "rad/s".into(), lines, refs: vec![] }
     };
@@ -379,7 +432,8 @@ mod tests {
 
     #[test]
     fn decimation_keeps_the_peaks() {
-        let p: Vec<(f64, f64)> = (0..10_000).map(|k| (k as f64, if k == 4321 { 9.0 } else { (k as f64).sin() })).collect();
+        let p: Vec<(f64, f64)> =
+            (0..10_000).map(|k| (k as f64, if k == 4321 { 9.0 } else { (k as f64).sin() })).collect();
         let d = decimate(&p, 500);
         assert!(d.len() <= 502);
         assert!(d.iter().any(|x| x.1 == 9.0));

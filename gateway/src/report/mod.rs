@@ -76,10 +76,20 @@ fn markdown(trials: &[TrialSummary], notes: &[String]) -> String {
     }
     for t in trials {
         let _ = writeln!(s, "## {} — {} ({})\n", t.controller, t.file, t.setup);
-        let state = if t.complete { "complete".to_string() } else { format!("truncated: {}", t.truncated_at.as_deref().unwrap_or("?")) };
+        let state = if t.complete {
+            "complete".to_string()
+        } else {
+            format!("truncated: {}", t.truncated_at.as_deref().unwrap_or("?"))
+        };
         let _ = writeln!(s, "- log: {state}; {} control records, {:.3} s", t.records, t.seconds);
         let _ = writeln!(s, "- end: {}", t.stop_reason.as_deref().unwrap_or("no safe-stop event logged"));
-        let _ = writeln!(s, "- steady state from {:.3} s: peak |e_c| {} mm, RMS e_c {} mm", t.steady_from, mm(t.peak_ec), mm(t.rms_ec));
+        let _ = writeln!(
+            s,
+            "- steady state from {:.3} s: peak |e_c| {} mm, RMS e_c {} mm",
+            t.steady_from,
+            mm(t.peak_ec),
+            mm(t.rms_ec)
+        );
         let _ = writeln!(s, "- |e_c| stays under 1 mm from: {}", secs(t.settle_1mm));
         let _ = writeln!(
             s,
@@ -88,12 +98,25 @@ fn markdown(trials: &[TrialSummary], notes: &[String]) -> String {
             mm(t.field_error_peak)
         );
         for (j, q) in t.torque.iter().enumerate() {
-            let _ = writeln!(s, "- joint {} torque: peak {:.2} N·m, RMS {:.2} N·m, saturated in {} cycles", j + 1, q.peak, q.rms, q.saturated_cycles);
+            let _ = writeln!(
+                s,
+                "- joint {} torque: peak {:.2} N·m, RMS {:.2} N·m, saturated in {} cycles",
+                j + 1,
+                q.peak,
+                q.rms,
+                q.saturated_cycles
+            );
         }
-        let p = |x: &summary::Percentiles| format!("median {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1}", x.median, x.p99, x.p999, x.max);
+        let p = |x: &summary::Percentiles| {
+            format!("median {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1}", x.median, x.p99, x.p999, x.max)
+        };
         let _ = writeln!(s, "- wake-up latency µs: {} ({} cycles)", p(&t.wake_latency_us), t.wake_latency_us.n);
-        let _ = writeln!(s, "- cycle work µs: {}", p(&t.work_us));
-        let _ = writeln!(s, "- overruns: {}; ring drops: {}; unreadable messages: {}", t.overruns, t.ring_drops, t.bad_messages);
+        let _ = writeln!(s, "- cycle work µs, CPU: {}; wall: {}", p(&t.work_cpu_us), p(&t.work_us));
+        let _ = writeln!(
+            s,
+            "- overruns: {}; ring drops: {}; unreadable messages: {}",
+            t.overruns, t.ring_drops, t.bad_messages
+        );
         let b = &t.bus;
         let _ = writeln!(
             s,
@@ -117,7 +140,10 @@ fn markdown(trials: &[TrialSummary], notes: &[String]) -> String {
     if trials.len() >= 2 {
         let base = &trials[0];
         let _ = writeln!(s, "## Comparison (improvement against the first log, {})\n", base.controller);
-        let _ = writeln!(s, "| log | controller | peak \\|e_c\\| mm | RMS e_c mm | under 1 mm from | peak better | RMS better |");
+        let _ = writeln!(
+            s,
+            "| log | controller | peak \\|e_c\\| mm | RMS e_c mm | under 1 mm from | peak better | RMS better |"
+        );
         let _ = writeln!(s, "|---|---|---|---|---|---|---|");
         for t in trials {
             let better = |a: Option<f64>, b: Option<f64>| match (a, b) {
@@ -168,7 +194,8 @@ pub fn report(logs: &[PathBuf], out: &Path, steady_from: Option<f64>) -> Result<
         .map_err(|e| format!("{}: {e}", json.display()))?;
     files.push(json);
     // Labels: the controller, and the file name when two logs share a controller.
-    let names: Vec<String> = loaded.iter().map(|l| l.log.metadata.get("controller").cloned().unwrap_or_else(|| "?".into())).collect();
+    let names: Vec<String> =
+        loaded.iter().map(|l| l.log.metadata.get("controller").cloned().unwrap_or_else(|| "?".into())).collect();
     let traces: Vec<Trace> = loaded
         .iter()
         .zip(&names)

@@ -89,8 +89,10 @@ pub struct TrialSummary {
     pub torque: [TorqueFigures; 2],
     /// Wake-up latency, µs.
     pub wake_latency_us: Percentiles,
-    /// Cycle work, µs.
+    /// Cycle work, wall clock, µs.
     pub work_us: Percentiles,
+    /// Cycle work, CPU time of the control thread, µs.
+    pub work_cpu_us: Percentiles,
     /// Periods missed.
     pub overruns: u64,
     /// Log items the ring could not take.
@@ -176,10 +178,11 @@ pub fn bus_figures(can: &[CanRecord], bitrate: u32, period: f64) -> BusFigures {
 }
 
 /// Timing percentiles from `/timing` records.
-pub fn timing_figures(timing: &[TimingRecord]) -> (Percentiles, Percentiles) {
+pub fn timing_figures(timing: &[TimingRecord]) -> [Percentiles; 3] {
     let mut late: Vec<f64> = timing.iter().map(|t| t.wake_latency_us).collect();
     let mut work: Vec<f64> = timing.iter().map(|t| t.work_us).collect();
-    (percentiles(&mut late), percentiles(&mut work))
+    let mut cpu: Vec<f64> = timing.iter().map(|t| t.work_cpu_us).collect();
+    [percentiles(&mut late), percentiles(&mut work), percentiles(&mut cpu)]
 }
 
 fn event_text(e: &serde_json::Value) -> Option<String> {
@@ -207,7 +210,7 @@ pub fn summarize(log: &TrialLog, file: &str, steady_from: Option<f64>, bitrate: 
     let mut fe = field_errors(c, from);
     let fe_rms = (!fe.is_empty()).then(|| (fe.iter().map(|x| x * x).sum::<f64>() / fe.len() as f64).sqrt());
     let fe_peak = percentiles(&mut fe);
-    let (wake, work) = timing_figures(&log.timing);
+    let [wake, work, work_cpu] = timing_figures(&log.timing);
     let stop_reason = log
         .events
         .iter()
@@ -230,6 +233,7 @@ pub fn summarize(log: &TrialLog, file: &str, steady_from: Option<f64>, bitrate: 
         torque: [torque_figures(c, 0), torque_figures(c, 1)],
         wake_latency_us: wake,
         work_us: work,
+        work_cpu_us: work_cpu,
         overruns: log.timing.iter().map(|t| t.overruns).max().unwrap_or(0),
         ring_drops: log.timing.iter().map(|t| t.ring_drops).max().unwrap_or(0),
         bus: bus_figures(&log.can, bitrate, period),

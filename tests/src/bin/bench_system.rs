@@ -77,7 +77,9 @@ fn histogram(title: &str, v: &[f64]) {
 fn bare_loop(rt: &RuntimeConfig, cycles: usize) -> Vec<f64> {
     let rt = *rt;
     std::thread::spawn(move || {
-        let _ = apply(&rt);
+        for w in apply(&rt) {
+            eprintln!("bare loop: warning: {w}");
+        }
         let mut pacer = Pacer::new(Duration::from_millis(1));
         let mut late = Vec::with_capacity(cycles);
         for _ in 0..cycles {
@@ -102,7 +104,16 @@ fn cyclictest(priority: u8, cycles: usize) -> Option<Vec<f64>> {
         return None;
     }
     let mut v = Vec::with_capacity(cycles);
+    let (mut max, mut overflows) = (None, 0usize);
+    let field = |line: &str| {
+        line.split(':').nth(1).and_then(|x| x.split_whitespace().next()).and_then(|x| x.parse::<u64>().ok())
+    };
     for line in String::from_utf8_lossy(&out.stdout).lines() {
+        if line.starts_with("# Max Latencies") {
+            max = field(line);
+        } else if line.starts_with("# Histogram Overflows") {
+            overflows = field(line).unwrap_or(0) as usize;
+        }
         let mut f = line.split_whitespace();
         if let (Some(a), Some(b)) = (f.next(), f.next()) {
             if let (Ok(us), Ok(n)) = (a.parse::<u64>(), b.parse::<usize>()) {
@@ -110,12 +121,17 @@ fn cyclictest(priority: u8, cycles: usize) -> Option<Vec<f64>> {
             }
         }
     }
+    // Wake-ups beyond the histogram's 5 ms are only counted; take them at the
+    // maximum cyclictest reports (an upper bound for each).
+    if let Some(m) = max {
+        v.extend(std::iter::repeat_n(m as f64, overflows));
+    }
     (!v.is_empty()).then_some(v)
 }
 
 /// The gateway's loop, real-time paced, against the in-process emulated drives, for
 /// `seconds`: (wake-up latency, cycle work) per control cycle, µs.
-fn gateway_loop(setup: &Setup, seconds: f64) -> (Vec<f64>, Vec<f64>, Vec<String>) {
+fn gateway_loop(setup: &Setup, seconds: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<String>) {
     let (producer, mut consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
     let bus = DirectBus::new(emulator_config(setup));
     let session = Session::new(setup, InnerLoop::Dahl, Pacing::Realtime, seconds, bus, producer);
@@ -123,28 +139,30 @@ fn gateway_loop(setup: &Setup, seconds: f64) -> (Vec<f64>, Vec<f64>, Vec<String>
     let rt = setup.runtime;
     let s2 = stop.clone();
     let control = std::thread::spawn(move || {
-        let warnings = apply(&rt);
+        let mut warnings = apply(&rt);
+        warnings.push(format!("control thread ran as {}", gateway::rt::current_policy()));
         let progress = AtomicU64::new(0);
         let (outcome, _) = session.run(&s2, &progress);
         (outcome, warnings)
     });
-    let (mut late, mut work) = (Vec::new(), Vec::new());
-    let mut drain = |late: &mut Vec<f64>, work: &mut Vec<f64>| {
+    let (mut late, mut work, mut cpu) = (Vec::new(), Vec::new(), Vec::new());
+    let mut drain = |late: &mut Vec<f64>, work: &mut Vec<f64>, cpu: &mut Vec<f64>| {
         while let Ok(item) = consumer.pop() {
             if let LogItem::Timing(t) = item {
                 late.push(t.wake_latency_us);
                 work.push(t.work_us);
+                cpu.push(t.work_cpu_us);
             }
         }
     };
     while !control.is_finished() {
-        drain(&mut late, &mut work);
+        drain(&mut late, &mut work, &mut cpu);
         std::thread::sleep(Duration::from_millis(5));
     }
     let (outcome, warnings) = control.join().expect("control thread");
-    drain(&mut late, &mut work);
+    drain(&mut late, &mut work, &mut cpu);
     assert_eq!(outcome.ring_drops, 0, "the bench's own drain fell behind");
-    (late, work, warnings)
+    (late, work, cpu, warnings)
 }
 
 fn spec(setup: &Setup, drives: Drives, seconds: f64, name: &str) -> TrialSpec {
@@ -178,7 +196,11 @@ fn trial_rates(setup: &Setup, drives: Drives, rounds: usize, name: &str) -> (Vec
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let value = |flag: &str, default: f64| {
-        args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+        args.iter()
+            .position(|a| a == flag)
+            .and_then(|i| args.get(i + 1))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
     };
     let seconds = value("--seconds", 20.0);
     let rounds = value("--rounds", 3.0) as usize;
@@ -191,7 +213,8 @@ fn main() {
         // 1. Timing: rounds of bare loop, cyclictest, gateway loop.
         let cycles = (seconds / setup.period) as usize;
         let (mut bare_all, mut ct_all, mut gw_late_all, mut gw_work_all) = (vec![], vec![], vec![], vec![]);
-        let (mut bare_r, mut ct_r, mut gw_r, mut work_r) = (vec![], vec![], vec![], vec![]);
+        let (mut bare_r, mut ct_r, mut gw_r, mut work_r, mut cpu_r) = (vec![], vec![], vec![], vec![], vec![]);
+        let mut gw_cpu_all = vec![];
         let mut warnings = Vec::new();
         for round in 0..rounds {
             eprintln!("round {}/{rounds}: bare loop, cyclictest, gateway loop, {seconds} s each", round + 1);
@@ -202,15 +225,17 @@ fn main() {
                 ct_r.push(dist(c.clone()));
                 ct_all.extend(c);
             }
-            let (late, work, w) = gateway_loop(&setup, seconds);
+            let (late, work, cpu, w) = gateway_loop(&setup, seconds);
             warnings = w;
             gw_r.push(dist(late.clone()));
             work_r.push(dist(work.clone()));
+            cpu_r.push(dist(cpu.clone()));
+            gw_cpu_all.extend(cpu);
             gw_late_all.extend(late);
             gw_work_all.extend(work);
         }
         for w in &warnings {
-            println!("warning: {w}");
+            println!("note: {w}");
         }
         println!("\nwake-up latency, µs: median over {rounds} rounds of {seconds} s (min–max of the rounds)");
         println!("  {:<36} {:>22} {:>22} {:>22} {:>22}", "loop", "median", "p99", "p99.9", "max");
@@ -232,26 +257,33 @@ fn main() {
         row("gateway loop", &gw_r);
         let p99 = |r: &[Dist]| summary(r.iter().map(|d| d.p99).collect()).0;
         let med = |r: &[Dist]| summary(r.iter().map(|d| d.median).collect()).0;
-        println!("  ratio gateway / bare: median {:.2}, p99 {:.2}", med(&gw_r) / med(&bare_r), p99(&gw_r) / p99(&bare_r));
+        println!(
+            "  ratio gateway / bare: median {:.2}, p99 {:.2}",
+            med(&gw_r) / med(&bare_r),
+            p99(&gw_r) / p99(&bare_r)
+        );
         if !ct_r.is_empty() {
             println!("  ratio gateway / cyclictest: p99 {:.2} (target ≤ 1.2)", p99(&gw_r) / p99(&ct_r));
         }
-        println!("\ncycle work (SYNC to RPDOs out, in-process emulated drives included), µs");
-        row("gateway cycle work", &work_r);
-        let w = summary(work_r.iter().map(|d| d.median).collect()).0;
-        let wmax = summary(work_r.iter().map(|d| d.max).collect()).0;
+        println!("\ncycle work, SYNC to RPDOs out, in-process emulated drives included (their plant ≈ 2 µs), µs");
+        row("gateway CPU time per cycle", &cpu_r);
+        row("gateway wall time per cycle", &work_r);
+        let share = |f: fn(&Dist) -> f64| summary(cpu_r.iter().map(f).collect()).0 / period_us * 100.0;
         println!(
-            "  share of the {period_us:.0} µs period: median {:.2} %, max {:.1} % (target < 2 %)",
-            w / period_us * 100.0,
-            wmax / period_us * 100.0
+            "  CPU share of the {period_us:.0} µs period: median {:.2} %, p99 {:.2} %, max {:.1} % (target < 2 %)",
+            share(|d| d.median),
+            share(|d| d.p99),
+            share(|d| d.max)
         );
+        println!("  (wall time includes the host taking the CPU away mid-cycle; CPU time does not)");
         println!();
         histogram("bare loop wake-up latency", &bare_all);
         if !ct_all.is_empty() {
             histogram("cyclictest wake-up latency", &ct_all);
         }
         histogram("gateway wake-up latency", &gw_late_all);
-        histogram("gateway cycle work", &gw_work_all);
+        histogram("gateway cycle work, wall", &gw_work_all);
+        histogram("gateway cycle work, CPU", &gw_cpu_all);
 
         // 2. Bus load of the frame set in use.
         let bits = |len: usize| Frame::new(0x80, &[0u8; 8][..len]).map_or(0, |f| f.worst_case_bits());
@@ -262,25 +294,41 @@ fn main() {
         let cyclic = sync + drives * (rpdo + tpdo);
         let budget = (period_us * setup.bus.bitrate as f64 / 1e6) as u32;
         let hb_per_cycle = drives as f64 * hb as f64 * setup.period * 1e3 / setup.bus.heartbeat_ms as f64;
-        println!("\nCAN bus, worst case with bit stuffing, {} kbit/s, one {period_us:.0} µs cycle ({budget} bits)", setup.bus.bitrate / 1000);
+        println!(
+            "\nCAN bus, worst case with bit stuffing, {} kbit/s, one {period_us:.0} µs cycle ({budget} bits)",
+            setup.bus.bitrate / 1000
+        );
         println!("  SYNC {sync} + {drives} × (RPDO {rpdo_len} B {rpdo} + TPDO {tpdo_len} B {tpdo}) = {cyclic} bits = {:.1} % (target ≤ 52 %)", cyclic as f64 / budget as f64 * 100.0);
-        println!("  with heartbeats ({} ms): {:.1} %", setup.bus.heartbeat_ms, (cyclic as f64 + hb_per_cycle) / budget as f64 * 100.0);
+        println!(
+            "  with heartbeats ({} ms): {:.1} %",
+            setup.bus.heartbeat_ms,
+            (cyclic as f64 + hb_per_cycle) / budget as f64 * 100.0
+        );
         println!("  drives that fit one bus at 1 kHz: {}", (budget - sync) / (rpdo + tpdo));
 
         // 3. Trials in-process.
         let (rate, bytes, cpu) = trial_rates(&setup, Drives::InProcess, rounds.max(3), "inproc");
         println!("\ntrials (10 s, Dahl, lockstep), median (min–max) of {} runs", rounds.max(3));
         println!("  in-process: {} simulated s per wall s (target ≥ 50)", cell(rate));
-        println!("  MCAP: {} kB per trial second; logger thread CPU {} % of trial time", cell(bytes.iter().map(|b| b / 1e3).collect()), cell(cpu));
+        println!(
+            "  MCAP: {} kB per trial second; logger thread CPU {} % of trial time",
+            cell(bytes.iter().map(|b| b / 1e3).collect()),
+            cell(cpu)
+        );
     }
     // 4. Over vcan, when there is one.
-    let iface = std::env::var("CAN_IFACES").ok().and_then(|l| l.split(',').next().map(str::to_string)).unwrap_or_else(|| "vcan0".into());
+    let iface = std::env::var("CAN_IFACES")
+        .ok()
+        .and_then(|l| l.split(',').next().map(str::to_string))
+        .unwrap_or_else(|| "vcan0".into());
     match check_interface(&iface) {
         Ok(()) => {
             let (rate, _, _) = trial_rates(&setup, Drives::EmulatorOn(iface.clone()), 3, "vcan");
             println!("  over {iface} (sim_drive --lockstep child): {} simulated s per wall s", cell(rate));
         }
-        Err(e) => println!("  over vcan: not measured here ({e}); run `tests/with-vcan -- target/release/bench_system --vcan-only`"),
+        Err(e) => println!(
+            "  over vcan: not measured here ({e}); run `tests/with-vcan -- target/release/bench_system --vcan-only`"
+        ),
     }
 }
 
