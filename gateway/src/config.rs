@@ -310,6 +310,17 @@ impl Setup {
                 ),
             );
         }
+        let wd = self.sim.rpdo_timeout_ms;
+        if wd > 0 && wd <= b.heartbeat_timeout_ms as u64 {
+            bad(
+                "sim.rpdo_timeout_ms".into(),
+                format!(
+                    "{wd} ms must exceed bus.heartbeat_timeout_ms = {} ms: otherwise, when one drive goes silent, \
+                     the other quick-stops on its watchdog before the gateway notices, and the log blames the wrong drive",
+                    b.heartbeat_timeout_ms
+                ),
+            );
+        }
         for (k, f) in self.faults.iter().enumerate() {
             if let Err(e) = f.check() {
                 bad(format!("faults[{k}]"), e);

@@ -20,8 +20,9 @@ pub struct RuntimeConfig {
     /// Lockstep pacing: wait this long for a cycle's TPDOs before counting them
     /// missing, ms. Long enough that a loaded machine never misses a reply that was
     /// coming (stalls of 130 ms were seen in the emulated test VM), which would
-    /// break lockstep determinism; a dead drive is then caught first by the
-    /// heartbeat consumer, a drive that only stops its TPDOs by this.
+    /// break lockstep determinism; short enough, with the real-time deadline for the
+    /// misses after the first, that `missing_reply_cycles` misses add up before a
+    /// drive's own wall-clock RPDO watchdog (`sim.rpdo_timeout_ms`) runs out.
     #[serde(default = "default_lockstep_reply_timeout_ms")]
     pub lockstep_reply_timeout_ms: u32,
     /// Stop after this many consecutive cycles of saturated torque on a joint.
@@ -31,7 +32,7 @@ pub struct RuntimeConfig {
 }
 
 fn default_lockstep_reply_timeout_ms() -> u32 {
-    1000
+    250
 }
 
 /// Now on CLOCK_MONOTONIC, ns.

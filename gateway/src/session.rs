@@ -119,9 +119,22 @@ impl<B: Bus> Session<B> {
         &self.bus
     }
 
-    fn push(&mut self, item: LogItem) {
-        if self.ring.push(item).is_err() {
-            self.drops += 1;
+    /// Hand one item to the logger. Real time: never wait; a full ring counts a
+    /// drop. Lockstep (no deadline to keep, and faster than the logger): wait for a
+    /// slot, so that a lockstep trial's log is always whole.
+    fn push(&mut self, mut item: LogItem) {
+        loop {
+            match self.ring.push(item) {
+                Ok(()) => return,
+                Err(rtrb::PushError::Full(back)) if self.pacing == Pacing::Lockstep && !self.ring.is_abandoned() => {
+                    item = back;
+                    std::thread::sleep(Duration::from_micros(100));
+                }
+                Err(_) => {
+                    self.drops += 1;
+                    return;
+                }
+            }
         }
     }
 
@@ -236,8 +249,13 @@ impl<B: Bus> Session<B> {
         // Read: TPDOs until all came or the reply deadline.
         // The safe stop always runs on the wall clock (see `run`), so a dead drive
         // cannot stretch it.
+        // Once a drive has missed a reply, lockstep no longer holds (determinism is
+        // gone already): later cycles wait only the real-time deadline, so that the
+        // misses add up to `missing_reply_cycles` before the other drive's own RPDO
+        // watchdog runs out.
+        let all_answering = (0..self.master.drive_count()).all(|i| self.master.missed_cycles(i) == 0);
         let deadline = match self.pacing {
-            Pacing::Lockstep if self.stop_reason.is_none() => wake_ns + self.lockstep_timeout_ns,
+            Pacing::Lockstep if self.stop_reason.is_none() && all_answering => wake_ns + self.lockstep_timeout_ns,
             _ => wake_ns + self.reply_deadline_ns,
         };
         let wait_start = monotonic_ns();
@@ -246,8 +264,17 @@ impl<B: Bus> Session<B> {
             if now >= deadline {
                 break;
             }
-            match self.receive(Duration::from_nanos((deadline - now).min(20_000_000))) {
-                Ok(_) => {}
+            match self.receive(Duration::from_nanos((deadline - now).min(10_000_000))) {
+                Ok(true) => {}
+                Ok(false) => {
+                    // A long wait (lockstep, a drive not answering): keep the heartbeat
+                    // consumer running, so a dead drive is named while we wait for it.
+                    self.master.handle_timeout(self.now_us());
+                    self.events();
+                    if self.stop_reason.is_some() {
+                        break;
+                    }
+                }
                 Err(r) => {
                     self.begin_stop(r);
                     break;

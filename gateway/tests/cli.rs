@@ -16,7 +16,7 @@ fn check(text: &str) -> (bool, String) {
 #[test]
 fn a_dozen_bad_configs_each_get_a_clear_message() {
     let base = gateway::config::DEFAULT_TOML;
-    let cases: [(&str, &str, &str); 14] = [
+    let cases: [(&str, &str, &str); 15] = [
         ("m2 = 3.880", "m2 = 0.0", "arm.m2"),
         ("kv = [15.0, 40.0]", "kv = [15.0, -40.0]", "control.gains.kv[1]"),
         ("kv = [15.0, 40.0]", "kv = [15.0, 4000.0]", "unstable in discrete time"),
@@ -31,6 +31,7 @@ fn a_dozen_bad_configs_each_get_a_clear_message() {
         ("reply_deadline_us = 600", "reply_deadline_us = 1500", "runtime.reply_deadline_us"),
         ("radius = 0.085", "radius = 0.085\nspeed = 3", "unknown field `speed`"),
         ("counts_per_rev = 655360 ", "counts_per_rev = 65536 ", "differs from plant.counts_per_rev[1]"),
+        ("rpdo_timeout_ms = 500 ", "rpdo_timeout_ms = 100 ", "must exceed bus.heartbeat_timeout_ms"),
     ];
     for (from, to, want) in cases {
         assert!(base.contains(from), "the default config lacks `{from}`");

@@ -26,7 +26,7 @@ pub struct SimSection {
 }
 
 fn default_rpdo_timeout_ms() -> u64 {
-    200
+    500
 }
 
 impl Default for SimSection {
