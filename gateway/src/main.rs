@@ -103,7 +103,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
 fn progress_bar(label: &str, done: u64, total: u64, last: &mut Option<u64>) {
     // SAFETY: isatty only inspects the descriptor.
     let tty = unsafe { libc::isatty(2) } == 1;
-    let pct = if total == 0 { 100 } else { (done * 100 / total).min(100) };
+    let pct = (done * 100).checked_div(total).map_or(100, |p| p.min(100));
     let due = match *last {
         None => true,
         Some(l) if tty => pct != l,

@@ -366,10 +366,7 @@ impl<B: Bus> Session<B> {
     /// Run the whole trial: set-up, cycles paced as configured, safe stop.
     /// `progress` receives the control cycle count as it goes.
     pub fn run(mut self, stop: &AtomicBool, progress: &AtomicU64) -> (Outcome, Self) {
-        let outcome_early = match self.bring_up(stop) {
-            Ok(()) => None,
-            Err(r) => Some(r),
-        };
+        let outcome_early = self.bring_up(stop).err();
         let mut overruns = 0;
         if outcome_early.is_none() {
             let period = Duration::from_secs_f64(self.period);

@@ -221,7 +221,7 @@ fn draw_path<DB: DrawingBackend>(
             if !(s.is_finite() && s > 1e-9) {
                 continue;
             }
-            let len = 0.8 * step * (s / field.c0.max(field.k0)).min(1.0).max(0.3);
+            let len = 0.8 * step * (s / field.c0.max(field.k0)).clamp(0.3, 1.0);
             let d = v / s * len;
             let tip = y + d;
             let back = -d * 0.3;
@@ -278,7 +278,8 @@ fn draw_histograms<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, traces: &[
     root.fill(&WHITE).map_err(err)?;
     let areas = root.split_evenly((2, 1));
     let edges = log_bins();
-    let kinds: [(&str, fn(&crate::log::TimingRecord) -> f64); 2] =
+    type Pick = fn(&crate::log::TimingRecord) -> f64;
+    let kinds: [(&str, Pick); 2] =
         [("wake-up latency [µs]", |t| t.wake_latency_us), ("cycle work [µs]", |t| t.work_us)];
     for (area, (name, f)) in areas.iter().zip(kinds) {
         let counts: Vec<Vec<u64>> = traces
