@@ -84,7 +84,7 @@ fn silent_drive_misses_replies_and_stops_the_run() {
     let drives = Drives::in_process(emulator_config(&s, &[fault(FaultKind::Silent, 1, 300)]));
     let mut bus = drives.endpoint();
     let run = run_master(&s, bus.as_mut(), 2000, hold_posture(&s), |_, _| false);
-    let stop = run.stop_cycle.expect("the missing replies stopped the run");
+    let stop = run.stop_cycle.unwrap_or_else(|| panic!("the missing replies did not stop the run: {:?}", run.events));
     assert!(run.missing_cycles >= s.bus.missing_reply_cycles as u64);
     // Set-up and enabling take some cycles; the run stopped soon after 300 SYNCs.
     assert!(stop < 300 + 20 + s.bus.missing_reply_cycles as u64 + 5, "stopped at {stop}");
@@ -150,22 +150,28 @@ fn no_heartbeat_is_lost_heartbeat() {
     drives.finish();
 }
 
-#[test]
-fn rpdo_timeout_quick_stops_with_emcy_8250() {
-    let s = setup();
-    let drives = Drives::in_process(emulator_config(&s, &[]));
-    let mut tap = drives.endpoint();
-    let mut bus = drives.endpoint();
-    let run = run_master(&s, bus.as_mut(), 50, hold_posture(&s), |_, _| false);
+/// Boot and configure both drives with a short run, which leaves them stopped, then
+/// enable them again by hand (shutdown, switch on, enable operation: one RPDO each,
+/// then a SYNC) and leave the bus to the test.
+fn reenable_by_hand(s: &gateway::config::Setup, bus: &mut dyn drivers::bus::Bus) {
+    let run = run_master(s, bus, 50, hold_posture(s), |_, _| false);
     assert_eq!(run.phase, Some(Phase::Stopped));
-    // The run left the drives stopped; now a SYNC storm without RPDOs from an enabled
-    // drive: re-enable by hand, then send only SYNCs.
     for cw in [0x06u8, 0x07, 0x0F] {
         for node in [1u16, 2] {
             bus.send(&Frame::new(0x200 + node, &[cw, 0, 0, 0]).unwrap()).unwrap();
         }
         bus.send(&Frame::new(0x080, &[]).unwrap()).unwrap();
     }
+}
+
+#[test]
+fn rpdo_timeout_quick_stops_with_emcy_8250() {
+    let s = setup();
+    let drives = Drives::in_process(emulator_config(&s, &[]));
+    let mut tap = drives.endpoint();
+    let mut bus = drives.endpoint();
+    // Then a SYNC storm without RPDOs from the enabled drives.
+    reenable_by_hand(&s, bus.as_mut());
     for _ in 0..(s.sim.rpdo_timeout_syncs + 2) {
         bus.send(&Frame::new(0x080, &[]).unwrap()).unwrap();
     }
@@ -189,14 +195,7 @@ fn rpdo_watchdog_on_wall_time_quick_stops_when_syncs_stop_too() {
     let drives = Drives::in_process(emulator_config(&s, &[]));
     let mut tap = drives.endpoint();
     let mut bus = drives.endpoint();
-    let run = run_master(&s, bus.as_mut(), 50, hold_posture(&s), |_, _| false);
-    assert_eq!(run.phase, Some(Phase::Stopped));
-    for cw in [0x06u8, 0x07, 0x0F] {
-        for node in [1u16, 2] {
-            bus.send(&Frame::new(0x200 + node, &[cw, 0, 0, 0]).unwrap()).unwrap();
-        }
-        bus.send(&Frame::new(0x080, &[]).unwrap()).unwrap();
-    }
+    reenable_by_hand(&s, bus.as_mut());
     let enabled = std::time::Instant::now();
     // Then silence: no SYNC, no RPDO. The EMCYs come after ≥ 100 ms.
     let mut emcys = Vec::new();
