@@ -139,6 +139,20 @@ impl Setup {
             .expect("the embedded default config is valid (checked by tests)")
     }
 
+    /// The set-up a trial log recorded: parsed, and its validation problems returned
+    /// beside it rather than refused (the log says what was run; a rule added since
+    /// must not make old logs unreadable).
+    pub fn parse_logged(text: &str, origin: &str) -> Result<(Setup, Vec<String>), ConfigError> {
+        match Setup::parse(text, origin) {
+            Ok(s) => Ok((s, Vec::new())),
+            Err(e) if e.problems.iter().all(|p| p.field != "<syntax>") => {
+                let setup: Setup = toml::from_str(text).map_err(|_| e.clone())?;
+                Ok((setup, e.problems.iter().map(|p| format!("{}: {}", p.field, p.message)).collect()))
+            }
+            Err(e) => Err(e),
+        }
+    }
+
     /// Parse and validate TOML text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Setup, ConfigError> {
         let setup: Setup = toml::from_str(text).map_err(|e| {

@@ -2,6 +2,7 @@
 
 pub mod config;
 pub mod control;
+pub mod identify;
 pub mod log;
 pub mod metrics;
 pub mod record;

@@ -26,6 +26,9 @@ usage:
       Review trial logs (truncated ones too): summary.md, summary.json and the
       figures (PNG and SVG) in DIR (default: report/ beside the first log); with
       two or more logs, a comparison against the first.
+  gateway identify FILE.mcap [--skip S]
+      Fit each joint's Dahl friction (fv, fc, σ0) from a logged trial, with
+      uncertainties, and print a [control.friction] snippet for the config.
 ";
 
 fn main() -> ExitCode {
@@ -35,6 +38,7 @@ fn main() -> ExitCode {
         Some("run") => trial(&args[1..], true),
         Some("check-config") => check_config(&args[1..]),
         Some("report") => report(&args[1..]),
+        Some("identify") => identify(&args[1..]),
         Some("-h" | "--help" | "help") => {
             print!("{USAGE}");
             Ok(())
@@ -118,6 +122,57 @@ fn progress_bar(label: &str, done: u64, total: u64, last: &mut Option<u64>) {
         }
         let _ = std::io::stderr().flush();
     }
+}
+
+fn identify(args: &[String]) -> Result<(), String> {
+    let (mut file, mut skip) = (None, 0.5);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--skip" => {
+                let v = it.next().ok_or("--skip needs a time in s")?;
+                skip = v.parse().map_err(|_| format!("--skip: not a number: `{v}`"))?;
+            }
+            o if o.starts_with("--") => return Err(format!("unknown option `{o}`\n{USAGE}")),
+            f => file = Some(PathBuf::from(f)),
+        }
+    }
+    let file = file.ok_or_else(|| format!("identify: give a log file\n{USAGE}"))?;
+    let log = gateway::log::read_log_with(&file, false)?;
+    let name = file.display().to_string();
+    if !log.complete {
+        eprintln!("gateway: note: {name}: truncated log, fitting the {} records recovered", log.control.len());
+    }
+    let setup = match log.metadata.get("config") {
+        Some(text) => {
+            let (s, problems) =
+                Setup::parse_logged(text, &format!("{name} (trial metadata)")).map_err(|e| e.to_string())?;
+            for p in problems {
+                eprintln!("gateway: note: {name}: the logged config would not pass today's checks: {p}");
+            }
+            s
+        }
+        None => return Err(format!("{name}: no trial metadata: the arm model is unknown")),
+    };
+    let id = gateway::identify::identify(&log.control, &setup.arm, setup.period, skip)
+        .map_err(|e| format!("{name}: {e}"))?;
+    for (j, f) in id.joints.iter().enumerate() {
+        println!(
+            "joint {}: fv {:.3} ± {:.3} N·m·s/rad, fc {:.3} ± {:.3} N·m, σ0 {:.1} N·m/rad ({:.1}–{:.1}); residual {:.3} of {:.3} N·m RMS",
+            j + 1,
+            f.fv.0,
+            f.fv.1,
+            f.fc.0,
+            f.fc.1,
+            f.sigma0.0,
+            f.sigma0.1,
+            f.sigma0.2,
+            f.residual_rms,
+            f.friction_rms
+        );
+    }
+    println!("\n{}", gateway::identify::config_snippet(&id, &name));
+    Ok(())
 }
 
 fn report(args: &[String]) -> Result<(), String> {

@@ -48,10 +48,18 @@ fn load(path: &Path, notes: &mut Vec<String>) -> Result<Loaded, String> {
         ));
     }
     let setup = match log.metadata.get("config") {
-        Some(text) => Setup::parse(text, &format!("{file} (trial metadata)")).unwrap_or_else(|e| {
-            notes.push(format!("{file}: the logged config does not load ({e}); figures use the default set-up"));
-            Setup::embedded_default()
-        }),
+        Some(text) => match Setup::parse_logged(text, &format!("{file} (trial metadata)")) {
+            Ok((s, problems)) => {
+                for p in problems {
+                    notes.push(format!("{file}: the logged config would not pass today's checks: {p}"));
+                }
+                s
+            }
+            Err(e) => {
+                notes.push(format!("{file}: the logged config does not load ({e}); figures use the default set-up"));
+                Setup::embedded_default()
+            }
+        },
         None => {
             notes.push(format!("{file}: no trial metadata; figures use the default set-up"));
             Setup::embedded_default()
