@@ -284,6 +284,12 @@ impl<B: Bus> Session<B> {
         // Frames that came with the replies (EMCY, heartbeats) are read too.
         while let Ok(true) = self.receive(Duration::ZERO) {}
         let reply_wait = monotonic_ns() - wait_start;
+        let mut missing = 0u8;
+        for i in 0..self.master.drive_count().min(8) {
+            if self.master.feedback(i).cycle != self.master.cycle() {
+                missing |= 1 << i;
+            }
+        }
         self.master.handle_timeout(self.now_us());
         self.events();
 
@@ -344,6 +350,7 @@ impl<B: Bus> Session<B> {
             work_us: (done - wake_ns) as f64 * 1e-3,
             work_cpu_us: thread_cpu_ns().saturating_sub(cpu0) as f64 * 1e-3,
             reply_wait_us: reply_wait as f64 * 1e-3,
+            missing,
             overruns,
             ring_drops: self.drops,
         };

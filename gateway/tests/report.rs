@@ -73,6 +73,8 @@ fn numbers_agree_with_the_raw_control_records() {
         assert!(close(t["torque"][0]["rms"].as_f64().unwrap(), tau_rms));
         assert_eq!(t["torque"][1]["saturated_cycles"].as_u64(), Some(sat2));
         assert_eq!(t["steady_from"].as_f64(), Some(1.5));
+        // In-process drives answer every SYNC.
+        assert_eq!(t["missed_replies"], serde_json::json!([0, 0]));
         assert_eq!(t["bus"]["tx_frames"].as_u64(), Some(log.can.iter().filter(|f| f.tx).count() as u64));
         println!("{}: peak {:.3} mm, RMS {:.3} mm, settle {settle:?}", t["controller"], peak * 1e3, rms * 1e3);
     }

@@ -20,7 +20,7 @@ fn master_boots_configures_enables_and_cycles_both_drives() {
     let mut bus = drives.endpoint();
     let run = run_master(&s, bus.as_mut(), 1000, hold_posture(&s), |_, _| false);
     assert_eq!(run.phase, Some(Phase::Stopped), "{:?}", run.events);
-    assert_eq!(run.feedback.len(), 1000);
+    assert_eq!(run.feedback.len(), 1000, "{:?}", run.events);
     assert_eq!(run.missing_cycles, 0);
     assert!(run.events.contains(&MasterEvent::Enabled) && run.events.contains(&MasterEvent::Stopped));
     // Gravity compensation through per-mille torques held the arm within a few mrad.

@@ -130,6 +130,12 @@ fn every_fault_ends_in_the_safe_stop() {
         let got = stop_reason(&log).unwrap_or_else(|| panic!("{fault}: no safe_stop event in the log:\n{out}"));
         assert!(reason.split('|').any(|r| r == got), "{fault}: stopped for {got}, expected {reason}:\n{out}");
         assert!(log.complete, "{fault}: log not finalised");
+        if reason.contains("missing_replies") {
+            // The cycles without the drive's TPDO are in /timing, drive by drive.
+            let node = if fault.contains("node = 1") { 1u8 } else { 2 };
+            let missed = log.timing.iter().filter(|t| t.missing & (1 << (node - 1)) != 0).count();
+            assert!(missed >= 1, "{fault}: no missed reply logged for node {node}");
+        }
         assert!(
             log.events.iter().any(|e| e["event"] == "stopped") || got != "emcy",
             "{fault}: drives never confirmed the stop"

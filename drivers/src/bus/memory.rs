@@ -16,6 +16,9 @@ struct Port {
 #[derive(Default)]
 struct Hub {
     ports: Vec<Option<Port>>,
+    /// Endpoints ever made: a port alone on the bus is closed only once another
+    /// has been there and left, not before its peers have connected.
+    made: usize,
 }
 
 /// The shared medium; make endpoints with [`MemoryBus::port`].
@@ -35,6 +38,7 @@ impl MemoryBus {
     pub fn port(&self, echo: bool, filters: &[IdFilter]) -> MemoryPort {
         let mut hub = lock(&self.inner.0);
         let port = Port { queue: VecDeque::with_capacity(256), echo, filters: filters.to_vec() };
+        hub.made += 1;
         let id = match hub.ports.iter().position(Option::is_none) {
             Some(i) => {
                 hub.ports[i] = Some(port);
@@ -88,7 +92,7 @@ impl Bus for MemoryPort {
                 self.stats.received += 1;
                 return Ok(Some(Incoming::Frame(f)));
             }
-            if !others {
+            if !others && hub.made > 1 {
                 return Err(BusError::Closed);
             }
             let now = Instant::now();
@@ -155,6 +159,20 @@ mod tests {
         assert_eq!(b.recv_timeout(Duration::from_millis(5)).unwrap(), None);
         drop(a);
         assert!(matches!(b.recv_timeout(Duration::from_millis(5)), Err(BusError::Closed)));
+    }
+
+    #[test]
+    fn a_port_alone_waits_for_peers_rather_than_closing() {
+        // The first endpoint of a bus (an emulator thread, say) may run before its
+        // peers connect: that is not a closed bus.
+        let bus = MemoryBus::new();
+        let mut first = bus.port(false, &[]);
+        assert_eq!(first.recv_timeout(Duration::from_millis(5)).unwrap(), None);
+        let mut peer = bus.port(false, &[]);
+        peer.send(&f(0x701, 0)).unwrap();
+        assert_eq!(first.recv_timeout(Duration::from_millis(5)).unwrap(), Some(Incoming::Frame(f(0x701, 0))));
+        drop(peer);
+        assert!(matches!(first.recv_timeout(Duration::from_millis(5)), Err(BusError::Closed)));
     }
 
     #[test]

@@ -19,6 +19,9 @@ pub struct TimingRecord {
     pub work_cpu_us: f64,
     /// Time spent waiting for the drives' TPDOs, µs.
     pub reply_wait_us: f64,
+    /// Drives whose TPDO did not come in time this cycle (bit i = drive i).
+    #[serde(default)]
+    pub missing: u8,
     /// Periods missed so far (overruns, skipped rather than caught up).
     pub overruns: u64,
     /// Log items the ring could not take so far.

@@ -17,7 +17,7 @@ pub fn control() -> String {
 
 /// Schema of `/timing`.
 pub fn timing() -> String {
-    r#"{"title":"TimingRecord","type":"object","properties":{"cycle":{"type":"integer"},"t":{"type":"number"},"wake_latency_us":{"type":"number"},"work_us":{"type":"number","description":"wall time from waking to the RPDOs sent, µs"},"work_cpu_us":{"type":"number","description":"CPU time of the control thread in the cycle, µs"},"reply_wait_us":{"type":"number"},"overruns":{"type":"integer"},"ring_drops":{"type":"integer"}}}"#.to_string()
+    r#"{"title":"TimingRecord","type":"object","properties":{"cycle":{"type":"integer"},"t":{"type":"number"},"wake_latency_us":{"type":"number"},"work_us":{"type":"number","description":"wall time from waking to the RPDOs sent, µs"},"work_cpu_us":{"type":"number","description":"CPU time of the control thread in the cycle, µs"},"reply_wait_us":{"type":"number"},"missing":{"type":"integer","description":"drives without a TPDO this cycle, bit i = drive i"},"overruns":{"type":"integer"},"ring_drops":{"type":"integer"}}}"#.to_string()
 }
 
 /// Schema of `/can`.

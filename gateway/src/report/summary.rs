@@ -95,6 +95,8 @@ pub struct TrialSummary {
     pub work_cpu_us: Percentiles,
     /// Periods missed.
     pub overruns: u64,
+    /// Cycles in which each drive's TPDO did not come in time (drive 1, drive 2).
+    pub missed_replies: [u64; 2],
     /// Log items the ring could not take.
     pub ring_drops: u64,
     /// Bus traffic.
@@ -235,6 +237,7 @@ pub fn summarize(log: &TrialLog, file: &str, steady_from: Option<f64>, bitrate: 
         work_us: work,
         work_cpu_us: work_cpu,
         overruns: log.timing.iter().map(|t| t.overruns).max().unwrap_or(0),
+        missed_replies: [0, 1].map(|i| log.timing.iter().filter(|t| t.missing & (1 << i) != 0).count() as u64),
         ring_drops: log.timing.iter().map(|t| t.ring_drops).max().unwrap_or(0),
         bus: bus_figures(&log.can, bitrate, period),
         stop_reason,
