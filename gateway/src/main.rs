@@ -12,11 +12,13 @@ use std::sync::Arc;
 
 const USAGE: &str = "\
 usage:
-  gateway trial [--config FILE] [--controller dahl|viscous|both] [--seconds S] [--out DIR] [--iface IFACE]
+  gateway trial [--config FILE] [--controller dahl|viscous|both] [--seconds S] [--out DIR] [--iface IFACE] [--realtime]
       The paper's experiment against the emulated drives: in this process by default
       (no CAN needed), or over SocketCAN against a `sim_drive --lockstep` child with
       --iface. Writes DIR/dahl.mcap and DIR/viscous.mcap (default DIR: trials/) and
       prints the contouring-error table from the logged /control records.
+      --realtime paces the loop at 1 kHz on the wall clock with the [runtime]
+      settings, as on hardware (a rehearsal: /timing shows this machine's latencies).
   gateway run --config FILE --iface IFACE [--controller dahl|viscous] [--seconds S] [--out DIR] --yes
       Real drives: real-time 1 kHz pacing, SCHED_FIFO/mlockall when permitted.
       Refuses an invalid config; enables nothing without --yes.
@@ -61,6 +63,7 @@ struct Args {
     out: PathBuf,
     iface: Option<String>,
     yes: bool,
+    realtime: bool,
 }
 
 fn parse(args: &[String]) -> Result<Args, String> {
@@ -71,6 +74,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
         out: PathBuf::from("trials"),
         iface: None,
         yes: false,
+        realtime: false,
     };
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -96,6 +100,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
             "--out" => out.out = PathBuf::from(value()?),
             "--iface" => out.iface = Some(value()?),
             "--yes" => out.yes = true,
+            "--realtime" => out.realtime = true,
             other => return Err(format!("unknown option `{other}`\n{USAGE}")),
         }
     }
@@ -237,9 +242,11 @@ fn trial(args: &[String], hardware: bool) -> Result<(), String> {
     let seconds = a.seconds.unwrap_or(setup.trial.seconds);
     let stop = Arc::new(AtomicBool::new(false));
     watch_signals(stop.clone());
+    let realtime = hardware || a.realtime;
+    let pacing = if realtime { "real time" } else { "lockstep" };
     let where_ = match &drives {
-        Drives::InProcess => "emulated drives in this process (lockstep)".to_string(),
-        Drives::EmulatorOn(i) => format!("sim_drive --lockstep on {i}"),
+        Drives::InProcess => format!("emulated drives in this process ({pacing})"),
+        Drives::EmulatorOn(i) => format!("sim_drive --lockstep on {i} ({pacing})"),
         Drives::Hardware(i) => format!("drives on {i}, real time"),
     };
     println!("{}: {seconds} s at {} Hz, {where_}", setup.name, 1.0 / setup.period);
@@ -252,6 +259,7 @@ fn trial(args: &[String], hardware: bool) -> Result<(), String> {
             seconds,
             log_path: a.out.join(format!("{}.mcap", inner.name())),
             drives: drives.clone(),
+            realtime,
         };
         let total = (seconds / setup.period).round() as u64;
         let mut last = None;

@@ -43,6 +43,10 @@ pub struct TrialSpec {
     pub log_path: PathBuf,
     /// Where the drives are.
     pub drives: Drives,
+    /// Pace emulated drives on the wall clock at the real period (with the runtime
+    /// settings), as on hardware, instead of lockstep: a rehearsal of the real-time
+    /// loop without hardware, whose `/timing` shows this machine's latencies.
+    pub realtime: bool,
 }
 
 /// What a trial produced.
@@ -169,21 +173,23 @@ pub fn run_trial(
     let (producer, consumer) = rtrb::RingBuffer::new(spec.setup.runtime.ring_capacity);
     let logger = Logger::start(&spec.log_path, metadata(spec), consumer)?;
     let progress = Arc::new(AtomicU64::new(0));
+    let (pacing, rt) =
+        if spec.realtime { (Pacing::Realtime, Some(spec.setup.runtime)) } else { (Pacing::Lockstep, None) };
     let mut child = None;
     let mut sim_cfg = None;
     let handle = match &spec.drives {
         Drives::InProcess => {
             let bus = DirectBus::new(emulator_config(&spec.setup));
-            let s = Session::new(&spec.setup, spec.inner, Pacing::Lockstep, spec.seconds, bus, producer);
-            loop_thread(s, None, stop.clone(), progress.clone())
+            let s = Session::new(&spec.setup, spec.inner, pacing, spec.seconds, bus, producer);
+            loop_thread(s, rt, stop.clone(), progress.clone())
         }
         Drives::EmulatorOn(iface) => {
             let bus = SocketCanBus::open(iface, &[], false).map_err(|e| e.to_string())?;
             let (c, cfg) = start_emulator(iface, &spec.setup_toml, &spec.log_path)?;
             child = Some(c);
             sim_cfg = Some(cfg);
-            let s = Session::new(&spec.setup, spec.inner, Pacing::Lockstep, spec.seconds, bus, producer);
-            loop_thread(s, None, stop.clone(), progress.clone())
+            let s = Session::new(&spec.setup, spec.inner, pacing, spec.seconds, bus, producer);
+            loop_thread(s, rt, stop.clone(), progress.clone())
         }
         Drives::Hardware(iface) => {
             let bus = SocketCanBus::open(iface, &[], false).map_err(|e| e.to_string())?;

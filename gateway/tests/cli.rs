@@ -84,3 +84,32 @@ fn sigint_and_sigterm_end_the_trial_in_the_safe_stop_with_a_complete_log() {
         assert!(log.control.len() > 1000 && log.control.len() < 3_000_000, "{} records", log.control.len());
     }
 }
+
+#[test]
+fn a_realtime_rehearsal_is_paced_on_the_wall_clock_and_follows_the_same_trajectory() {
+    let dir = std::env::temp_dir().join(format!("gw-rt-{}", std::process::id()));
+    let run = |sub: &str, extra: &[&str]| {
+        let out = dir.join(sub);
+        let mut args = vec!["trial", "--controller", "dahl", "--seconds", "1.5", "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let o = Command::new(env!("CARGO_BIN_EXE_gateway")).args(&args).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        gateway::log::read_log(&out.join("dahl.mcap")).unwrap()
+    };
+    let lockstep = run("lockstep", &[]);
+    let realtime = run("realtime", &["--realtime"]);
+    // Paced: the SYNCs of 1.5 s of control span at least that much wall time
+    // (a lower bound, whatever the machine's load), and the loop slept to each.
+    let span = realtime.timing.last().unwrap().t - realtime.timing.first().unwrap().t;
+    assert!(span >= 1.45, "{span} s of wall time for 1.5 s of cycles");
+    assert!(realtime.timing.iter().filter(|t| t.wake_latency_us > 0.0).count() > 1000);
+    assert!(
+        lockstep.timing.iter().all(|t| t.wake_latency_us == 0.0 || t.cycle > 1500),
+        "lockstep does not sleep while running"
+    );
+    // The emulated plant steps one period per SYNC either way: the same trajectory.
+    assert_eq!(lockstep.control.len(), realtime.control.len());
+    for (a, b) in lockstep.control.iter().zip(&realtime.control) {
+        assert_eq!((a.q, a.tau), (b.q, b.tau), "cycle {}", a.cycle);
+    }
+}

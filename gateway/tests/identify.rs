@@ -22,6 +22,7 @@ fn trial_with(plant: DahlParams, name: &str) -> gateway::log::TrialLog {
         seconds: 10.0,
         log_path: path.clone(),
         drives: Drives::InProcess,
+        realtime: false,
     };
     run_trial(&spec, Arc::new(AtomicBool::new(false)), |_| {}).unwrap();
     let log = read_log_with(&path, false).unwrap();

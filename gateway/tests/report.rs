@@ -31,6 +31,7 @@ fn logs() -> &'static [PathBuf; 2] {
                 seconds: 3.0,
                 log_path: d.join(format!("{}.mcap", inner.name())),
                 drives: Drives::InProcess,
+                realtime: false,
             };
             run_trial(&spec, Arc::new(AtomicBool::new(false)), |_| {}).unwrap();
             spec.log_path

@@ -173,6 +173,7 @@ fn spec(setup: &Setup, drives: Drives, seconds: f64, name: &str) -> TrialSpec {
         seconds,
         log_path: std::env::temp_dir().join(format!("bench-{name}-{}.mcap", std::process::id())),
         drives,
+        realtime: false,
     }
 }
 
