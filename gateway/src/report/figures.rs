@@ -299,7 +299,11 @@ fn draw_histograms<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, traces: &[
         let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1) as f64;
         let mut chart = ChartBuilder::on(area)
             .caption(
-                format!("{name}, per cycle (log bins; lockstep trials do not sleep: latency 0)"),
+                if name.starts_with("wake") {
+                    format!("{name}, per cycle (log bins; a lockstep trial does not sleep: 0)")
+                } else {
+                    format!("{name}, per cycle (log bins)")
+                },
                 ("sans-serif", 16),
             )
             .margin(10)
