@@ -113,3 +113,39 @@ fn a_realtime_rehearsal_is_paced_on_the_wall_clock_and_follows_the_same_trajecto
         assert_eq!((a.q, a.tau), (b.q, b.tau), "cycle {}", a.cycle);
     }
 }
+
+#[test]
+fn joint_and_workspace_limits_end_the_trial_in_the_safe_stop() {
+    let base = gateway::config::DEFAULT_TOML;
+    // The trial starts at q1 = 60°, tip (0.54, 0.20) m, and heads for the circle,
+    // whose left edge is at y1 = 0.175 m with q1 well below 40°.
+    let cases = [
+        ("q_min_deg = [-170.0, -170.0]", "q_min_deg = [40.0, -170.0]", "joint_limit"),
+        ("workspace_min = [-0.9, -0.9]", "workspace_min = [0.3, -0.9]", "workspace"),
+    ];
+    for (from, to, want) in cases {
+        assert!(base.contains(from), "{from}");
+        let dir = std::env::temp_dir().join(format!("gw-limit-{want}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cfg = dir.join("setup.toml");
+        std::fs::write(&cfg, base.replacen(from, to, 1)).unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_gateway"))
+            .args(["trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--out", dir.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let out = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert!(!o.status.success(), "{to}: the trial completed:\n{out}");
+        let log = gateway::log::read_log(&dir.join("dahl.mcap")).unwrap();
+        assert!(log.complete, "{to}: log not finalised");
+        let stop = log.events.iter().find(|e| e["event"] == "safe_stop").expect("safe_stop event");
+        assert_eq!(stop["reason"]["reason"], want, "{to}:\n{out}");
+        assert!(log.events.iter().any(|e| e["event"] == "stopped"), "{to}: the drives confirmed the stop");
+        // The last control record is the one that crossed the limit.
+        let last = log.control.last().unwrap();
+        match want {
+            "joint_limit" => assert!(last.q[0].to_degrees() < 40.0, "{last:?}"),
+            _ => assert!(last.y[0] < 0.3, "{last:?}"),
+        }
+        println!("{to}: stopped after {} cycles for {want}", log.control.len());
+    }
+}
