@@ -86,11 +86,17 @@ impl Frame {
         Ok(Frame { id: id as u16, len: n as u8, data: d })
     }
 
-    /// Worst-case bits on the wire with bit stuffing and the interframe space:
-    /// 55 + 10·N for an 11-bit id and N data bytes (1 bit = 1 µs at 1 Mbit/s).
+    /// Worst-case bits on the wire of this frame (see [`worst_case_bits`]).
     pub fn worst_case_bits(&self) -> u32 {
-        55 + 10 * self.len as u32
+        worst_case_bits(self.len as usize)
     }
+}
+
+/// Worst-case bits on the wire with bit stuffing and the interframe space:
+/// 55 + 10·N for an 11-bit id and N data bytes (1 bit = 1 µs at 1 Mbit/s).
+pub const fn worst_case_bits(len: usize) -> u32 {
+    let n = if len > 8 { 8 } else { len };
+    55 + 10 * n as u32
 }
 
 impl fmt::Display for Frame {

@@ -148,17 +148,11 @@ fn identify(args: &[String]) -> Result<(), String> {
     if !log.complete {
         eprintln!("gateway: note: {name}: truncated log, fitting the {} records recovered", log.control.len());
     }
-    let setup = match log.metadata.get("config") {
-        Some(text) => {
-            let (s, problems) =
-                Setup::parse_logged(text, &format!("{name} (trial metadata)")).map_err(|e| e.to_string())?;
-            for p in problems {
-                eprintln!("gateway: note: {name}: the logged config would not pass today's checks: {p}");
-            }
-            s
-        }
-        None => return Err(format!("{name}: no trial metadata: the arm model is unknown")),
-    };
+    let (setup, notes) =
+        gateway::report::logged_setup(&log, &name).map_err(|e| format!("{e}: the arm model is unknown"))?;
+    for n in notes {
+        eprintln!("gateway: note: {n}");
+    }
     let id = gateway::identify::identify(&log.control, &setup.arm, setup.period, skip)
         .map_err(|e| format!("{name}: {e}"))?;
     for (j, f) in id.joints.iter().enumerate() {

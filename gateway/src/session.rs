@@ -246,12 +246,10 @@ impl<B: Bus> Session<B> {
             self.begin_stop(r);
             return false;
         }
-        // Read: TPDOs until all came or the reply deadline.
-        // The safe stop always runs on the wall clock (see `run`), so a dead drive
-        // cannot stretch it.
-        // Once a drive has missed a reply, lockstep no longer holds (determinism is
-        // gone already): later cycles wait only the real-time deadline, so that the
-        // misses add up to `missing_reply_cycles` before the other drive's own RPDO
+        // Read: TPDOs until all came or the reply deadline. Lockstep waits long for
+        // them, except in the safe stop (paced on the wall clock, see `run`) and once
+        // a drive has missed a reply: determinism is gone then, and the misses must
+        // add up to `missing_reply_cycles` before the other drive's own RPDO
         // watchdog runs out.
         let all_answering = (0..self.master.drive_count()).all(|i| self.master.missed_cycles(i) == 0);
         let deadline = match self.pacing {
@@ -284,12 +282,6 @@ impl<B: Bus> Session<B> {
         // Frames that came with the replies (EMCY, heartbeats) are read too.
         while let Ok(true) = self.receive(Duration::ZERO) {}
         let reply_wait = monotonic_ns() - wait_start;
-        let mut missing = 0u8;
-        for i in 0..self.master.drive_count().min(8) {
-            if self.master.feedback(i).cycle != self.master.cycle() {
-                missing |= 1 << i;
-            }
-        }
         self.master.handle_timeout(self.now_us());
         self.events();
 
@@ -336,7 +328,7 @@ impl<B: Bus> Session<B> {
         }
 
         // Write: the RPDOs (zero torque unless running).
-        self.master.end_cycle(&torques, self.now_us());
+        let missing = self.master.end_cycle(&torques, self.now_us()).missing;
         if let Err(r) = self.flush() {
             self.begin_stop(r);
         }

@@ -155,17 +155,25 @@ fn every_fault_ends_in_the_safe_stop() {
     }
 }
 
+/// A `gateway trial` of the Dahl loop over `iface` in the background, its output
+/// captured or not.
+fn dahl_trial_over(iface: &str, dir: &Path, seconds: u32, capture: bool) -> std::process::Child {
+    let out = || if capture { Stdio::piped() } else { Stdio::null() };
+    Command::new(workspace_bin("gateway"))
+        .args(["trial", "--controller", "dahl", "--seconds", &seconds.to_string(), "--out", dir.to_str().unwrap()])
+        .args(["--iface", iface])
+        .stdout(out())
+        .stderr(out())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 #[ignore = "vcan: run through tests/with-vcan (see README)"]
 fn killing_sim_drive_mid_trial_stops_safely() {
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir("killsim");
-    let child = Command::new(workspace_bin("gateway"))
-        .args(["trial", "--controller", "dahl", "--seconds", "30", "--out", dir.to_str().unwrap(), "--iface", &iface])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = dahl_trial_over(&iface, &dir, 30, true);
     std::thread::sleep(Duration::from_secs(3));
     let sim_cfg = dir.join("dahl.sim.toml");
     let k = Command::new("pkill").args(["-9", "-f", sim_cfg.to_str().unwrap()]).status().unwrap();
@@ -187,12 +195,7 @@ fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir("killgw");
     let mut listener = SocketCanBus::open(&iface, &[], false).unwrap();
-    let mut child = Command::new(workspace_bin("gateway"))
-        .args(["trial", "--controller", "dahl", "--seconds", "60", "--out", dir.to_str().unwrap(), "--iface", &iface])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = dahl_trial_over(&iface, &dir, 60, false);
     std::thread::sleep(Duration::from_secs(4));
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();

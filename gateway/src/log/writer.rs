@@ -34,11 +34,6 @@ pub struct LogStats {
     pub cpu_seconds: f64,
 }
 
-/// CPU time of the calling thread, s.
-fn thread_cpu_seconds() -> f64 {
-    crate::rt::thread_cpu_ns() as f64 * 1e-9
-}
-
 /// Channel ids in the file.
 struct Channels {
     control: u16,
@@ -143,7 +138,7 @@ impl Logger {
                 }
                 w.finish().map_err(|e| format!("{}: {e}", p.display()))?;
                 drop(w);
-                stats.cpu_seconds = thread_cpu_seconds();
+                stats.cpu_seconds = crate::rt::thread_cpu_ns() as f64 * 1e-9;
                 stats.bytes = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
                 Ok(stats)
             })

@@ -32,6 +32,17 @@ struct Loaded {
     file: String,
 }
 
+/// The set-up a log was run with, from its `trial` metadata, with a note for each
+/// of today's checks it would fail (the log is read anyway: it says what was run).
+pub fn logged_setup(log: &TrialLog, file: &str) -> Result<(Setup, Vec<String>), String> {
+    let text = log.metadata.get("config").ok_or_else(|| format!("{file}: no trial metadata"))?;
+    let (setup, problems) = Setup::parse_logged(text, &format!("{file} (trial metadata)"))
+        .map_err(|e| format!("{file}: the logged config does not load ({e})"))?;
+    let notes =
+        problems.into_iter().map(|p| format!("{file}: the logged config would not pass today's checks: {p}")).collect();
+    Ok((setup, notes))
+}
+
 fn load(path: &Path, notes: &mut Vec<String>) -> Result<Loaded, String> {
     let log = read_log(path)?;
     let file = path.display().to_string();
@@ -47,21 +58,13 @@ fn load(path: &Path, notes: &mut Vec<String>) -> Result<Loaded, String> {
             log.truncated_at.as_deref().unwrap_or("the end of the file")
         ));
     }
-    let setup = match log.metadata.get("config") {
-        Some(text) => match Setup::parse_logged(text, &format!("{file} (trial metadata)")) {
-            Ok((s, problems)) => {
-                for p in problems {
-                    notes.push(format!("{file}: the logged config would not pass today's checks: {p}"));
-                }
-                s
-            }
-            Err(e) => {
-                notes.push(format!("{file}: the logged config does not load ({e}); figures use the default set-up"));
-                Setup::embedded_default()
-            }
-        },
-        None => {
-            notes.push(format!("{file}: no trial metadata; figures use the default set-up"));
+    let setup = match logged_setup(&log, &file) {
+        Ok((s, problems)) => {
+            notes.extend(problems);
+            s
+        }
+        Err(e) => {
+            notes.push(format!("{e}; figures use the default set-up"));
             Setup::embedded_default()
         }
     };

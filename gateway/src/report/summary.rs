@@ -145,7 +145,7 @@ pub fn torque_figures(records: &[ControlRecord], j: usize) -> TorqueFigures {
 /// Bus figures: every frame's worst-case bits (55 + 10·DLC) against the bit rate,
 /// over the whole log and per control period.
 pub fn bus_figures(can: &[CanRecord], bitrate: u32, period: f64) -> BusFigures {
-    let bits = |c: &CanRecord| 55.0 + 10.0 * c.len.min(8) as f64;
+    let bits = |c: &CanRecord| drivers::frame::worst_case_bits(c.len as usize) as f64;
     let mut out = BusFigures { bitrate, ..Default::default() };
     out.tx_frames = can.iter().filter(|c| c.tx).count() as u64;
     out.rx_frames = can.len() as u64 - out.tx_frames;

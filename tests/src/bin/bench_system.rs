@@ -12,7 +12,6 @@
 
 use drivers::bus::socketcan::check_interface;
 use drivers::master::plan::{RPDO1_MAP, TPDO1_MAP};
-use drivers::Frame;
 use gateway::config::{Setup, DEFAULT_TOML};
 use gateway::control::InnerLoop;
 use gateway::log::LogItem;
@@ -287,7 +286,7 @@ fn main() {
         histogram("gateway cycle work, CPU", &gw_cpu_all);
 
         // 2. Bus load of the frame set in use.
-        let bits = |len: usize| Frame::new(0x80, &[0u8; 8][..len]).map_or(0, |f| f.worst_case_bits());
+        let bits = drivers::frame::worst_case_bits;
         let rpdo_len: usize = RPDO1_MAP.iter().map(|e| e.bits as usize / 8).sum();
         let tpdo_len: usize = TPDO1_MAP.iter().map(|e| e.bits as usize / 8).sum();
         let (sync, rpdo, tpdo, hb) = (bits(0), bits(rpdo_len), bits(tpdo_len), bits(1));
