@@ -143,8 +143,47 @@ pub enum DriveEvent {
         /// Drive id.
         drive: u8,
     },
+    /// A frame that only this gateway may send (NMT, SYNC, the drives' command
+    /// PDOs, its own heartbeat) or a request to one of its drives came from
+    /// another node: someone else is on the bus. The socket does not hand the
+    /// gateway its own frames, so any such frame is foreign.
+    Foreign {
+        /// The drive it addressed, when one is.
+        drive: Option<u8>,
+        /// What the frame was.
+        kind: ForeignKind,
+        /// Its CAN id.
+        id: u16,
+        /// Its data bytes (the first `len`).
+        data: [u8; 8],
+        /// Its length.
+        len: u8,
+    },
+    /// A drive's feedback cannot be its own: more samples in a cycle than it sends.
+    Implausible {
+        /// Drive id.
+        drive: u8,
+        /// What was seen.
+        kind: ImplausibleKind,
+    },
     /// Every drive is at no torque after a safe stop.
     Stopped,
+    /// A drive did not take the stop over its process data: the stop goes on over
+    /// SDO (and NMT where the drive stopped answering), the way a stopped or
+    /// pre-operational CANopen node still listens.
+    StopFallback {
+        /// Drive id.
+        drive: u8,
+        /// The step taken.
+        step: StopStep,
+    },
+    /// A drive's torque is confirmed off after a safe stop, and how.
+    TorqueOff {
+        /// Drive id.
+        drive: u8,
+        /// The state word that confirmed it (0 when a reset did).
+        raw: u32,
+    },
     /// The protocol could not go on (set-up or enable failed); the message names
     /// the drive, the step and the object.
     Failed {
@@ -153,6 +192,57 @@ pub enum DriveEvent {
         /// What failed.
         message: String,
     },
+}
+
+/// What a foreign frame was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ForeignKind {
+    /// A network-management command (start, stop, pre-operational, reset).
+    Nmt,
+    /// A cycle start (CANopen SYNC) from a second producer.
+    Sync,
+    /// A command on one of the drives' receive PDOs.
+    Rpdo,
+    /// A write (SDO download) to one of the drives.
+    SdoWrite,
+    /// A read (SDO upload) from one of the drives: logged, ridden through.
+    SdoRead,
+    /// A heartbeat on the gateway's own node id.
+    Heartbeat,
+    /// A sample on a transmit PDO the set-up switched off.
+    Tpdo,
+}
+
+impl ForeignKind {
+    /// True for what ends the trial: everything but a read.
+    pub fn is_command(self) -> bool {
+        self != ForeignKind::SdoRead
+    }
+}
+
+/// What made feedback implausible.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ImplausibleKind {
+    /// Two samples from one drive in one cycle: one of them is not the drive's.
+    TwoSamplesInACycle,
+    /// A position step no arm can make in one period.
+    PositionStep,
+}
+
+/// A step of the safe stop's fallback.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum StopStep {
+    /// The stop goes over SDO writes of the control word.
+    Sdo,
+    /// The drive is told to enter pre-operational, where SDO works.
+    NmtPreOperational,
+    /// Last resort: the drive is reset (its power stage goes off as it restarts).
+    NmtReset,
+    /// Nothing more can be done: zero torque is not confirmed at this drive.
+    Unconfirmed,
 }
 
 /// The latest sample of one joint, in SI units at the joint.
@@ -223,4 +313,8 @@ pub trait DriveSet {
     /// Frames that were addressed to these drives but did not decode (counted,
     /// ignored).
     fn bad_frames(&self) -> u64;
+    /// Frames on ids these drives do not use (ridden through, counted).
+    fn unrelated_frames(&self) -> u64 {
+        0
+    }
 }

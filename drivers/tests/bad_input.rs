@@ -159,6 +159,7 @@ proptest! {
             iface: "x".into(), bitrate: 1_000_000, sdo_timeout_ms: 5, boot_timeout_ms: 50,
             enable_step_timeout_ms: 5, heartbeat_ms: 10, heartbeat_timeout_ms: 30,
             missing_reply_cycles: 3, vendor_id: None,
+            ..drivers::rig::fixture::bus_config()
         };
         let units = [JointUnits { node: 1, counts_per_rev: 1000, rated_torque_mnm: 1000, direction: 1, zero_offset_counts: 0 }];
         let mut master = Master::new(cfg, &units, Duration::from_micros(1000), Instant::ZERO);

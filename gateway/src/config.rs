@@ -14,6 +14,7 @@ use arm::range::{above, sig, within};
 use arm::{ArmParams, DahlParams, Mat2, Vec2};
 use drivers::master::plan::{RPDO1_MAP, TPDO1_MAP};
 use drivers::master::BusConfig;
+use drivers::profile::{Profile, GENERIC_NAME};
 use drivers::units::{JointUnits, COUNTS_PER_REV};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -38,7 +39,11 @@ pub struct Setup {
     /// The CANopen master's settings.
     pub bus: BusConfig,
     /// The drives, in joint order.
-    pub drives: Vec<JointUnits>,
+    pub drives: Vec<DriveSpec>,
+    /// Each drive's profile, read from `drives[i].profile` when the file was
+    /// parsed (a relative path is the config file's directory's).
+    #[serde(skip)]
+    pub profiles: Vec<Profile>,
     /// How the control thread runs.
     pub runtime: RuntimeConfig,
     /// Defaults for a trial.
@@ -59,6 +64,41 @@ pub struct Setup {
     /// `[[faults]]`: the emulator's; not read here.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub faults: Option<toml::Value>,
+}
+
+/// One `[[drives]]` table: how the joint maps onto its drive
+/// ([`JointUnits`]), and the drive's profile: `"generic"` (the default, the
+/// built-in CiA 402 CST dictionary) or an EDS/DCF file.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DriveSpec {
+    /// The joint's units.
+    #[serde(flatten)]
+    pub units: JointUnits,
+    /// The profile as written.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub profile: Option<String>,
+}
+
+impl<'de> Deserialize<'de> for DriveSpec {
+    /// The units' own fields, strictly (unknown keys refused), plus `profile`.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<DriveSpec, D::Error> {
+        use serde::de::Error;
+        let mut t = toml::Table::deserialize(d)?;
+        let profile = match t.remove("profile") {
+            None => None,
+            Some(toml::Value::String(p)) => Some(p),
+            Some(v) => return Err(D::Error::custom(format!("profile: expected a string, found {}", v.type_str()))),
+        };
+        let units = JointUnits::deserialize(toml::Value::Table(t)).map_err(|e| D::Error::custom(e.message()))?;
+        Ok(DriveSpec { units, profile })
+    }
+}
+
+impl std::ops::Deref for DriveSpec {
+    type Target = JointUnits;
+    fn deref(&self) -> &JointUnits {
+        &self.units
+    }
 }
 
 /// `[control]`: what the controller uses.
@@ -88,6 +128,14 @@ pub struct Limits {
     /// Largest torque the gateway commands per joint, N·m; beyond it the command
     /// is saturated and counted.
     pub torque_max: [f64; 2],
+    /// Fastest a joint can turn, deg/s: a sample farther from the last than this
+    /// allows is not the drive's (a spoofed or corrupted frame), and stops the trial.
+    #[serde(default = "default_max_joint_speed")]
+    pub max_joint_speed_deg_s: [f64; 2],
+}
+
+fn default_max_joint_speed() -> [f64; 2] {
+    [720.0; 2]
 }
 
 /// `[trial]`: defaults for `gateway trial`.
@@ -171,11 +219,52 @@ impl Setup {
         }
     }
 
-    /// Parse and validate TOML text; `origin` names it in errors.
+    /// Parse and validate TOML text; `origin` names it in errors, and a relative
+    /// profile path is taken from its directory.
     pub fn parse(text: &str, origin: &str) -> Result<Setup, ConfigError> {
-        let setup: Setup = parse_toml(text, origin)?;
+        let mut setup: Setup = parse_toml(text, origin)?;
+        let problems = setup.load_profiles(origin);
+        if !problems.is_empty() {
+            return Err(located(text, origin, problems).unwrap_err());
+        }
         located(text, origin, setup.problems())?;
         Ok(setup)
+    }
+
+    /// Read each drive's profile; every one that does not read is a problem of
+    /// its `drives[i].profile`.
+    fn load_profiles(&mut self, origin: &str) -> Vec<Problem> {
+        let base = Path::new(origin).parent().unwrap_or(Path::new(""));
+        let mut out = Vec::new();
+        self.profiles = self
+            .drives
+            .iter()
+            .enumerate()
+            .map(|(i, d)| match d.profile.as_deref() {
+                None | Some(GENERIC_NAME) => Profile::generic(),
+                Some(p) => Profile::load(&base.join(p)).unwrap_or_else(|e| {
+                    let message = format!("{p}: {e}");
+                    out.push(Problem { field: format!("drives[{i}].profile"), line: None, message });
+                    Profile::generic()
+                }),
+            })
+            .collect();
+        out
+    }
+
+    /// Drive `i`'s profile (the generic one for a set-up built in code).
+    pub fn profile(&self, i: usize) -> Profile {
+        self.profiles.get(i).cloned().unwrap_or_else(Profile::generic)
+    }
+
+    /// Each drive's profile, joint order.
+    pub fn drive_profiles(&self) -> Vec<Profile> {
+        (0..self.drives.len()).map(|i| self.profile(i)).collect()
+    }
+
+    /// The joints' units, joint order.
+    pub fn units(&self) -> Vec<JointUnits> {
+        self.drives.iter().map(|d| d.units).collect()
     }
 
     /// The velocity-field controllers' configuration of this set-up.
@@ -329,6 +418,12 @@ impl Setup {
         check(bad, "limits.min_sin_q2", within(lim.min_sin_q2, lo, hi, "", why));
         for i in 0..2 {
             check(bad, format!("limits.torque_max[{i}]"), torque_max_problem(lim.torque_max[i]));
+            let why = "a direct-drive joint turns at most a few turns a second; one degree a second is no arm";
+            check(
+                bad,
+                format!("limits.max_joint_speed_deg_s[{i}]"),
+                within(lim.max_joint_speed_deg_s[i], 1.0, 10_000.0, "deg/s", why),
+            );
         }
     }
 
@@ -471,17 +566,82 @@ impl Setup {
             "bus.heartbeat_timeout_ms",
             within(b.heartbeat_timeout_ms as f64, lo, HEARTBEAT_TIMEOUT_MAX_MS, "ms", &why),
         );
+        let why = "a CANopen node id is 1..127, and not one of the drives'";
+        let taken = self.drives.iter().any(|d| d.node == b.node_id);
+        check(
+            bad,
+            "bus.node_id",
+            (b.node_id == 0 || b.node_id > 127 || taken).then(|| format!("{}: {why}", b.node_id)),
+        );
+        let why = "0 for none; the drives notice a dead gateway only through it, so within a second";
+        check(bad, "bus.gateway_heartbeat_ms", within(b.gateway_heartbeat_ms as f64, 0.0, HEARTBEAT_MAX_MS, "ms", why));
+        if b.gateway_heartbeat_ms > 0 {
+            let g = b.gateway_heartbeat_ms as f64;
+            let why = format!(
+                "the drives' consumer time (0x1016) must exceed the producer time bus.gateway_heartbeat_ms = {g} ms \
+                 (twice it rides through one late heartbeat), and a dead gateway must stop the arm within a second"
+            );
+            let lo = if g <= HEARTBEAT_MAX_MS { g + 1.0 } else { 1.0 };
+            check(
+                bad,
+                "bus.gateway_heartbeat_timeout_ms",
+                within(b.gateway_heartbeat_timeout_ms as f64, lo, HEARTBEAT_MAX_MS, "ms", &why),
+            );
+        }
+        let why = "CiA 402 0x6007: 0 no action, 1 fault, 2 disable voltage, 3 quick stop";
+        check(bad, "bus.abort_connection", within(b.abort_connection as f64, 0.0, 3.0, "", why));
+        let why = "CiA 301 0x1029: 0 pre-operational, 1 no change, 2 stopped";
+        check(bad, "bus.comm_error_behaviour", within(b.comm_error_behaviour as f64, 0.0, 2.0, "", why));
+        let why = "0 for none; a deadline of up to a second on the RPDOs (0x1400 sub 5)";
+        check(bad, "bus.rpdo_event_timer_ms", within(b.rpdo_event_timer_ms as f64, 0.0, 1000.0, "ms", why));
     }
 
     /// What the CiA 402 protocol refuses: its master's settings, then, when those
-    /// and every other value are sane, the load its frame set puts on the bus.
+    /// and every other value are sane, what a drive's profile lacks or bounds, and
+    /// the load its frame set puts on the bus.
     pub fn canopen_problems(&self) -> Vec<Problem> {
         let mut out = Vec::new();
         self.canopen_value_problems(&mut |field, message| out.push(Problem { field, line: None, message }));
         if out.is_empty() && self.value_problems().is_empty() {
+            self.profile_problems(&mut out);
             self.bus_time_problems(&mut out);
         }
         out
+    }
+
+    /// Each drive's set-up plan from its profile: what the drive lacks, and the
+    /// profile's 0x6071 range against `limits.torque_max` (a drive clamps a target
+    /// beyond its range silently, so the gateway would log torques never applied).
+    fn profile_problems(&self, out: &mut Vec<Problem>) {
+        let units = self.units();
+        let profiles = self.drive_profiles();
+        let period = drivers::time::Duration::from_secs_f64(self.period);
+        let plans = drivers::master::setup_plans(&self.bus, &units, &profiles, period);
+        for (i, plan) in plans.iter().enumerate() {
+            if let Err(e) = plan {
+                out.push(Problem { field: format!("drives[{i}].profile"), line: None, message: e.to_string() });
+            }
+            let (u, p) = (&units[i], &profiles[i]);
+            let (Some((lo, hi)), Some(max)) = (p.range(0x6071, 0, u.node), self.limits.torque_max.get(i)) else {
+                continue;
+            };
+            let permille = lo.unsigned_abs().min(hi.unsigned_abs()) as f64;
+            let bound = permille * u.rated_torque_mnm as f64 * 1e-6;
+            if *max > bound + 1e-9 {
+                out.push(Problem {
+                    field: format!("limits.torque_max[{i}]"),
+                    line: None,
+                    message: format!(
+                        "{max} N·m is beyond what the drive takes: its 0x6071 range is {lo}..{hi} ‰ of {} N·m, \
+                         ±{} N·m (profile {}); at most {} N·m",
+                        sig(u.rated_torque_mnm as f64 * 1e-3),
+                        sig(bound),
+                        p.origin,
+                        sig(bound)
+                    ),
+                });
+            }
+        }
     }
 
     /// `[runtime]`: a SCHED_FIFO priority, a CPU a cpu_set_t can name, the reply

@@ -41,7 +41,7 @@ impl EmulatedSetup {
         let setup: Setup = parse_toml(text, origin)?;
         let sim: SimSections = parse_toml(text, origin)?;
         let mut problems = setup.problems();
-        let sim_problems = sim.problems(setup.period, &setup.drives, setup.bus.heartbeat_timeout_ms);
+        let sim_problems = sim.problems(setup.period, &setup.units(), setup.bus.heartbeat_timeout_ms);
         let sim_sane = sim_problems.is_empty();
         problems.extend(sim_problems.into_iter().map(|(field, message)| Problem { field, line: None, message }));
         let e = EmulatedSetup { setup, sim };
@@ -168,7 +168,7 @@ impl EmulatedSetup {
         EmulatorConfig {
             arm: s.arm,
             plant: self.sim.plant,
-            drives: [s.drives[0], s.drives[1]],
+            drives: [s.drives[0].units, s.drives[1].units],
             period: s.period,
             pacing: Pacing::Lockstep,
             rpdo_timeout_syncs: self.sim.sim.rpdo_timeout_syncs,

@@ -510,5 +510,27 @@ fn check_config(a: CheckConfigArgs) -> Result<(), String> {
             setup.limits.torque_max[i]
         );
     }
+    if setup.bus.protocol == "cia402" {
+        print_setup_plans(&setup);
+    }
     Ok(())
+}
+
+/// Each drive's CiA 402 set-up as its profile makes it: what is skipped and
+/// why, then every SDO step in order, so a user sees what will be sent before
+/// anything is.
+fn print_setup_plans(setup: &Setup) {
+    let period = drivers::time::Duration::from_secs_f64(setup.period);
+    let plans = drivers::master::setup_plans(&setup.bus, &setup.units(), &setup.drive_profiles(), period);
+    for (i, plan) in plans.iter().enumerate() {
+        let d = &setup.drives[i];
+        let Ok(plan) = plan else { continue };
+        println!("  drive node {} (profile {}): {} set-up steps", d.node, setup.profile(i).origin, plan.steps.len());
+        for n in &plan.notes {
+            println!("    note: {n}");
+        }
+        for (k, s) in plan.steps.iter().enumerate() {
+            println!("    {k:>2}. {s}");
+        }
+    }
 }

@@ -32,7 +32,7 @@ pub const PROTOCOLS: &[Protocol] = &[
     // CiA 402 drives in cyclic synchronous torque mode behind a CANopen master.
     Protocol {
         name: "cia402",
-        build: |s, now| Box::new(Master::new(s.bus.clone(), &s.drives, period(s), now)),
+        build: |s, now| Box::new(Master::with_profiles(s.bus.clone(), &s.units(), &s.drive_profiles(), period(s), now)),
         problems: Setup::canopen_problems,
     },
 ];

@@ -15,14 +15,24 @@ pub struct Supervisor {
     missing_reply_cycles: u64,
     saturation_stop_cycles: u32,
     saturated_run: [u32; 2],
+    period: f64,
+    last_sample: Option<(Vec2, u64)>,
 }
 
 impl Supervisor {
     /// With the configured limits and the arm they are judged on: stop after
     /// `missing_reply_cycles` cycles in a row without a drive's reply, and after
     /// `saturation_stop_cycles` cycles in a row of saturated torque on a joint.
-    pub fn new(limits: Limits, arm: ArmParams, missing_reply_cycles: u32, saturation_stop_cycles: u32) -> Supervisor {
+    pub fn new(
+        limits: Limits,
+        arm: ArmParams,
+        period: f64,
+        missing_reply_cycles: u32,
+        saturation_stop_cycles: u32,
+    ) -> Supervisor {
         Supervisor {
+            period,
+            last_sample: None,
             limits,
             arm,
             missing_reply_cycles: missing_reply_cycles as u64,
@@ -44,6 +54,12 @@ impl Supervisor {
             }
             DriveEvent::LeftOperational { drive } => Some(StopReason::LeftOperational { drive }),
             DriveEvent::Failed { .. } => Some(StopReason::Drives),
+            // A read is logged and ridden through; anything that commands or
+            // impersonates is the end of the trial.
+            DriveEvent::Foreign { kind, id, drive, .. } if kind.is_command() => {
+                Some(StopReason::ForeignFrame { kind, id, drive })
+            }
+            DriveEvent::Implausible { drive, kind } => Some(StopReason::ImplausibleFeedback { drive, kind }),
             _ => None,
         }
     }
@@ -83,6 +99,16 @@ impl Supervisor {
             return Some(StopReason::NearSingularity);
         }
         None
+    }
+
+    /// Check a fresh sample against the last one: a joint that moved farther than
+    /// `limits.max_joint_speed_deg_s` allows over the cycles between them was not
+    /// measured by its drive. Returns the joint (0-based).
+    pub fn check_motion(&mut self, q: &Vec2, cycle: u64) -> Option<usize> {
+        let prev = self.last_sample.replace((*q, cycle));
+        let (q0, c0) = prev?;
+        let dt = cycle.saturating_sub(c0).max(1) as f64 * self.period;
+        (0..2).find(|&i| (q[i] - q0[i]).abs() > self.limits.max_joint_speed_deg_s[i].to_radians() * dt)
     }
 
     /// Count sustained saturation: a reason to stop once a joint has been
@@ -128,8 +154,9 @@ mod tests {
             workspace_max: [0.9, 0.9],
             min_sin_q2: 0.1,
             torque_max: [100.0, 10.0],
+            max_joint_speed_deg_s: [720.0; 2],
         };
-        Supervisor::new(limits, ArmParams::CICESE, 5, 3)
+        Supervisor::new(limits, ArmParams::CICESE, 1e-3, 5, 3)
     }
 
     #[test]

@@ -20,7 +20,7 @@ use crate::rt::{now, thread_cpu_ns, CycleClock, Pacing, Wake};
 use crate::safety::Supervisor;
 use arm::Vec2;
 use drivers::bus::{Bus, Incoming};
-use drivers::drive::{DriveEvent, DriveSet, Phase};
+use drivers::drive::{DriveEvent, DriveSet, ImplausibleKind, Phase};
 use drivers::time::{Duration, Instant};
 use drivers::Frame;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -28,6 +28,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 /// Cycles the safe stop may take before the loop gives up on the bus (0.5 s at
 /// 1 kHz): drives that never confirm it are left to their own master-loss reaction.
 pub const STOP_BUDGET_CYCLES: u64 = 500;
+/// Frames read and dropped before the drives' reset, at most (a busy bus never ends).
+const STALE_FRAMES_MAX: usize = 4096;
 /// The longest single wait on the bus: long waits (lockstep, a silent drive) wake
 /// this often to run the protocol's timers, so a dead drive is named while we wait.
 const RECV_SLICE: Duration = Duration::from_millis(10);
@@ -101,6 +103,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
             sup: Supervisor::new(
                 setup.limits,
                 setup.arm,
+                setup.period,
                 setup.bus.missing_reply_cycles,
                 setup.runtime.saturation_stop_cycles,
             ),
@@ -213,6 +216,14 @@ impl<B: Bus, C: Controller> Session<B, C> {
     /// Boot and set up the drives, then start enabling them; returns when cycles
     /// must start.
     pub fn bring_up(&mut self, stop: &AtomicBool) -> Result<(), StopReason> {
+        // What the socket holds from before the drives' reset (a boot-up of their
+        // own power-on, say) is not an answer to it.
+        for _ in 0..STALE_FRAMES_MAX {
+            match self.bus.try_recv() {
+                Ok(Some(_)) => {}
+                _ => break,
+            }
+        }
         while matches!(self.drives.phase(), Phase::Booting | Phase::Configuring) {
             self.flush()?;
             self.receive(BRING_UP_POLL)?;
@@ -286,6 +297,13 @@ impl<B: Bus, C: Controller> Session<B, C> {
         }
         // The start posture is the drives' first sample, checked like every other.
         let q = Vec2::new(self.drives.feedback(0).q, self.drives.feedback(1).q);
+        if (0..2).all(|j| self.drives.feedback(j).age == 0) {
+            if let Some(j) = self.sup.check_motion(&q, self.drives.cycle()) {
+                let drive = self.drives.drive_id(j);
+                self.begin_stop(StopReason::ImplausibleFeedback { drive, kind: ImplausibleKind::PositionStep });
+                return [0.0; 2];
+            }
+        }
         if let Some(r) = self.sup.check_posture(&q) {
             self.begin_stop(r);
             return [0.0; 2];

@@ -405,6 +405,7 @@ mod tests {
             heartbeat_timeout_ms: 350,
             missing_reply_cycles: 5,
             vendor_id: Some(0x0000_05A1),
+            ..drivers::rig::fixture::bus_config()
         }
     }
 

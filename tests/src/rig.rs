@@ -157,7 +157,13 @@ pub fn limits(setup: &Setup) -> Limits {
 
 /// A master for `setup`'s drives, made at `clock.now()`.
 pub fn master(setup: &Setup, clock: &Clock) -> Master {
-    Master::new(setup.bus.clone(), &setup.drives, Duration::from_secs_f64(setup.period), clock.now())
+    Master::with_profiles(
+        setup.bus.clone(),
+        &setup.units(),
+        &setup.drive_profiles(),
+        Duration::from_secs_f64(setup.period),
+        clock.now(),
+    )
 }
 
 /// [`Rig::run`] of a master for `setup` over `bus`, on the wall clock (the

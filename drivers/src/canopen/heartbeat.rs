@@ -95,6 +95,9 @@ pub struct HeartbeatConsumer {
     last_seen: Option<Instant>,
     state: Option<NmtState>,
     lost: bool,
+    /// False between [`HeartbeatConsumer::unwatch`] and the next
+    /// [`HeartbeatConsumer::watch_from`].
+    watching: bool,
 }
 
 impl HeartbeatConsumer {
@@ -106,12 +109,28 @@ impl HeartbeatConsumer {
             last_seen: None,
             state: None,
             lost: false,
+            watching: true,
         }
     }
 
     /// The 0x1016 sub-entry value for this consumer.
     pub fn object_value(&self) -> u32 {
         (self.node as u32) << 16 | self.timeout.as_millis() as u32
+    }
+
+    /// Stop supervising until [`HeartbeatConsumer::watch_from`]: a node that has
+    /// just booted produces no heartbeat until its 0x1017 is written.
+    pub fn unwatch(&mut self) {
+        self.last_seen = None;
+        self.watching = false;
+        self.lost = false;
+    }
+
+    /// Supervise from `now`: the heartbeat is due within the consumer time.
+    pub fn watch_from(&mut self, now: Instant) {
+        self.last_seen = Some(now);
+        self.watching = true;
+        self.lost = false;
     }
 
     /// The last reported state.
@@ -130,7 +149,9 @@ impl HeartbeatConsumer {
             return Ok(None);
         }
         let (_, state) = decode(f)?;
-        self.last_seen = Some(now);
+        if self.watching {
+            self.last_seen = Some(now);
+        }
         self.lost = false;
         let prev = self.state.replace(state);
         Ok(match state {

@@ -8,6 +8,9 @@
 
 pub mod objects;
 
+/// The emulator's own dictionary as a CiA 306 EDS: the built-in generic profile.
+pub const GENERIC_EDS: &str = include_str!("generic.eds");
+
 use crate::canopen::emcy::{self, Emcy};
 use crate::canopen::heartbeat::HeartbeatProducer;
 use crate::canopen::nmt::{NmtAction, NmtSlave, NmtState};

@@ -11,6 +11,7 @@
 pub mod plan;
 
 use crate::canopen::emcy::Emcy;
+use crate::canopen::heartbeat::HeartbeatProducer;
 use crate::canopen::heartbeat::{HeartbeatConsumer, HeartbeatEvent};
 use crate::canopen::nmt::{self, NmtCommand, NmtState};
 use crate::canopen::pdo::{sign_extend, PdoMapping};
@@ -19,10 +20,12 @@ use crate::canopen::sync::SyncProducer;
 use crate::canopen::{cob, heartbeat};
 use crate::cia402::{EnableDriver, EnableError, Progress, State, Target};
 use crate::drive::{CycleReport, DriveEvent, DriveSet, FaultDetail, JointFeedback, Phase, PowerState};
+use crate::drive::{ForeignKind, ImplausibleKind, StopStep};
+use crate::profile::Profile;
 use crate::time::{Duration, Instant};
 use crate::units::JointUnits;
 use crate::Frame;
-use plan::{Expect, Step};
+use plan::{Expect, PlanParams, SetupPlan, Step};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -60,6 +63,29 @@ pub struct BusConfig {
     /// Expected 0x1018:1 vendor id of the drives, if checked.
     #[serde(default)]
     pub vendor_id: Option<u32>,
+    /// The gateway's own CANopen node id: it produces its heartbeat on 0x700 + it.
+    #[serde(default = "defaults::node_id")]
+    pub node_id: u8,
+    /// The gateway's heartbeat producer time, ms; 0 = none (the drives then have
+    /// no standard way to notice a dead gateway).
+    #[serde(default = "defaults::gateway_heartbeat_ms")]
+    pub gateway_heartbeat_ms: u16,
+    /// The consumer time each drive watches the gateway's heartbeat with (0x1016),
+    /// ms: when it passes without one, the drive takes its 0x6007 action.
+    #[serde(default = "defaults::gateway_heartbeat_timeout_ms")]
+    pub gateway_heartbeat_timeout_ms: u16,
+    /// 0x6007 abort connection option code: 0 no action, 1 fault, 2 disable
+    /// voltage, 3 quick stop (CiA 402).
+    #[serde(default = "defaults::abort_connection")]
+    pub abort_connection: i16,
+    /// 0x1029:1 what a communication error does to a drive's NMT state: 0
+    /// pre-operational, 1 no change, 2 stopped (CiA 301).
+    #[serde(default)]
+    pub comm_error_behaviour: u8,
+    /// RPDO event timer (0x1400 sub 5) as a deadline monitor on drives that have
+    /// one, ms; 0 = not used.
+    #[serde(default)]
+    pub rpdo_event_timer_ms: u16,
 }
 
 /// The CANopen master's defaults: those of the shipped set-ups.
@@ -78,6 +104,18 @@ mod defaults {
     }
     pub fn heartbeat_timeout_ms() -> u16 {
         350
+    }
+    pub fn node_id() -> u8 {
+        127
+    }
+    pub fn gateway_heartbeat_ms() -> u16 {
+        20
+    }
+    pub fn gateway_heartbeat_timeout_ms() -> u16 {
+        100
+    }
+    pub fn abort_connection() -> i16 {
+        3
     }
 }
 
@@ -120,6 +158,16 @@ pub enum MasterError {
         /// What was expected.
         expected: String,
     },
+    /// The drive's profile lacks what the set-up needs (nothing was sent).
+    #[error("node {node}: the profile {profile} lacks what the set-up needs: {}", lacks.join("; "))]
+    Plan {
+        /// Node id.
+        node: u8,
+        /// The profile's origin.
+        profile: String,
+        /// Every object missing, with why.
+        lacks: Vec<String>,
+    },
     /// The CiA 402 enable (or stop) sequence failed.
     #[error("node {node}: CiA 402: {source}")]
     Enable {
@@ -160,6 +208,46 @@ pub fn power_state(s: State) -> PowerState {
     }
 }
 
+/// How one drive's part of the safe stop goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StopPath {
+    /// Not stopping.
+    None,
+    /// Over the cyclic PDOs: the CiA 402 driver steps the controlword down.
+    Pdo {
+        /// Cycles in a row without a sample from the drive.
+        silent: u32,
+    },
+    /// Over SDO (and NMT), for a drive that no longer takes PDOs.
+    Sdo(SdoStop),
+    /// Waiting for the boot-up after the last-resort reset, until `deadline`.
+    Reset {
+        /// When the reset counts as failed.
+        deadline: Instant,
+    },
+    /// Torque off, confirmed.
+    Confirmed,
+    /// Torque off could not be confirmed.
+    Unconfirmed,
+}
+
+/// The SDO fallback's steps (CiA 301: SDO is served in pre-operational, NMT in
+/// every state; CiA 402: quick stop, then disable voltage, then read the statusword).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SdoStop {
+    /// 0x6040 = quick stop, written.
+    QuickStop,
+    /// 0x6040 = disable voltage, written.
+    Disable,
+    /// 0x6041 read, `tries` so far.
+    Confirm(u8),
+}
+
+/// Statusword reads before the SDO fallback gives up on a drive that stays enabled.
+const CONFIRM_TRIES: u8 = 20;
+/// How long the last-resort reset may take to show a boot-up.
+const RESET_WAIT: Duration = Duration::from_millis(200);
+
 #[derive(Debug, Clone)]
 struct Drive {
     units: JointUnits,
@@ -174,7 +262,16 @@ struct Drive {
     state: Option<State>,
     tpdo: PdoMapping,
     rpdo: PdoMapping,
+    /// The drive's NMT state as last reported by its heartbeat or set by an NMT
+    /// command seen on the bus.
+    nmt: Option<NmtState>,
+    /// NMT operational reached since the set-up.
     nmt_operational: bool,
+    /// The previous cycle's sample was missing: one late sample may come in this cycle.
+    late_allowed: bool,
+    stop: StopPath,
+    /// The SDO fallback has already asked this drive to enter pre-operational.
+    tried_pre_operational: bool,
 }
 
 /// The master; see the module docs for the sequence. `Clone`, so that a test or a
@@ -189,22 +286,85 @@ pub struct Master {
     boot_deadline: Instant,
     out: VecDeque<Frame>,
     events: VecDeque<DriveEvent>,
+    /// The gateway's own heartbeat (CiA 301 producer), when configured.
+    producer: Option<HeartbeatProducer>,
     /// Frames with a known COB-ID that did not decode.
     bad_frames: u64,
+    /// Frames on ids none of this master's drives use.
+    unrelated_frames: u64,
+}
+
+/// The plan inputs of drive `u` under `cfg`.
+pub fn plan_params(cfg: &BusConfig, u: &JointUnits, period: Duration) -> PlanParams {
+    PlanParams {
+        node: u.node,
+        period,
+        heartbeat_ms: cfg.heartbeat_ms,
+        master_heartbeat: (cfg.gateway_heartbeat_ms > 0).then_some((cfg.node_id, cfg.gateway_heartbeat_timeout_ms)),
+        abort_connection: cfg.abort_connection,
+        comm_error_behaviour: cfg.comm_error_behaviour,
+        rpdo_event_timer_ms: cfg.rpdo_event_timer_ms,
+        rated_torque_mnm: u.rated_torque_mnm,
+        vendor_id: cfg.vendor_id,
+    }
+}
+
+/// Every drive's set-up plan from its profile (`profiles[i]` for `drives[i]`),
+/// without creating a master: what `check-config` shows.
+pub fn setup_plans(
+    cfg: &BusConfig,
+    drives: &[JointUnits],
+    profiles: &[Profile],
+    period: Duration,
+) -> Vec<Result<SetupPlan, MasterError>> {
+    drives
+        .iter()
+        .zip(profiles)
+        .map(|(u, p)| {
+            plan::drive_setup(p, &plan_params(cfg, u, period)).map_err(|lacks| MasterError::Plan {
+                node: u.node,
+                profile: p.origin.clone(),
+                lacks,
+            })
+        })
+        .collect()
 }
 
 impl Master {
-    /// A master for `drives` with the bus settings; `period` is the SYNC period.
+    /// A master for `drives` with the built-in generic profile, the bus settings;
+    /// `period` is the SYNC period.
     pub fn new(cfg: BusConfig, drives: &[JointUnits], period: Duration, now: Instant) -> Master {
-        let period_us = u32::try_from(period.as_micros()).unwrap_or(u32::MAX);
+        let generic = vec![Profile::generic(); drives.len()];
+        Master::with_profiles(cfg, drives, &generic, period, now)
+    }
+
+    /// A master for `drives`, each set up as its profile allows. When a profile
+    /// lacks what the set-up needs, the master fails at once with every lack named,
+    /// before it sends anything.
+    pub fn with_profiles(
+        cfg: BusConfig,
+        drives: &[JointUnits],
+        profiles: &[Profile],
+        period: Duration,
+        now: Instant,
+    ) -> Master {
         let tpdo = PdoMapping::new(&plan::TPDO1_MAP).unwrap_or_default();
         let rpdo = PdoMapping::new(&plan::RPDO1_MAP).unwrap_or_default();
-        let drives = drives
+        let plans = setup_plans(&cfg, drives, profiles, period);
+        let mut failures = Vec::new();
+        let drives: Vec<Drive> = drives
             .iter()
-            .map(|u| Drive {
+            .zip(plans)
+            .map(|(u, plan)| Drive {
                 units: *u,
                 sdo: SdoClient::new(u.node, cfg.sdo_timeout_ms),
-                plan: plan::drive_setup(u.node, period_us, cfg.heartbeat_ms, u.rated_torque_mnm, cfg.vendor_id),
+                plan: match plan {
+                    Ok(p) => p.steps,
+                    Err(e) => {
+                        failures.push(e);
+                        Vec::new()
+                    }
+                },
                 step: 0,
                 booted: false,
                 configured: false,
@@ -214,9 +374,15 @@ impl Master {
                 state: None,
                 tpdo,
                 rpdo,
+                nmt: None,
                 nmt_operational: false,
+                late_allowed: false,
+                stop: StopPath::None,
+                tried_pre_operational: false,
             })
             .collect();
+        let producer =
+            (cfg.gateway_heartbeat_ms > 0).then(|| HeartbeatProducer::new(cfg.node_id, cfg.gateway_heartbeat_ms));
         let mut m = Master {
             boot_deadline: now + Duration::from_millis(cfg.boot_timeout_ms),
             cfg,
@@ -226,8 +392,17 @@ impl Master {
             cycle: 0,
             out: VecDeque::with_capacity(64),
             events: VecDeque::with_capacity(64),
+            producer,
             bad_frames: 0,
+            unrelated_frames: 0,
         };
+        if !failures.is_empty() {
+            for e in failures {
+                m.events.push_back(failed(e));
+            }
+            m.phase = Phase::Stopped;
+            return m;
+        }
         for d in &m.drives {
             m.out.push_back(nmt::encode(NmtCommand::ResetCommunication, d.units.node));
         }
@@ -244,12 +419,94 @@ impl Master {
         self.drives[i].state
     }
 
+    /// The set-up steps of drive `i`.
+    pub fn plan(&self, i: usize) -> &[Step] {
+        &self.drives[i].plan
+    }
+
     fn fail(&mut self, e: MasterError, now: Instant) {
         self.events.push_back(failed(e));
         self.safe_stop(now);
     }
 
+    fn drive_of(&self, node: u8) -> Option<usize> {
+        self.drives.iter().position(|d| d.units.node == node)
+    }
+
+    fn foreign(&mut self, f: &Frame, drive: Option<u8>, kind: ForeignKind) {
+        let mut data = [0u8; 8];
+        data[..f.data().len()].copy_from_slice(f.data());
+        let (id, len) = (f.id(), f.data().len() as u8);
+        self.events.push_back(DriveEvent::Foreign { drive, kind, id, data, len });
+    }
+
+    /// Frames on COB-IDs that only this master sends, or that address its drives
+    /// from another client (CiA 301 predefined connection set). `true` when `f`
+    /// was one (and is handled).
+    fn check_foreign(&mut self, f: &Frame) -> bool {
+        let id = f.id();
+        if id == cob::NMT {
+            if let Ok((cmd, node)) = nmt::decode(f) {
+                // The drives it reached are no longer where the set-up left them.
+                let after = match cmd {
+                    NmtCommand::Start => NmtState::Operational,
+                    NmtCommand::Stop => NmtState::Stopped,
+                    NmtCommand::EnterPreOperational => NmtState::PreOperational,
+                    NmtCommand::ResetNode | NmtCommand::ResetCommunication => NmtState::BootUp,
+                };
+                for d in &mut self.drives {
+                    if node == 0 || node == d.units.node {
+                        d.nmt = Some(after);
+                    }
+                }
+                let ours = self.drive_of(node).map(|i| self.drives[i].units.node);
+                self.foreign(f, ours, ForeignKind::Nmt);
+            } else {
+                self.bad_frames += 1;
+            }
+            return true;
+        }
+        if id == cob::SYNC {
+            self.foreign(f, None, ForeignKind::Sync);
+            return true;
+        }
+        if self.producer.is_some() && id == cob::HEARTBEAT + self.cfg.node_id as u16 {
+            self.foreign(f, None, ForeignKind::Heartbeat);
+            return true;
+        }
+        let (base, node) = (id & !0x7F, (id & 0x7F) as u8);
+        let Some(i) = self.drive_of(node) else { return false };
+        let kind = if cob::RPDO.contains(&base) {
+            ForeignKind::Rpdo
+        } else if cob::TPDO[1..].contains(&base) {
+            ForeignKind::Tpdo
+        } else if base == cob::SDO_RX {
+            // CiA 301 client command specifiers: 0 download segment, 1 initiate
+            // download, 6 block download; 2 initiate upload, 3 upload segment, 4
+            // abort, 5 block upload.
+            match f.data().first().map(|b| b >> 5) {
+                Some(0 | 1 | 6) => ForeignKind::SdoWrite,
+                Some(_) => ForeignKind::SdoRead,
+                None => {
+                    self.bad_frames += 1;
+                    return true;
+                }
+            }
+        } else {
+            return false;
+        };
+        self.foreign(f, Some(self.drives[i].units.node), kind);
+        true
+    }
+
     fn on_frame(&mut self, f: &Frame, now: Instant) {
+        if f.is_extended() || f.is_remote() {
+            self.unrelated_frames += 1;
+            return;
+        }
+        if self.check_foreign(f) {
+            return;
+        }
         let id = f.id();
         for i in 0..self.drives.len() {
             let node = self.drives[i].units.node;
@@ -284,6 +541,7 @@ impl Master {
                 return;
             }
         }
+        self.unrelated_frames += 1;
     }
 
     fn on_heartbeat(&mut self, i: usize, f: &Frame, now: Instant) {
@@ -291,13 +549,30 @@ impl Master {
         match self.drives[i].heartbeat.handle_frame(f, now) {
             Err(_) => self.bad_frames += 1,
             Ok(Some(HeartbeatEvent::BootUp)) => {
-                if self.phase == Phase::Booting && !self.drives[i].booted {
-                    self.drives[i].booted = true;
+                let d = &mut self.drives[i];
+                d.nmt = Some(NmtState::PreOperational);
+                // The drive's own heartbeat starts when the set-up writes 0x1017.
+                d.heartbeat.unwatch();
+                if let StopPath::Reset { .. } = d.stop {
+                    // The last-resort reset took: a restarted drive has its power stage off.
+                    d.stop = StopPath::Confirmed;
+                    self.events.push_back(DriveEvent::TorqueOff { drive: node, raw: 0 });
+                } else if self.phase == Phase::Booting && !d.booted {
+                    d.booted = true;
                     self.events.push_back(DriveEvent::BootUp { drive: node });
                     self.next_sdo(i, now);
                     if self.drives.iter().all(|d| d.booted) {
                         self.phase = Phase::Configuring;
                     }
+                } else if matches!(self.phase, Phase::Booting | Phase::Configuring) {
+                    // It restarted during its set-up (a boot-up crossing our reset, or
+                    // a reset of its own): what was written is gone, so start over.
+                    self.events.push_back(DriveEvent::BootUp { drive: node });
+                    let d = &mut self.drives[i];
+                    d.sdo = SdoClient::new(node, self.cfg.sdo_timeout_ms);
+                    d.step = 0;
+                    d.configured = false;
+                    self.next_sdo(i, now);
                 } else if matches!(self.phase, Phase::Ready | Phase::Enabling | Phase::Running) {
                     // A drive that reboots mid-run has lost its set-up.
                     self.events.push_back(DriveEvent::LeftOperational { drive: node });
@@ -307,6 +582,7 @@ impl Master {
                 // A heartbeat sent just before the drive handled NMT start still says
                 // pre-operational: only leaving operational, once reached, counts.
                 let d = &mut self.drives[i];
+                d.nmt = Some(s);
                 if s == NmtState::Operational {
                     d.nmt_operational = true;
                 } else if d.nmt_operational && matches!(self.phase, Phase::Ready | Phase::Enabling | Phase::Running) {
@@ -321,10 +597,13 @@ impl Master {
     fn next_sdo(&mut self, i: usize, now: Instant) {
         let d = &mut self.drives[i];
         let Some(step) = d.plan.get(d.step).copied() else {
+            if d.configured {
+                return;
+            }
             d.configured = true;
             let node = d.units.node;
             self.events.push_back(DriveEvent::Configured { drive: node });
-            if self.drives.iter().all(|d| d.configured) {
+            if self.phase == Phase::Configuring && self.drives.iter().all(|d| d.configured) {
                 for d in &self.drives {
                     self.out.push_back(nmt::encode(NmtCommand::Start, d.units.node));
                 }
@@ -349,11 +628,17 @@ impl Master {
     }
 
     fn on_sdo(&mut self, i: usize, r: Result<SdoDone, SdoError>, now: Instant) {
-        let d = &mut self.drives[i];
-        let node = d.units.node;
-        while let Some(f) = d.sdo.poll_frame() {
+        while let Some(f) = self.drives[i].sdo.poll_frame() {
             self.out.push_back(f);
         }
+        if let StopPath::Sdo(s) = self.drives[i].stop {
+            return self.on_stop_sdo(i, s, r, now);
+        }
+        if self.drives[i].configured || !matches!(self.phase, Phase::Booting | Phase::Configuring) {
+            return; // a late reply to a set-up the stop overtook
+        }
+        let d = &mut self.drives[i];
+        let node = d.units.node;
         let done = match r {
             Ok(done) => done,
             Err(source) => {
@@ -361,25 +646,28 @@ impl Master {
                 return self.fail(MasterError::Sdo { node, step, source }, now);
             }
         };
-        if let (Some(Step::Read { index, sub, expect }), SdoDone::Uploaded { data, .. }) = (d.plan.get(d.step), &done) {
-            let mut b = [0u8; 4];
-            let n = data.len().min(4);
-            b[..n].copy_from_slice(&data[..n]);
-            let got = u32::from_le_bytes(b);
+        let step = d.plan.get(d.step).copied();
+        if let (Some(Step::Read { index, sub, expect }), SdoDone::Uploaded { data, .. }) = (step, &done) {
+            let got = le_u32(data);
             let ok = match expect {
                 Expect::Profile402 => got & 0xFFFF == 402,
-                Expect::Equals(v) => got == *v,
+                Expect::Equals(v) => got == v,
+                Expect::Bits(b) => got & b == b,
                 Expect::Any => true,
             };
             if !ok {
                 let expected = match expect {
                     Expect::Profile402 => "device profile 402 (0x....0192)".to_string(),
                     Expect::Equals(v) => format!("0x{v:X}"),
+                    Expect::Bits(b) => format!("bits 0x{b:X} set"),
                     Expect::Any => String::new(),
                 };
-                let (index, sub) = (*index, *sub);
                 return self.fail(MasterError::Check { node, index, sub, got, expected }, now);
             }
+        }
+        if let Some(Step::Write { index: 0x1017, .. }) = step {
+            // The drive produces its heartbeat from now on: supervise it from now.
+            d.heartbeat.watch_from(now);
         }
         d.step += 1;
         self.next_sdo(i, now);
@@ -387,7 +675,18 @@ impl Master {
 
     fn on_tpdo(&mut self, i: usize, f: &Frame) {
         let cycle = self.cycle;
+        let cycling = self.phase.is_cycling() && cycle > 0;
         let d = &mut self.drives[i];
+        if cycling && d.feedback.cycle == cycle {
+            if d.late_allowed {
+                // The previous cycle's sample, late: this one is the current cycle's.
+                d.late_allowed = false;
+            } else {
+                let drive = d.units.node;
+                self.events.push_back(DriveEvent::Implausible { drive, kind: ImplausibleKind::TwoSamplesInACycle });
+                return;
+            }
+        }
         let mut fb = d.feedback;
         let r = d.tpdo.unpack(f, |e, v| match e.index {
             0x6041 => fb.statusword = v as u16,
@@ -404,18 +703,29 @@ impl Master {
         fb.tau_actual = d.units.permille_to_torque(fb.torque_actual);
         fb.cycle = cycle;
         d.feedback = fb;
-        let st = State::from_statusword(fb.statusword);
+        self.on_statusword(i, fb.statusword);
+    }
+
+    fn on_statusword(&mut self, i: usize, sw: u16) {
+        let d = &mut self.drives[i];
+        let st = State::from_statusword(sw);
         if st != d.state {
             d.state = st;
             if let Some(s) = st {
                 // The statusword as the drive sent it, manufacturer bits and all.
-                let (drive, state, raw) = (d.units.node, power_state(s), fb.statusword as u32);
+                let (drive, state, raw) = (d.units.node, power_state(s), sw as u32);
                 self.events.push_back(DriveEvent::DriveState { drive, state, raw });
             }
         }
     }
 
     fn check_timeouts(&mut self, now: Instant) {
+        if let Some(p) = self.producer.as_mut() {
+            // The gateway is a running node: the drives watch this (0x1016).
+            if let Some(f) = p.poll(now, NmtState::Operational) {
+                self.out.push_back(f);
+            }
+        }
         if self.phase == Phase::Booting && now > self.boot_deadline {
             if let Some(d) = self.drives.iter().find(|d| !d.booted) {
                 let node = d.units.node;
@@ -430,6 +740,16 @@ impl Master {
             if let Some(HeartbeatEvent::Lost) = self.drives[i].heartbeat.handle_timeout(now) {
                 self.events.push_back(DriveEvent::HeartbeatLost { drive: self.drives[i].units.node });
             }
+            if let StopPath::Reset { deadline } = self.drives[i].stop {
+                if now > deadline {
+                    self.drives[i].stop = StopPath::Unconfirmed;
+                    let drive = self.drives[i].units.node;
+                    self.events.push_back(DriveEvent::StopFallback { drive, step: StopStep::Unconfirmed });
+                }
+            }
+        }
+        if self.phase == Phase::Stopping {
+            self.finish_stop();
         }
     }
 
@@ -437,6 +757,115 @@ impl Master {
     pub fn units(&self, i: usize) -> &JointUnits {
         &self.drives[i].units
     }
+
+    /// Take drive `i` off the PDO path: stop it over SDO, entering pre-operational
+    /// first where it is known to be stopped.
+    fn stop_over_sdo(&mut self, i: usize, now: Instant) {
+        let node = self.drives[i].units.node;
+        if self.drives[i].nmt == Some(NmtState::Stopped) {
+            self.pre_operational(i);
+        }
+        self.events.push_back(DriveEvent::StopFallback { drive: node, step: StopStep::Sdo });
+        self.stop_sdo_write(i, SdoStop::QuickStop, crate::cia402::controlword::QUICK_STOP, now);
+    }
+
+    fn pre_operational(&mut self, i: usize) {
+        let d = &mut self.drives[i];
+        d.tried_pre_operational = true;
+        d.nmt = Some(NmtState::PreOperational);
+        self.out.push_back(nmt::encode(NmtCommand::EnterPreOperational, d.units.node));
+        let drive = d.units.node;
+        self.events.push_back(DriveEvent::StopFallback { drive, step: StopStep::NmtPreOperational });
+    }
+
+    fn stop_sdo_write(&mut self, i: usize, step: SdoStop, cw: u16, now: Instant) {
+        let d = &mut self.drives[i];
+        d.stop = StopPath::Sdo(step);
+        if d.sdo.download(0x6040, 0, &cw.to_le_bytes(), now).is_err() {
+            // The client is still busy with an old transfer: that one's timeout
+            // frees it, and the stop takes the next step from there.
+            d.sdo = SdoClient::new(d.units.node, self.cfg.sdo_timeout_ms);
+            let _ = d.sdo.download(0x6040, 0, &cw.to_le_bytes(), now);
+        }
+        while let Some(f) = d.sdo.poll_frame() {
+            self.out.push_back(f);
+        }
+    }
+
+    fn stop_sdo_read(&mut self, i: usize, tries: u8, now: Instant) {
+        let d = &mut self.drives[i];
+        d.stop = StopPath::Sdo(SdoStop::Confirm(tries));
+        let _ = d.sdo.upload(0x6041, 0, now);
+        while let Some(f) = d.sdo.poll_frame() {
+            self.out.push_back(f);
+        }
+    }
+
+    fn on_stop_sdo(&mut self, i: usize, s: SdoStop, r: Result<SdoDone, SdoError>, now: Instant) {
+        use crate::cia402::controlword::DISABLE_VOLTAGE;
+        match (s, r) {
+            (SdoStop::QuickStop, Ok(_)) => self.stop_sdo_write(i, SdoStop::Disable, DISABLE_VOLTAGE, now),
+            (SdoStop::Disable, Ok(_)) => self.stop_sdo_read(i, 1, now),
+            (SdoStop::Confirm(n), Ok(SdoDone::Uploaded { data, .. })) => {
+                let sw = le_u32(&data) as u16;
+                self.on_statusword(i, sw);
+                let off = State::from_statusword(sw).is_some_and(|s| !s.torque_enabled());
+                if off {
+                    self.drives[i].stop = StopPath::Confirmed;
+                    let drive = self.drives[i].units.node;
+                    self.events.push_back(DriveEvent::TorqueOff { drive, raw: sw as u32 });
+                } else if n < CONFIRM_TRIES {
+                    self.stop_sdo_read(i, n + 1, now);
+                } else {
+                    self.reset(i, now);
+                }
+            }
+            (_, Ok(_)) => self.reset(i, now),
+            (_, Err(_)) if !self.drives[i].tried_pre_operational => {
+                // No answer (stopped nodes serve NMT only) or a refusal in its NMT
+                // state: pre-operational serves SDO, then the stop starts over.
+                self.pre_operational(i);
+                self.stop_sdo_write(i, SdoStop::QuickStop, crate::cia402::controlword::QUICK_STOP, now);
+            }
+            (_, Err(_)) => self.reset(i, now),
+        }
+    }
+
+    /// The last resort: reset the node. A restarting drive comes up with its power
+    /// stage off; its boot-up confirms it.
+    fn reset(&mut self, i: usize, now: Instant) {
+        let d = &mut self.drives[i];
+        d.stop = StopPath::Reset { deadline: now + RESET_WAIT };
+        self.out.push_back(nmt::encode(NmtCommand::ResetNode, d.units.node));
+        let drive = d.units.node;
+        self.events.push_back(DriveEvent::StopFallback { drive, step: StopStep::NmtReset });
+    }
+
+    /// When every drive's stop has ended: stopped, and said so (or said that it
+    /// could not be confirmed, naming the drives).
+    fn finish_stop(&mut self) {
+        let done = self.drives.iter().all(|d| matches!(d.stop, StopPath::Confirmed | StopPath::Unconfirmed));
+        if !done {
+            return;
+        }
+        self.phase = Phase::Stopped;
+        let open: Vec<String> =
+            self.drives.iter().filter(|d| d.stop == StopPath::Unconfirmed).map(|d| d.units.node.to_string()).collect();
+        if open.is_empty() {
+            self.events.push_back(DriveEvent::Stopped);
+        } else {
+            let message = format!("zero torque not confirmed at node {}", open.join(", node "));
+            let drive = self.drives.iter().find(|d| d.stop == StopPath::Unconfirmed).map(|d| d.units.node);
+            self.events.push_back(DriveEvent::Failed { drive, message });
+        }
+    }
+}
+
+fn le_u32(data: &[u8]) -> u32 {
+    let mut b = [0u8; 4];
+    let n = data.len().min(4);
+    b[..n].copy_from_slice(&data[..n]);
+    u32::from_le_bytes(b)
 }
 
 /// A master failure as the protocol-neutral event.
@@ -445,6 +874,7 @@ fn failed(e: MasterError) -> DriveEvent {
         MasterError::BootTimeout { node, .. }
         | MasterError::Sdo { node, .. }
         | MasterError::Check { node, .. }
+        | MasterError::Plan { node, .. }
         | MasterError::Enable { node, .. } => Some(*node),
     };
     DriveEvent::Failed { drive, message: e.to_string() }
@@ -471,18 +901,23 @@ impl DriveSet for Master {
         self.on_frame(f, now);
     }
 
-    /// Check the SDO, boot and heartbeat deadlines.
+    /// Check the SDO, boot and heartbeat deadlines; produce the gateway's heartbeat.
     fn handle_timeout(&mut self, now: Instant) {
         self.check_timeouts(now);
     }
 
     fn next_deadline(&self) -> Option<Instant> {
         let boot = (self.phase == Phase::Booting).then_some(self.boot_deadline + Duration::from_nanos(1));
+        let reset = self.drives.iter().filter_map(|d| match d.stop {
+            StopPath::Reset { deadline } => Some(deadline + Duration::from_nanos(1)),
+            _ => None,
+        });
         self.drives
             .iter()
             .flat_map(|d| [d.sdo.next_deadline(), d.heartbeat.next_deadline()])
-            .chain([boot])
+            .chain([boot, self.producer.as_ref().and_then(|p| p.next_deadline())])
             .flatten()
+            .chain(reset)
             .min()
     }
 
@@ -514,7 +949,9 @@ impl DriveSet for Master {
     }
 
     fn replies_complete(&self) -> bool {
-        self.drives.iter().all(|d| d.feedback.cycle == self.cycle)
+        self.drives
+            .iter()
+            .all(|d| d.feedback.cycle == self.cycle || !matches!(d.stop, StopPath::None | StopPath::Pdo { .. }))
     }
 
     fn feedback(&self, j: usize) -> JointFeedback {
@@ -539,8 +976,12 @@ impl DriveSet for Master {
         let (mut all_done, mut failure) = (true, None);
         let cycle = self.cycle;
         let enabling = self.phase != Phase::Ready;
+        let stopping = self.phase == Phase::Stopping;
+        let mut fallback = 0u8;
         for (i, d) in self.drives.iter_mut().enumerate() {
-            if d.feedback.cycle != cycle {
+            let missing = d.feedback.cycle != cycle;
+            d.late_allowed = missing;
+            if missing {
                 report.missing |= 1 << i;
             }
             let progress = if !enabling {
@@ -550,12 +991,28 @@ impl DriveSet for Master {
             } else {
                 d.enable.handle_timeout(now)
             };
-            match progress {
-                Ok(Progress::Done) => {}
-                Ok(Progress::Working) => all_done = false,
-                Err(source) => {
-                    all_done = false;
-                    failure.get_or_insert(MasterError::Enable { node: d.units.node, source });
+            if let StopPath::Pdo { silent } = &mut d.stop {
+                // A drive that no longer answers, or does not take the stop over its
+                // PDOs, is stopped over SDO instead.
+                *silent = if missing { *silent + 1 } else { 0 };
+                match progress {
+                    Ok(Progress::Done) => {
+                        d.stop = StopPath::Confirmed;
+                        let (drive, raw) = (d.units.node, d.feedback.statusword as u32);
+                        self.events.push_back(DriveEvent::TorqueOff { drive, raw });
+                    }
+                    Err(_) => fallback |= 1 << i,
+                    Ok(_) if *silent >= self.cfg.missing_reply_cycles.max(1) => fallback |= 1 << i,
+                    Ok(_) => {}
+                }
+            } else if !stopping {
+                match progress {
+                    Ok(Progress::Done) => {}
+                    Ok(Progress::Working) => all_done = false,
+                    Err(source) => {
+                        all_done = false;
+                        failure.get_or_insert(MasterError::Enable { node: d.units.node, source });
+                    }
                 }
             }
             let running = self.phase == Phase::Running && d.state == Some(State::OperationEnabled);
@@ -572,28 +1029,22 @@ impl DriveSet for Master {
                 _ => 0,
             }));
         }
-        if let Some(e) = failure {
-            if self.phase == Phase::Stopping {
-                // Stopping failed too: nothing more can be done over the bus.
-                self.phase = Phase::Stopped;
-                self.events.push_back(failed(e));
-            } else {
-                self.fail(e, now);
+        for i in 0..self.drives.len() {
+            if fallback & (1 << i) != 0 {
+                self.stop_over_sdo(i, now);
             }
+        }
+        if stopping {
+            self.finish_stop();
             return report;
         }
-        if all_done {
-            match self.phase {
-                Phase::Enabling => {
-                    self.phase = Phase::Running;
-                    self.events.push_back(DriveEvent::Enabled);
-                }
-                Phase::Stopping => {
-                    self.phase = Phase::Stopped;
-                    self.events.push_back(DriveEvent::Stopped);
-                }
-                _ => {}
-            }
+        if let Some(e) = failure {
+            self.fail(e, now);
+            return report;
+        }
+        if all_done && self.phase == Phase::Enabling {
+            self.phase = Phase::Running;
+            self.events.push_back(DriveEvent::Enabled);
         }
         report
     }
@@ -604,14 +1055,21 @@ impl DriveSet for Master {
         u.permille_to_torque(u.torque_to_permille(tau).0)
     }
 
-    /// Zero torque, CiA 402 quick stop, then disable voltage.
+    /// Zero torque, CiA 402 quick stop, then disable voltage: over the PDOs where
+    /// the drive is operational, over SDO (after NMT pre-operational where it is
+    /// stopped) where it is not; confirmed from each drive's statusword.
     fn safe_stop(&mut self, now: Instant) {
         match self.phase {
             Phase::Booting | Phase::Configuring => self.phase = Phase::Stopped,
             Phase::Ready | Phase::Enabling | Phase::Running => {
                 self.phase = Phase::Stopping;
-                for d in &mut self.drives {
+                for i in 0..self.drives.len() {
+                    let d = &mut self.drives[i];
                     d.enable.set_target(Target::Stopped, now);
+                    d.stop = StopPath::Pdo { silent: 0 };
+                    if matches!(d.nmt, Some(NmtState::Stopped | NmtState::PreOperational | NmtState::BootUp)) {
+                        self.stop_over_sdo(i, now);
+                    }
                 }
             }
             Phase::Stopping | Phase::Stopped => {}
@@ -619,12 +1077,21 @@ impl DriveSet for Master {
     }
 
     fn torque_off(&self, j: usize) -> bool {
-        self.drives[j].state.is_none_or(|s| !s.torque_enabled())
+        let d = &self.drives[j];
+        match d.stop {
+            StopPath::Confirmed => true,
+            StopPath::Unconfirmed => false,
+            _ => d.state.is_none_or(|s| !s.torque_enabled()),
+        }
     }
 
     /// Frames that had a known COB-ID but did not decode.
     fn bad_frames(&self) -> u64 {
         self.bad_frames
+    }
+
+    fn unrelated_frames(&self) -> u64 {
+        self.unrelated_frames
     }
 }
 

@@ -33,6 +33,12 @@ pub fn bus_config() -> BusConfig {
         heartbeat_timeout_ms: 300,
         missing_reply_cycles: 3,
         vendor_id: None,
+        node_id: 127,
+        gateway_heartbeat_ms: 20,
+        gateway_heartbeat_timeout_ms: 100,
+        abort_connection: 3,
+        comm_error_behaviour: 0,
+        rpdo_event_timer_ms: 0,
     }
 }
 

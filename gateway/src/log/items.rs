@@ -2,7 +2,7 @@
 //! record type defined once with its JSON schema derived from it.
 
 use crate::record::ControlRecord;
-use drivers::drive::{DriveEvent, FaultDetail, PowerState};
+use drivers::drive::{DriveEvent, FaultDetail, ForeignKind, ImplausibleKind, PowerState};
 use drivers::{CanId, Frame};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -148,6 +148,23 @@ pub enum StopReason {
     Drives,
     /// The bus itself failed (socket error, emulator gone).
     Bus,
+    /// Another node sent a frame only the gateway may send, or wrote to one of
+    /// its drives: the arm is no longer the gateway's alone.
+    ForeignFrame {
+        /// What the frame was.
+        kind: ForeignKind,
+        /// Its CAN id.
+        id: u16,
+        /// The drive it addressed, when one.
+        drive: Option<u8>,
+    },
+    /// A drive's feedback cannot be its own.
+    ImplausibleFeedback {
+        /// Drive id.
+        drive: u8,
+        /// What was seen.
+        kind: ImplausibleKind,
+    },
 }
 
 impl StopReason {
@@ -169,6 +186,19 @@ impl std::fmt::Display for StopReason {
                 write!(f, "drive {drive}: left operation enabled ({state:?}, state word 0x{raw:04X})")
             }
             StopReason::JointLimit { joint } => write!(f, "joint {joint} outside its limits"),
+            StopReason::ForeignFrame { kind, id, drive } => {
+                write!(f, "foreign {} frame 0x{id:03X} on the bus", kind_name(kind))?;
+                match drive {
+                    Some(d) => write!(f, " (to drive {d})"),
+                    None => Ok(()),
+                }
+            }
+            StopReason::ImplausibleFeedback { drive, kind } => match kind {
+                ImplausibleKind::TwoSamplesInACycle => {
+                    write!(f, "drive {drive}: two samples in one cycle (one is not the drive's)")
+                }
+                ImplausibleKind::PositionStep => write!(f, "drive {drive}: a position step no arm makes in one period"),
+            },
             StopReason::Workspace => write!(f, "tip outside the workspace"),
             StopReason::NearSingularity => {
                 write!(f, "posture too close to a singularity (|sin q2| below limits.min_sin_q2)")
@@ -277,4 +307,9 @@ mod tests {
         let rtr = CanRecord::of(&Frame::parse("201#R4").unwrap(), 0.0, true);
         assert_eq!((rtr.remote, rtr.len, rtr.payload_len()), (true, 4, 0));
     }
+}
+
+/// A foreign frame's kind as the log names it.
+fn kind_name(k: &ForeignKind) -> String {
+    serde_json::to_value(k).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
 }
