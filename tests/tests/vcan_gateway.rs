@@ -188,29 +188,76 @@ fn killing_sim_drive_mid_trial_stops_safely() {
 #[test]
 #[ignore = "vcan: run through tests/with-vcan (see README)"]
 fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
+    // The standard path only: the drives watch the gateway's heartbeat (0x1016 =
+    // 127 << 16 | 100 ms) and quick-stop on its loss (0x6007 = 3); the emulator's
+    // own RPDO watchdog is off (it is by default).
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir("killgw");
+    let cfg = config_with(&dir, "");
+    let text_cfg = std::fs::read_to_string(&cfg).unwrap();
+    assert!(!text_cfg.contains("vendor_rpdo_watchdog"), "the vendor watchdog stays off in this test");
     let mut listener = SocketCanBus::open(&iface, &[], false).unwrap();
-    let mut child = dahl_trial_over(&iface, &dir, 60, false);
-    std::thread::sleep(Duration::from_secs(4));
-    child.kill().unwrap(); // SIGKILL
-    child.wait().unwrap();
-    // The orphaned emulated drives see no more RPDOs: EMCY 0x8250 (RPDO timeout).
-    let mut emcy = Vec::new();
-    let until = Instant::now() + Duration::from_secs(3);
-    while Instant::now() < until && emcy.len() < 2 {
+    let mut child = Command::new(workspace_bin("gateway"))
+        .args(["trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--seconds", "60"])
+        .args(["--out", dir.to_str().unwrap(), "--iface", &iface])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Until the trial runs: a torque on drive 1's RPDO.
+    let until = Instant::now() + Duration::from_secs(30);
+    let mut last_hb = None;
+    while Instant::now() < until {
         if let Ok(Some(Incoming::Frame(f))) = listener.recv_timeout(drivers::time::Duration::from_millis(50)) {
-            if (f.id() == 0x081 || f.id() == 0x082) && f.data()[..2] == [0x50, 0x82] {
-                emcy.push(f.id());
+            if f.id() == 0x201 && f.data()[0] == 0x0F && f.data()[2..4] != [0, 0] {
+                break;
             }
         }
     }
+    // Two seconds of running, reading all the while so that no backlog is left
+    // to read (and mistime) after the kill.
+    let run_until = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < run_until {
+        if let Ok(Some(Incoming::Frame(f))) = listener.recv_timeout(drivers::time::Duration::from_millis(5)) {
+            if f.id() == 0x77F {
+                last_hb = Some(Instant::now());
+            }
+        }
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    // From now on: the gateway's last heartbeat, then each drive's EMCY 0x8130.
+    let mut emcy: Vec<(u16, Instant)> = Vec::new();
+    let until = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < until && emcy.len() < 2 {
+        if let Ok(Some(Incoming::Frame(f))) = listener.recv_timeout(drivers::time::Duration::from_millis(5)) {
+            let now = Instant::now();
+            if f.id() == 0x77F {
+                last_hb = Some(now);
+            }
+            if (f.id() == 0x081 || f.id() == 0x082) && f.data()[..2] == [0x30, 0x81] {
+                emcy.push((f.id(), now));
+            }
+            assert!(!(f.id() == 0x081 || f.id() == 0x082) || f.data()[..2] != [0x50, 0x82], "no vendor watchdog EMCY");
+        }
+    }
     let _ = Command::new("pkill").args(["-TERM", "-f", dir.join("dahl.sim.toml").to_str().unwrap()]).status();
-    emcy.sort();
-    assert_eq!(emcy, vec![0x081, 0x082], "both drives quick-stop with EMCY 0x8250");
+    let mut ids: Vec<u16> = emcy.iter().map(|e| e.0).collect();
+    ids.sort();
+    assert_eq!(ids, vec![0x081, 0x082], "both drives signal EMCY 0x8130 (heartbeat consumer)");
+    // Heartbeats sent before the kill may still have been queued when it came:
+    // the bound is from the last one heard.
+    if let Some(hb) = last_hb {
+        for (id, t) in &emcy {
+            let ms = t.duration_since(hb).as_secs_f64() * 1e3;
+            println!("drive 0x{:03X}: EMCY 0x8130 {ms:.1} ms after the gateway's last heartbeat", id - 0x80);
+            // 0x1016 time (100 ms) plus one period, and the VM's timer slack.
+            assert!(ms <= 100.0 + 1.0 + 10.0, "drive 0x{id:03X} reacted {ms:.1} ms after the last heartbeat");
+        }
+    }
     let log = read_log(&dir.join("dahl.mcap")).expect("a killed trial's log still opens");
     assert!(!log.complete, "a SIGKILLed writer cannot have written the footer");
-    // Chunks are flushed every second: after 4 s most of the trial is there.
+    // Chunks are flushed every second: after 2 s of running most of it is there.
     assert!(log.control.len() > 100, "only {} control records recovered", log.control.len());
     let last = log.control.last().unwrap();
     assert_eq!(last.cycle + 1, log.control.len() as u64, "records recovered in order, none missing");
