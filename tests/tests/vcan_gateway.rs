@@ -283,3 +283,54 @@ fn bad_configs_never_reach_the_bus() {
     let heard = listener.recv_timeout(drivers::time::Duration::from_millis(500)).unwrap();
     assert_eq!(heard, None, "a bad config put a frame on the bus");
 }
+
+/// The default config with `from` replaced by `to` (once), written to `dir`.
+fn config_replacing(dir: &Path, name: &str, edits: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(repo_root().join("config/cicese-arm.toml")).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "the default config has `{from}`");
+        text = text.replacen(from, to, 1);
+    }
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+#[ignore = "vcan: run through tests/with-vcan (see README)"]
+fn a_slow_set_up_still_boots_and_enables() {
+    // Every SDO answered 20 ms late, and the drives' heartbeat off (0x1017 = 0)
+    // until the set-up writes it: neither the boot, nor the heartbeat supervision,
+    // nor the enable steps may count the set-up's time against the drives.
+    let iface = vcan_ifaces(1)[0].clone();
+    let dir = tmpdir("slow");
+    let cfg = config_replacing(&dir, "slow.toml", &[("[sim]", "[sim]\nsdo_reply_delay_ms = 20")]);
+    let t0 = Instant::now();
+    let o = gateway(&[
+        "trial",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--controller",
+        "dahl",
+        "--seconds",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+        "--iface",
+        &iface,
+    ]);
+    let wall = t0.elapsed();
+    assert!(o.status.success(), "{}", text(&o));
+    let log = read_log(&dir.join("dahl.mcap")).unwrap();
+    assert_eq!(stop_reason(&log).as_deref(), Some("completed"), "{}", text(&o));
+    assert_eq!(log.control.len(), 2000);
+    let configured = log
+        .events
+        .iter()
+        .filter(|e| matches!(e.event, gateway::log::Event::Drive(drivers::drive::DriveEvent::Configured { .. })))
+        .map(|e| e.t)
+        .fold(0.0, f64::max);
+    println!("slow set-up: both drives configured at t = {configured:.3} s; whole trial {wall:?}");
+    // 20 ms per SDO and more than 30 SDOs per drive: the set-up really was slow.
+    assert!(configured > 0.6, "the set-up took only {configured} s: the delay did not apply");
+}
