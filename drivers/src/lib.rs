@@ -13,6 +13,7 @@ pub mod drive;
 pub mod eds;
 pub mod frame;
 pub mod master;
+pub mod probe;
 pub mod rig;
 pub mod time;
 pub mod units;
