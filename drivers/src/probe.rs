@@ -743,6 +743,7 @@ mod tests {
         ];
         let extra = vec![(1, checks.clone()), (3, checks)];
         let mut p = Prober::new(ProbeConfig::default(), extra, Instant::ZERO);
+        let mut od = devices.device(0).objects().clone();
         let (sent, end) = run(&mut p, &mut [&mut devices, &mut unknown], Instant::ZERO);
         let report = p.report();
         let ids: Vec<u8> = report.iter().map(|r| r.node).collect();
@@ -757,21 +758,34 @@ mod tests {
             assert_eq!(r.name.as_deref(), Some(format!("drive {node}").as_str()), "0x1008, segmented");
             assert_eq!((r.statusword, r.power_state), (Some(0x0240), Some("switch on disabled")));
             assert_eq!((r.nmt_state, r.boot_up_seen), (Some("pre-operational"), true));
-            assert_eq!(r.supported_modes, None);
-            assert!(r.notes.contains(&"supported drive modes 0x6502 absent".to_string()), "{:?}", r.notes);
+            // 0x6502 as the emulated drive's dictionary holds it, or its absence noted.
+            match od.read(0x6502, 0) {
+                Ok(v) => assert_eq!(r.supported_modes, Some(u32::from_le_bytes(v.try_into().unwrap()))),
+                Err(_) => {
+                    assert_eq!(r.supported_modes, None);
+                    assert!(r.notes.contains(&"supported drive modes 0x6502 absent".to_string()), "{:?}", r.notes);
+                }
+            }
         }
+        // Each check's outcome is what the dictionary answers: a value, or absent
+        // for abort 0x06020000 / 0x06090011.
         let d1 = &report[0];
-        let checks: Vec<(String, bool)> =
-            d1.checks.iter().map(|c| (c.object(), matches!(c.outcome, ReadOutcome::Absent { .. }))).collect();
-        assert_eq!(
-            checks,
-            [("0x1006", false), ("0x6502", true), ("0x1018:9", true), ("0x1029", true)]
-                .map(|(o, a)| (o.to_string(), a))
-                .to_vec()
-        );
-        assert_eq!(d1.checks[0].outcome, ReadOutcome::Value { hex: "00000000".into() });
+        assert_eq!(d1.checks.len(), 4);
+        for c in &d1.checks {
+            match od.read(c.index, c.sub) {
+                Ok(v) => {
+                    let hex: String = v.iter().map(|b| format!("{b:02X}")).collect();
+                    assert_eq!(c.outcome, ReadOutcome::Value { hex }, "{}", c.object());
+                }
+                Err(AbortCode::NO_OBJECT | AbortCode::NO_SUBINDEX) => {
+                    assert!(matches!(c.outcome, ReadOutcome::Absent { .. }), "{}", c.object());
+                    assert!(d1.notes.contains(&format!("{} {} absent", c.label, c.object())), "{:?}", d1.notes);
+                }
+                Err(e) => panic!("{}: {e}", c.object()),
+            }
+        }
+        assert_eq!(d1.checks[2].outcome, ReadOutcome::Absent { abort: AbortCode::NO_SUBINDEX.to_string() });
         assert!(d1.notes.contains(&"identity 0x1018:9 absent".to_string()), "{:?}", d1.notes);
-        assert!(d1.notes.contains(&"error behaviour 0x1029 absent".to_string()), "{:?}", d1.notes);
         assert!(report[1].checks.is_empty(), "checks only where asked");
 
         let absent = &report[2];

@@ -12,6 +12,7 @@ pub mod emulated;
 pub mod identify;
 pub mod log;
 pub mod metrics;
+pub mod probe;
 pub mod protocols;
 pub mod record;
 pub mod report;

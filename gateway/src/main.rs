@@ -45,6 +45,11 @@ enum Command {
     /// Writes summary.md, summary.json and the figures (PNG and SVG) in DIR; with
     /// two or more logs, a comparison against the first.
     Report(ReportArgs),
+    /// Scan a CAN bus, read-only: which node ids answer, who they are, their state.
+    ///
+    /// SDO uploads and listening only: no download, no NMT. With --config, each
+    /// configured drive is checked for the objects of the CiA 402 CST set-up.
+    Probe(gateway::probe::ProbeArgs),
     /// Fit each joint's Dahl friction (fv, fc, σ0) from a logged trial.
     ///
     /// Prints the fit with uncertainties and a [control.friction] snippet for the
@@ -183,6 +188,7 @@ fn main() -> ExitCode {
         Command::CheckConfig(a) => check_config(a),
         Command::Report(a) => report(a),
         Command::Identify(a) => identify(a),
+        Command::Probe(a) => gateway::probe::run(a),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "gateway", &mut std::io::stdout());
             Ok(())
