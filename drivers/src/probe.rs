@@ -194,9 +194,9 @@ pub struct NodeReport {
     pub boot_up_seen: bool,
     /// Every standard read, in order.
     pub reads: Vec<Read>,
-    /// The caller's extra checks, in order.
+    /// The caller's extra checks, in order (their notes: [`NodeReport::check_notes`]).
     pub checks: Vec<Read>,
-    /// What did not read, in words (reads and checks).
+    /// What did not read among the standard reads, and malformed heartbeats, in words.
     pub notes: Vec<String>,
 }
 
@@ -229,6 +229,11 @@ impl NodeReport {
     /// (`0x1006`, `0x1018:1`), for "which objects of the set-up are absent".
     pub fn absent_checks(&self) -> Vec<&Read> {
         self.checks.iter().filter(|r| matches!(r.outcome, ReadOutcome::Absent { .. })).collect()
+    }
+
+    /// The notes of the checks that gave no value: `"<label> 0x1006 absent"`, ….
+    pub fn check_notes(&self) -> Vec<String> {
+        self.checks.iter().filter_map(Read::note).collect()
     }
 
     fn record(&mut self, read: Read) {
@@ -608,10 +613,7 @@ impl Prober {
         }
         match kind {
             Kind::Standard => scan.report.record(read),
-            Kind::Extra => {
-                scan.report.notes.extend(read.note());
-                scan.report.checks.push(read);
-            }
+            Kind::Extra => scan.report.checks.push(read),
         }
         self.next_read(node, now);
     }
@@ -629,7 +631,6 @@ impl Prober {
                 .find(|r| (r.index, r.sub) == (check.index, check.sub));
             if let (Kind::Extra, Some(r)) = (kind, known) {
                 let read = Read { index: check.index, sub: check.sub, label: check.label, outcome: r.outcome.clone() };
-                scan.report.notes.extend(read.note());
                 scan.report.checks.push(read);
                 continue;
             }
@@ -779,13 +780,14 @@ mod tests {
                 }
                 Err(AbortCode::NO_OBJECT | AbortCode::NO_SUBINDEX) => {
                     assert!(matches!(c.outcome, ReadOutcome::Absent { .. }), "{}", c.object());
-                    assert!(d1.notes.contains(&format!("{} {} absent", c.label, c.object())), "{:?}", d1.notes);
+                    assert!(d1.check_notes().contains(&format!("{} {} absent", c.label, c.object())), "{d1:?}");
                 }
                 Err(e) => panic!("{}: {e}", c.object()),
             }
         }
         assert_eq!(d1.checks[2].outcome, ReadOutcome::Absent { abort: AbortCode::NO_SUBINDEX.to_string() });
-        assert!(d1.notes.contains(&"identity 0x1018:9 absent".to_string()), "{:?}", d1.notes);
+        assert!(d1.check_notes().contains(&"identity 0x1018:9 absent".to_string()), "{d1:?}");
+        assert!(!d1.notes.iter().any(|n| n.starts_with("identity")), "checks are not the standard reads' notes");
         assert!(report[1].checks.is_empty(), "checks only where asked");
 
         let absent = &report[2];
@@ -870,7 +872,7 @@ mod tests {
         assert!(r.notes.contains(&"vendor-ID 0x1018:1: 2 bytes".to_string()), "{:?}", r.notes);
         assert!(r.notes.iter().any(|n| n.starts_with("product code 0x1018:2: abort 0x08000000")), "{:?}", r.notes);
         assert!(r.notes.contains(&"device name 0x1008 timed out".to_string()), "{:?}", r.notes);
-        assert!(r.notes.contains(&"cycle 0x1006 timed out".to_string()), "{:?}", r.notes);
+        assert_eq!(r.check_notes(), vec!["cycle 0x1006 timed out".to_string()]);
         assert_eq!(r.notes.iter().filter(|n| n.starts_with("heartbeat 707#7F7F")).count(), 1, "{:?}", r.notes);
         assert_eq!(r.checks.len(), 1);
     }
