@@ -19,12 +19,15 @@
 use crate::canopen::cob;
 use crate::canopen::heartbeat;
 use crate::canopen::nmt::NmtState;
-use crate::canopen::sdo::{AbortCode, SdoClient, SdoDone, SdoError};
+use crate::canopen::sdo::{abort_frame, AbortCode, SdoClient, SdoDone, SdoError};
 use crate::cia402::State;
 use crate::time::{Duration, Instant};
 use crate::Frame;
 use serde::Serialize;
 use std::collections::VecDeque;
+
+/// The longest value the scan uploads, bytes: a device name is tens of bytes.
+pub const MAX_UPLOAD_BYTES: usize = 1024;
 
 /// How a scan runs.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -398,6 +401,8 @@ struct NodeScan {
     report: NodeReport,
     retried: bool,
     scanned: bool,
+    /// Replies received for the read in progress.
+    replies: usize,
 }
 
 /// The scan, sans-IO.
@@ -429,6 +434,7 @@ impl Prober {
                 report: NodeReport::new(n),
                 retried: false,
                 scanned: false,
+                replies: 0,
             })
             .collect();
         let mut p = Prober {
@@ -501,8 +507,16 @@ impl Prober {
                     self.fill(now);
                     return;
                 }
-                if let Some(result) = scan.client.handle_frame(f, now) {
-                    self.finish(node, result, now);
+                match scan.client.handle_frame(f, now) {
+                    Some(result) => self.finish(node, result, now),
+                    None if scan.current.is_some() => {
+                        scan.replies += 1;
+                        if scan.replies > MAX_UPLOAD_BYTES / 7 {
+                            self.give_up(node, f, now);
+                            return;
+                        }
+                    }
+                    None => {}
                 }
                 self.drain(node);
             }
@@ -583,9 +597,21 @@ impl Prober {
         }
     }
 
-    fn finish(&mut self, node: u8, result: Result<SdoDone, SdoError>, now: Instant) {
+    /// A segmented upload longer than any value the scan reads (a server that
+    /// never sets the last-segment bit): drop the transfer, abort it with
+    /// 0x05040005 "out of memory" (CiA 301 Table 22), go on with the next read.
+    fn give_up(&mut self, node: u8, f: &Frame, now: Instant) {
+        let timeout_ms = self.cfg.sdo_timeout.as_millis().max(1);
         let scan = &mut self.nodes[node as usize];
-        let Some((check, kind)) = scan.current.take() else { return };
+        scan.client = SdoClient::new(node, timeout_ms);
+        if let Some((check, _)) = &scan.current {
+            self.out.push_back(abort_frame(cob::SDO_RX + node as u16, check.index, check.sub, AbortCode(0x0504_0005)));
+        }
+        let outcome = ReadOutcome::Protocol { frame: format!("{f}: longer than {MAX_UPLOAD_BYTES} bytes, aborted") };
+        self.finish_with(node, outcome, now);
+    }
+
+    fn finish(&mut self, node: u8, result: Result<SdoDone, SdoError>, now: Instant) {
         let outcome = match result {
             Ok(SdoDone::Uploaded { data, .. }) => {
                 ReadOutcome::Value { hex: data.iter().map(|b| format!("{b:02X}")).collect() }
@@ -599,6 +625,13 @@ impl Prober {
             Err(SdoError::Protocol { frame, .. }) => ReadOutcome::Protocol { frame: frame.to_string() },
             Err(e @ (SdoError::Busy(_) | SdoError::Size(_))) => ReadOutcome::Protocol { frame: e.to_string() },
         };
+        self.finish_with(node, outcome, now);
+    }
+
+    fn finish_with(&mut self, node: u8, outcome: ReadOutcome, now: Instant) {
+        let scan = &mut self.nodes[node as usize];
+        let Some((check, kind)) = scan.current.take() else { return };
+        scan.replies = 0;
         let read = Read { index: check.index, sub: check.sub, label: check.label, outcome };
         if scan.phase == Phase::Discovering {
             if read.outcome == ReadOutcome::TimedOut {
@@ -875,6 +908,40 @@ mod tests {
         assert_eq!(r.check_notes(), vec!["cycle 0x1006 timed out".to_string()]);
         assert_eq!(r.notes.iter().filter(|n| n.starts_with("heartbeat 707#7F7F")).count(), 1, "{:?}", r.notes);
         assert_eq!(r.checks.len(), 1);
+    }
+
+    #[test]
+    fn an_endless_segmented_upload_is_aborted() {
+        let cfg = ProbeConfig { nodes: vec![3], listen: Duration::ZERO, ..ProbeConfig::default() };
+        let mut p = Prober::new(cfg, vec![], Instant::ZERO);
+        p.poll_frame();
+        p.handle_frame(&Frame::parse("583#4300100092010200").unwrap(), ms(1));
+        for sub in 1..=4 {
+            assert_eq!(p.poll_frame().unwrap().data()[3], sub);
+            p.handle_frame(&Frame::parse(&format!("583#431810{sub:02X}01000000")).unwrap(), ms(1));
+        }
+        assert_eq!(p.poll_frame().unwrap().to_string(), "603#4008100000000000");
+        // Segmented, size not indicated; then segments that never end.
+        p.handle_frame(&Frame::parse("583#4008100000000000").unwrap(), ms(2));
+        let mut toggle = 0u8;
+        let mut last = String::new();
+        for _ in 0..1000 {
+            let Some(f) = p.poll_frame() else { break };
+            last = f.to_string();
+            if f.data()[0] != 0x60 | toggle << 4 {
+                break;
+            }
+            p.handle_frame(
+                &Frame::new(0x583, &[toggle << 4, b'x', b'x', b'x', b'x', b'x', b'x', b'x']).unwrap(),
+                ms(2),
+            );
+            toggle ^= 1;
+        }
+        assert_eq!(last, "603#8008100005000405", "abort 0x05040005 out of memory");
+        let r = &p.report()[0];
+        assert!(r.name.is_none());
+        assert!(r.notes.iter().any(|n| n.contains("longer than 1024 bytes")), "{:?}", r.notes);
+        assert_eq!(p.poll_frame().unwrap().to_string(), "603#4002650000000000", "then 0x6502");
     }
 
     #[test]
