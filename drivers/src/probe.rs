@@ -385,21 +385,28 @@ enum Phase {
     Done,
 }
 
+/// Whose read it is: the scan's own (into the report's fields) or the caller's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {
     Standard,
     Extra,
 }
 
+/// One node id's part of the scan.
 #[derive(Debug, Clone)]
 struct NodeScan {
+    /// Its own SDO client: one transfer at a time per server (CiA 301 7.2.4).
     client: SdoClient,
     phase: Phase,
+    /// Reads still to do, after `current`.
     queue: VecDeque<(Check, Kind)>,
     current: Option<(Check, Kind)>,
+    /// The caller's checks of this node.
     extra: Vec<Check>,
     report: NodeReport,
+    /// Asked again once after a late reply.
     retried: bool,
+    /// In the scan at all.
     scanned: bool,
     /// Replies received for the read in progress.
     replies: usize,
