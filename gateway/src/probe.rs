@@ -73,6 +73,31 @@ pub fn cst_setup_objects() -> Vec<Check> {
     .collect()
 }
 
+/// Per configured drive, the objects its set-up will touch as its profile plans
+/// it (every one the drive must have); where the profile cannot plan a set-up,
+/// the objects a CiA 402 CST set-up uses.
+pub fn profile_checks(setup: &Setup) -> Vec<(u8, Vec<Check>)> {
+    let period = drivers::time::Duration::from_secs_f64(setup.period);
+    let plans = drivers::master::setup_plans(&setup.bus, &setup.units(), &setup.drive_profiles(), period);
+    setup
+        .drives
+        .iter()
+        .zip(plans)
+        .map(|(d, plan)| {
+            let checks = match plan {
+                Ok(plan) => {
+                    let mut objects: Vec<(u16, u8)> = plan.steps.iter().map(|s| s.object()).collect();
+                    objects.sort();
+                    objects.dedup();
+                    objects.into_iter().map(|(i, s)| Check::new(i, s, "the profile's set-up uses")).collect()
+                }
+                Err(_) => cst_setup_objects(),
+            };
+            (d.node, checks)
+        })
+        .collect()
+}
+
 /// A configured drive against the scan.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct ConfiguredDrive {
@@ -161,8 +186,8 @@ pub fn configured(drives: &[JointUnits], nodes: &[NodeReport]) -> Vec<Configured
 pub fn run(a: ProbeArgs) -> Result<(), String> {
     check_interface(&a.iface)?;
     let setup = a.config.as_deref().map(Setup::load).transpose().map_err(|e| e.to_string())?;
-    let drives = setup.as_ref().map(|s| s.drives.clone()).unwrap_or_default();
-    let checks = drives.iter().map(|d| (d.node, cst_setup_objects())).collect();
+    let drives = setup.as_ref().map(|s| s.units()).unwrap_or_default();
+    let checks = setup.as_ref().map(profile_checks).unwrap_or_default();
     let cfg = ProbeConfig {
         sdo_timeout: Duration::from_millis(a.timeout_ms),
         listen: Duration::from_millis(a.listen_ms),
