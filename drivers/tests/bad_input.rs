@@ -19,7 +19,7 @@ fn device(node: u8) -> CstDevice {
     let id = Identity { vendor_id: 1, product_code: 2, revision: 3, serial: 4, name: "drive".into() };
     let mut d = CstDevice::new(
         DriveObjects::new(node, id, 5_000),
-        DeviceConfig { rpdo_timeout_syncs: 3, rpdo_timeout: Duration::ZERO },
+        DeviceConfig { vendor_rpdo_watchdog_syncs: 3, ..DeviceConfig::default() },
     );
     while d.poll_frame().is_some() {}
     d
@@ -33,21 +33,24 @@ fn sdo(d: &mut CstDevice, f: Frame) -> String {
 #[test]
 fn device_answers_bad_sdo_as_the_standard_says() {
     let mut d = device(1);
-    // Missing object, missing sub-index, read-only, wrong length, invalid mode.
+    // Missing object, missing sub-index, read-only, too long (0x06070012), invalid mode.
     assert_eq!(sdo(&mut d, upload_request(1, 0x2345, 0)), "581#8045230000000206");
     assert_eq!(sdo(&mut d, upload_request(1, 0x1018, 9)), "581#8018100911000906");
     assert_eq!(sdo(&mut d, download_request(1, 0x6041, 0, &[0, 0]).unwrap()), "581#8041600002000106");
-    assert_eq!(sdo(&mut d, download_request(1, 0x6060, 0, &[10, 0]).unwrap()), "581#8060600010000706");
+    assert_eq!(sdo(&mut d, download_request(1, 0x6060, 0, &[10, 0]).unwrap()), "581#8060600012000706");
     assert_eq!(sdo(&mut d, download_request(1, 0x6060, 0, &[1]).unwrap()), "581#8060600030000906");
     // Only CST (mode 10) is accepted; then 0x6061 shows it.
     assert_eq!(sdo(&mut d, download_request(1, 0x6060, 0, &[10]).unwrap()), "581#6060600000000000");
     assert_eq!(sdo(&mut d, upload_request(1, 0x6061, 0)), "581#4F6160000A000000");
-    // Remapping a valid PDO is refused; mapping a non-mappable object too.
-    assert_eq!(sdo(&mut d, download_request(1, 0x1600, 0, &[0]).unwrap()), "581#8000160000000106");
+    // Remapping a valid PDO is refused (0x08000022, not in the present state);
+    // mapping a non-mappable object too (0x06040041).
+    assert_eq!(sdo(&mut d, download_request(1, 0x1600, 0, &[0]).unwrap()), "581#8000160022000008");
     sdo(&mut d, download_request(1, 0x1400, 1, &0x8000_0201u32.to_le_bytes()).unwrap());
     sdo(&mut d, download_request(1, 0x1600, 0, &[0]).unwrap());
-    sdo(&mut d, download_request(1, 0x1600, 1, &0x1000_0020u32.to_le_bytes()).unwrap());
-    assert_eq!(sdo(&mut d, download_request(1, 0x1600, 0, &[1]).unwrap()), "581#8000160041000406");
+    assert_eq!(
+        sdo(&mut d, download_request(1, 0x1600, 1, &0x1000_0020u32.to_le_bytes()).unwrap()),
+        "581#8000160141000406"
+    );
     // Identity and the name (segmented) are there.
     assert_eq!(sdo(&mut d, upload_request(1, 0x1018, 1)), "581#4318100101000000");
     assert_eq!(sdo(&mut d, upload_request(1, 0x1000, 0)), "581#4300100092010200");

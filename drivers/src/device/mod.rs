@@ -1,28 +1,98 @@
 //! A CiA 402 drive in cyclic synchronous torque mode, device side, sans-IO.
 //!
 //! The node composes the CiA 301 objects (NMT slave, SDO server, SYNC consumer,
-//! heartbeat producer, EMCY, PDOs) and the CiA 402 power state machine around a
-//! [`DriveObjects`] dictionary. Physics stays outside: on each SYNC the owner asks
-//! [`CstDevice::on_sync`] for the torque to apply and feeds back the encoder with
-//! [`CstDevice::set_feedback`] before [`CstDevice::transmit_tpdos`].
+//! heartbeat producer and consumer, EMCY, PDOs) and the CiA 402 power state
+//! machine around a [`DriveObjects`] dictionary, built from a profile: the
+//! built-in generic one ([`profile::GENERIC_EDS`]) or any CiA 306 EDS/DCF that has
+//! the objects a CST drive needs. Physics stays outside: on each SYNC the owner
+//! asks [`CstDevice::on_sync`] for the torque to apply and feeds back the encoder
+//! with [`CstDevice::set_feedback`] before [`CstDevice::transmit_tpdos`].
+//!
+//! The device is as strict as the standard: every SDO access is checked against
+//! the profile (existence, access, length, limits), PDOs are set up only in the
+//! CiA 301 order, and it stops by itself when its master goes silent only the
+//! standard ways, as configured (0x1016 heartbeat consumer, RPDO event timer,
+//! then 0x6007 and 0x1029).
 
+pub mod abort;
+pub mod consumer;
+pub mod dictionary;
 pub mod objects;
+pub mod pdo;
+pub mod profile;
 
 use crate::canopen::emcy::{self, Emcy};
 use crate::canopen::heartbeat::HeartbeatProducer;
-use crate::canopen::nmt::{NmtAction, NmtSlave, NmtState};
+use crate::canopen::nmt::{self, NmtAction, NmtCommand, NmtSlave, NmtState};
 use crate::canopen::sdo::SdoServer;
 use crate::canopen::sync::SyncConsumer;
 use crate::canopen::{cob, DecodeError};
-use crate::cia402::{PowerStateMachine, State};
+use crate::cia402::{controlword, PowerStateMachine, State};
 use crate::time::{Duration, Instant};
 use crate::Frame;
+use consumer::Consumers;
 pub use objects::{DriveObjects, Identity, DEVICE_TYPE_SERVO, MODE_CST};
 use std::collections::VecDeque;
 
-/// Error register 0x1001 bits.
+/// Error register 0x1001 bits (CiA 301 §7.5.2.2).
 const ERR_GENERIC: u8 = 0x01;
 const ERR_COMMUNICATION: u8 = 0x10;
+
+/// Events kept for the owner at most; older ones are dropped.
+const MAX_EVENTS: usize = 1024;
+
+/// Why the device decided its master is gone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommLoss {
+    /// 0x1016: no heartbeat from `producer` within its consumer time
+    /// (CiA 301 §7.2.8.3.2.2; EMCY 0x8130).
+    Heartbeat {
+        /// The producer's node id.
+        producer: u8,
+    },
+    /// 0x1400+n sub 5: RPDO `rpdo` (1-based) missed its deadline (CiA 301
+    /// §7.5.2.35 event timer; EMCY 0x8250).
+    RpdoDeadline {
+        /// RPDO number, 1-based.
+        rpdo: u16,
+    },
+    /// The manufacturer-specific RPDO watchdog of [`DeviceConfig`] (EMCY 0x8250).
+    VendorWatchdog,
+}
+
+/// What the drive does when the connection is lost: 0x6007 abort connection
+/// option code (CiA 402 §6.2.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LossAction {
+    /// 0: no action; the last torque stays applied.
+    None,
+    /// 1: fault (CiA 402 fault reaction, then Fault).
+    Fault,
+    /// 2: disable voltage.
+    DisableVoltage,
+    /// 3: quick stop.
+    QuickStop,
+    /// Any other value: manufacturer-specific or reserved, no action here.
+    Other(i16),
+}
+
+impl LossAction {
+    /// The action of a 0x6007 value.
+    pub fn of(code: i16) -> LossAction {
+        match code {
+            0 => LossAction::None,
+            1 => LossAction::Fault,
+            2 => LossAction::DisableVoltage,
+            3 => LossAction::QuickStop,
+            c => LossAction::Other(c),
+        }
+    }
+
+    /// True when the drive stops applying torque.
+    pub fn stops_torque(self) -> bool {
+        matches!(self, LossAction::Fault | LossAction::DisableVoltage | LossAction::QuickStop)
+    }
+}
 
 /// What the device noticed, for its owner's log.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,6 +105,15 @@ pub enum DeviceEvent {
     Emcy(u16),
     /// A frame addressed to this node was malformed and ignored.
     BadFrame(u16),
+    /// The master was found gone: the EMCY is out, `action` (0x6007) taken and
+    /// 0x1029's NMT change made. From here the applied torque is zero when
+    /// [`LossAction::stops_torque`].
+    CommunicationLost {
+        /// How it was noticed.
+        cause: CommLoss,
+        /// What the drive did.
+        action: LossAction,
+    },
 }
 
 /// Counters of what the device ignored.
@@ -48,17 +127,20 @@ pub struct DeviceCounters {
     pub rpdo_missed_syncs: u64,
 }
 
-/// Behaviour settings of the emulated drive.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Behaviour settings of the emulated drive beyond its dictionary. The default is
+/// a standard drive: no private watchdog, immediate SDO replies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DeviceConfig {
-    /// Quick stop (and EMCY 0x8250) after this many SYNCs without an RPDO while
-    /// operation enabled; 0 disables the watchdog.
-    pub rpdo_timeout_syncs: u32,
-    /// Quick stop (and EMCY 0x8250) after this much wall-clock time without an RPDO
-    /// while operation enabled; zero disables it. SYNCs count time only while a
-    /// master sends them: when the master dies, SYNCs stop too, and a real drive's
-    /// communication watchdog still runs on its own clock.
-    pub rpdo_timeout: Duration,
+    /// A manufacturer-specific watchdog no standard drive has unless configured:
+    /// quick stop (and EMCY 0x8250) after this many SYNCs without an RPDO while
+    /// operation enabled; 0 = off.
+    pub vendor_rpdo_watchdog_syncs: u32,
+    /// The same watchdog on the drive's own clock: quick stop (and EMCY 0x8250)
+    /// after this long without an RPDO while operation enabled, also when SYNCs
+    /// stop; zero = off.
+    pub vendor_rpdo_watchdog: Duration,
+    /// Each SDO reply leaves this long after its request (a slow drive's set-up).
+    pub sdo_reply_delay: Duration,
 }
 
 /// One emulated CiA 402 CST drive node.
@@ -71,11 +153,14 @@ pub struct CstDevice {
     sdo: SdoServer,
     power: PowerStateMachine,
     heartbeat: HeartbeatProducer,
+    consumers: Consumers,
     rpdo_since_sync: bool,
     last_rpdo: Instant,
     missed_syncs: u32,
     sync_count: u32,
+    applied: i16,
     out: VecDeque<Frame>,
+    sdo_replies: VecDeque<(Instant, Frame)>,
     events: VecDeque<DeviceEvent>,
     counters: DeviceCounters,
 }
@@ -87,6 +172,7 @@ impl CstDevice {
         let mut d = CstDevice {
             cfg,
             power_on: od.clone(),
+            consumers: Consumers::of(&od),
             od,
             nmt: NmtSlave::new(node),
             sdo: SdoServer::new(node),
@@ -96,7 +182,9 @@ impl CstDevice {
             last_rpdo: Instant::ZERO,
             missed_syncs: 0,
             sync_count: 0,
+            applied: 0,
             out: VecDeque::with_capacity(64),
+            sdo_replies: VecDeque::with_capacity(8),
             events: VecDeque::with_capacity(64),
             counters: DeviceCounters::default(),
         };
@@ -104,11 +192,16 @@ impl CstDevice {
         d
     }
 
+    /// Initialisation done (power-on or an NMT reset): the heartbeat producer takes
+    /// 0x1017 (0 at power-on: none until a master writes it), the consumers start
+    /// over, the boot-up message goes out.
     fn boot(&mut self) {
         self.nmt = NmtSlave::new(self.od.node);
-        self.heartbeat.set_period_ms(self.od.heartbeat_ms);
+        self.heartbeat.set_period_ms(self.od.heartbeat_ms());
+        self.consumers = Consumers::of(&self.od);
+        self.sdo_replies.clear();
         self.out.push_back(self.nmt.boot_up_frame());
-        self.events.push_back(DeviceEvent::Nmt(NmtState::PreOperational));
+        self.event(DeviceEvent::Nmt(NmtState::PreOperational));
         self.sync_power();
     }
 
@@ -137,6 +230,12 @@ impl CstDevice {
         self.counters
     }
 
+    /// The torque the drive applies now, per-mille of rated: what the last SYNC
+    /// latched, or zero since a connection loss whose action stops the torque.
+    pub fn applied_torque(&self) -> i16 {
+        self.applied
+    }
+
     /// Next frame to transmit.
     pub fn poll_frame(&mut self) -> Option<Frame> {
         self.out.pop_front()
@@ -147,26 +246,35 @@ impl CstDevice {
         self.events.pop_front()
     }
 
+    fn event(&mut self, e: DeviceEvent) {
+        if self.events.len() >= MAX_EVENTS {
+            self.events.pop_front();
+        }
+        self.events.push_back(e);
+    }
+
     fn sync_power(&mut self) {
         let sw = self.power.statusword();
         if sw != self.od.statusword {
             self.od.statusword = sw;
-            self.events.push_back(DeviceEvent::Power(self.power.state()));
+            self.event(DeviceEvent::Power(self.power.state()));
         }
     }
 
     fn bad(&mut self, id: u16) {
         self.counters.bad_frames += 1;
-        self.events.push_back(DeviceEvent::BadFrame(id));
+        self.event(DeviceEvent::BadFrame(id));
     }
 
     /// Send an EMCY with `code`, setting the error register bits `reg` (bit 0,
-    /// generic error, is set with any error, as CiA 301 requires).
+    /// generic error, is set with any error, as CiA 301 §7.5.2.2 requires) and
+    /// 0x603F error code.
     pub fn emergency(&mut self, code: u16, reg: u8) {
         self.od.error_register |= reg | ERR_GENERIC;
+        self.od.error_code = code;
         let e = Emcy { code, register: self.od.error_register, manufacturer: [0; 5] };
         self.out.push_back(e.encode(self.od.node));
-        self.events.push_back(DeviceEvent::Emcy(code));
+        self.event(DeviceEvent::Emcy(code));
     }
 
     /// A drive fault (CiA 402 transition 13): EMCY, then fault reaction → fault.
@@ -174,6 +282,61 @@ impl CstDevice {
         self.power.fault();
         self.sync_power();
         self.emergency(code, ERR_GENERIC);
+    }
+
+    /// Apply a change of NMT state the node makes itself (0x1029), as the NMT
+    /// command of the same effect would.
+    fn local_nmt(&mut self, cmd: NmtCommand) {
+        let _ = self.nmt.handle_frame(&nmt::encode(cmd, self.od.node));
+        self.after_nmt();
+    }
+
+    /// Leaving operational ends every RPDO's deadline monitoring.
+    fn after_nmt(&mut self) {
+        if self.nmt.state() != NmtState::Operational {
+            for p in &mut self.od.rpdo {
+                p.last_rx = None;
+            }
+        }
+        self.event(DeviceEvent::Nmt(self.nmt.state()));
+    }
+
+    /// The master is gone (CiA 301 §7.2.8.3.2.2, CiA 402 §6.2.1): EMCY with the
+    /// communication bit, the 0x6007 action, then 0x1029 sub 1 (0: pre-operational
+    /// if operational, 1: no change, 2: stopped). The private watchdog quick-stops
+    /// and leaves NMT alone.
+    fn communication_lost(&mut self, cause: CommLoss) {
+        let code = match cause {
+            CommLoss::Heartbeat { .. } => emcy::HEARTBEAT_ERROR,
+            CommLoss::RpdoDeadline { .. } | CommLoss::VendorWatchdog => emcy::RPDO_TIMEOUT,
+        };
+        self.emergency(code, ERR_COMMUNICATION);
+        let action = match cause {
+            CommLoss::VendorWatchdog => LossAction::QuickStop,
+            _ => LossAction::of(self.od.abort_connection_option()),
+        };
+        match action {
+            LossAction::Fault => self.power.fault(),
+            LossAction::DisableVoltage => {
+                self.power.handle_controlword(controlword::DISABLE_VOLTAGE);
+            }
+            LossAction::QuickStop => {
+                self.power.handle_controlword(controlword::QUICK_STOP);
+            }
+            LossAction::None | LossAction::Other(_) => {}
+        }
+        if action.stops_torque() {
+            self.applied = 0;
+        }
+        self.sync_power();
+        self.event(DeviceEvent::CommunicationLost { cause, action });
+        if cause != CommLoss::VendorWatchdog {
+            match self.od.communication_error_behaviour() {
+                0 if self.nmt.state() == NmtState::Operational => self.local_nmt(NmtCommand::EnterPreOperational),
+                2 => self.local_nmt(NmtCommand::Stop),
+                _ => {}
+            }
+        }
     }
 
     /// Feed one received frame. Returns `true` for a SYNC: the owner must then run
@@ -187,41 +350,33 @@ impl CstDevice {
                 Ok(NmtAction::ResetNode) => {
                     self.od = self.power_on.clone();
                     self.power = PowerStateMachine::new();
+                    self.applied = 0;
                     self.boot();
                 }
                 Ok(NmtAction::ResetCommunication) => {
-                    let keep = self.od.clone();
-                    self.od = DriveObjects { identity: keep.identity.clone(), ..self.power_on.clone() };
-                    // Application objects (0x6000+) survive a communication reset.
-                    self.od.mode = keep.mode;
-                    self.od.target_torque = keep.target_torque;
-                    self.od.controlword = keep.controlword;
-                    self.od.position = keep.position;
+                    self.od.reset_communication(&self.power_on);
                     self.boot();
                 }
                 Err(_) => self.bad(id),
             }
-            self.events.push_back(DeviceEvent::Nmt(self.nmt.state()));
+            self.after_nmt();
+            return false;
+        }
+        // Error control runs in every NMT state (CiA 301 §7.3.2.1).
+        if Consumers::is_heartbeat(f) {
+            if self.consumers.handle_frame(f, now).is_err() {
+                self.bad(id);
+            }
             return false;
         }
         if self.nmt.state() == NmtState::Stopped {
-            return false; // only NMT is served while stopped
+            return false; // only NMT and error control are served while stopped
         }
         if id == cob::SDO_RX + node as u16 {
-            if let Some(reply) = self.sdo.handle_frame(f, &mut self.od) {
-                self.out.push_back(reply);
-            }
-            if self.od.controlword_written {
-                self.od.controlword_written = false;
-                self.power.handle_controlword(self.od.controlword);
-                self.sync_power();
-            }
-            if self.heartbeat.period_ms() != self.od.heartbeat_ms {
-                self.heartbeat.set_period_ms(self.od.heartbeat_ms);
-            }
+            self.serve_sdo(f, now);
             return false;
         }
-        match SyncConsumer::new(self.od.sync_cob_id as u16).handle_frame(f) {
+        match SyncConsumer::new(self.od.sync_id()).handle_frame(f) {
             Ok(Some(_)) => return self.nmt.state() == NmtState::Operational,
             Ok(None) => {}
             Err(DecodeError::Dlc { .. } | DecodeError::Value { .. } | DecodeError::WrongId(_)) => {
@@ -229,47 +384,66 @@ impl CstDevice {
                 return false;
             }
         }
-        for n in 0..4 {
-            let p = self.od.rpdo[n];
-            if !p.comm.is_valid() || p.comm.id() != id {
-                continue;
-            }
-            if self.nmt.state() != NmtState::Operational {
-                self.counters.rpdo_not_operational += 1;
-                return false;
-            }
-            let mut values = [(0u16, 0u32); 8];
-            let mut k = 0;
-            let r = p.mapping().unpack(f, |e, v| {
-                values[k] = (e.index, v);
-                k += 1;
-            });
-            if r.is_err() {
-                self.bad(id);
-                self.emergency(emcy::PDO_LENGTH, ERR_COMMUNICATION);
-                return false;
-            }
-            for (index, v) in &values[..k] {
-                match index {
-                    0x6040 => {
-                        self.od.controlword = *v as u16;
-                        self.power.handle_controlword(*v as u16);
-                    }
-                    0x6071 => self.od.target_torque = *v as u16 as i16,
-                    0x6060 if *v as u8 as i8 == MODE_CST => self.od.mode = MODE_CST,
-                    _ => {}
-                }
-            }
-            self.rpdo_since_sync = true;
-            self.last_rpdo = now;
-            self.sync_power();
+        if let Some(k) = self.od.rpdo.iter().position(|p| p.is_valid() && p.id() == id) {
+            self.receive_rpdo(k, f, now);
         }
         false
     }
 
-    /// At a SYNC: finish pending state reactions, run the RPDO watchdog, and return
-    /// the target torque (per-mille) that takes effect for the coming period: the
-    /// last RPDO's, or zero unless operation enabled.
+    fn serve_sdo(&mut self, f: &Frame, now: Instant) {
+        if let Some(reply) = self.sdo.handle_frame(f, &mut self.od) {
+            if self.cfg.sdo_reply_delay.is_zero() {
+                self.out.push_back(reply);
+            } else {
+                self.sdo_replies.push_back((now + self.cfg.sdo_reply_delay, reply));
+            }
+        }
+        let w = std::mem::take(&mut self.od.written);
+        if w.controlword {
+            self.power.handle_controlword(self.od.controlword);
+            self.sync_power();
+        }
+        if w.heartbeat {
+            self.heartbeat.set_period_ms(self.od.heartbeat_ms());
+        }
+        if let Some(sub) = w.consumer {
+            self.consumers.update(&self.od, sub);
+        }
+    }
+
+    /// An RPDO (CiA 301 §7.2.2): only in NMT operational, only of the mapped
+    /// length (else EMCY 0x8210), each value to where its entry lives.
+    fn receive_rpdo(&mut self, k: usize, f: &Frame, now: Instant) {
+        if self.nmt.state() != NmtState::Operational {
+            self.counters.rpdo_not_operational += 1;
+            return;
+        }
+        let (mapping, sources) = (self.od.rpdo[k].mapping, self.od.rpdo[k].sources);
+        let mut i = 0;
+        let mut controlword = false;
+        let od = &mut self.od;
+        let r = mapping.unpack(f, |_, v| {
+            controlword |= od.receive(sources[i], v);
+            i += 1;
+        });
+        if r.is_err() {
+            self.bad(f.id());
+            self.emergency(emcy::PDO_LENGTH, ERR_COMMUNICATION);
+            return;
+        }
+        if controlword {
+            self.power.handle_controlword(self.od.controlword);
+        }
+        self.od.rpdo[k].last_rx = Some(now);
+        self.rpdo_since_sync = true;
+        self.last_rpdo = now;
+        self.sync_power();
+    }
+
+    /// At a SYNC: finish pending state reactions, run the vendor watchdog, and
+    /// return the target torque (per-mille) that takes effect for the coming
+    /// period: the last RPDO's within 0x6072 max torque, or zero unless operation
+    /// enabled in CST.
     pub fn on_sync(&mut self) -> i16 {
         self.sync_count = self.sync_count.wrapping_add(1);
         // Reactions that take one cycle on a real drive.
@@ -280,19 +454,20 @@ impl CstDevice {
         } else {
             self.missed_syncs += 1;
             self.counters.rpdo_missed_syncs += 1;
-            let limit = self.cfg.rpdo_timeout_syncs;
+            let limit = self.cfg.vendor_rpdo_watchdog_syncs;
             if limit > 0 && self.missed_syncs == limit && self.power.state() == State::OperationEnabled {
-                self.power.handle_controlword(crate::cia402::controlword::QUICK_STOP);
-                self.emergency(emcy::RPDO_TIMEOUT, ERR_COMMUNICATION);
+                self.communication_lost(CommLoss::VendorWatchdog);
             }
         }
         self.rpdo_since_sync = false;
         self.sync_power();
-        if self.power.state().torque_enabled() && self.od.mode == MODE_CST {
-            self.od.target_torque
+        self.applied = if self.power.state().torque_enabled() && self.od.mode == MODE_CST {
+            let max = self.od.max_torque();
+            self.od.target_torque.clamp(-max, max)
         } else {
             0
-        }
+        };
+        self.applied
     }
 
     /// Set the process values the next TPDOs carry.
@@ -307,36 +482,88 @@ impl CstDevice {
         if self.nmt.state() != NmtState::Operational {
             return;
         }
-        for n in 0..4 {
-            let p = self.od.tpdo[n];
-            let t = p.comm.transmission as u32;
-            if !p.comm.is_valid() || p.count == 0 || t == 0 || t > 240 || !self.sync_count.is_multiple_of(t) {
+        let od = &self.od;
+        for p in &od.tpdo {
+            let t = p.transmission as u32;
+            if !p.is_valid()
+                || p.mapping.entries().is_empty()
+                || t == 0
+                || t > 240
+                || !self.sync_count.is_multiple_of(t)
+            {
                 continue;
             }
-            let od = &self.od;
-            self.out.push_back(p.mapping().pack(p.comm.id(), |e| od.pdo_value(e.index)));
+            let mut i = 0;
+            self.out.push_back(p.mapping.pack(p.id(), |_| {
+                let v = od.source_value(p.sources[i]);
+                i += 1;
+                v
+            }));
         }
     }
 
-    /// Heartbeat due at `now`, if any.
+    /// Run what is due at `now`: the heartbeat, delayed SDO replies, the heartbeat
+    /// consumers, RPDO deadlines and the vendor watchdog.
     pub fn handle_timeout(&mut self, now: Instant) {
         if let Some(f) = self.heartbeat.poll(now, self.nmt.state()) {
             self.out.push_back(f);
         }
-        let limit = self.cfg.rpdo_timeout;
+        while let Some(&(due, f)) = self.sdo_replies.front() {
+            if due > now {
+                break;
+            }
+            self.sdo_replies.pop_front();
+            self.out.push_back(f);
+        }
+        while let Some(producer) = self.consumers.handle_timeout(now) {
+            self.communication_lost(CommLoss::Heartbeat { producer });
+        }
+        if self.nmt.state() == NmtState::Operational {
+            for k in 0..self.od.rpdo.len() {
+                let p = &mut self.od.rpdo[k];
+                let timer = Duration::from_millis(p.event_timer_ms as u64);
+                if !timer.is_zero() && p.is_valid() && p.last_rx.is_some_and(|t| now - t > timer) {
+                    p.last_rx = None;
+                    let rpdo = p.n + 1;
+                    self.communication_lost(CommLoss::RpdoDeadline { rpdo });
+                }
+            }
+        }
+        let limit = self.cfg.vendor_rpdo_watchdog;
         if !limit.is_zero() && self.power.state() == State::OperationEnabled && now - self.last_rpdo > limit {
-            self.power.handle_controlword(crate::cia402::controlword::QUICK_STOP);
-            self.emergency(emcy::RPDO_TIMEOUT, ERR_COMMUNICATION);
+            self.communication_lost(CommLoss::VendorWatchdog);
         }
     }
 
-    /// When the heartbeat or the RPDO watchdog is next due.
+    /// When [`CstDevice::handle_timeout`] is next needed.
     pub fn next_deadline(&self) -> Option<Instant> {
-        let watchdog = (!self.cfg.rpdo_timeout.is_zero() && self.power.state() == State::OperationEnabled)
-            .then(|| self.last_rpdo + self.cfg.rpdo_timeout + Duration::from_nanos(1));
-        match (self.heartbeat.next_deadline(), watchdog) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        }
+        let tick = Duration::from_nanos(1);
+        let watchdog = (!self.cfg.vendor_rpdo_watchdog.is_zero() && self.power.state() == State::OperationEnabled)
+            .then(|| self.last_rpdo + self.cfg.vendor_rpdo_watchdog + tick);
+        let deadlines = (self.nmt.state() == NmtState::Operational)
+            .then(|| {
+                self.od
+                    .rpdo
+                    .iter()
+                    .filter(|p| p.event_timer_ms > 0 && p.is_valid())
+                    .filter_map(|p| Some(p.last_rx? + Duration::from_millis(p.event_timer_ms as u64) + tick))
+                    .min()
+            })
+            .flatten();
+        [
+            self.heartbeat.next_deadline(),
+            self.sdo_replies.front().map(|r| r.0),
+            self.consumers.next_deadline(),
+            deadlines,
+            watchdog,
+        ]
+        .into_iter()
+        .flatten()
+        .min()
+    }
+
+    /// When the next delayed SDO reply is due, if one is waiting.
+    pub fn next_sdo_reply(&self) -> Option<Instant> {
+        self.sdo_replies.front().map(|r| r.0)
     }
 }

@@ -1,8 +1,20 @@
-//! The object dictionary of a CiA 402 cyclic-synchronous-torque drive.
+//! The object dictionary a CiA 402 cyclic-synchronous-torque drive serves: the
+//! objects of a profile (a CiA 306 data sheet, [`super::profile`]), with the
+//! behaviour of the objects that have one hooked in.
+//!
+//! The process values (0x6040, 0x6041, 0x6060/0x6061, 0x6064, 0x606C, 0x6071,
+//! 0x6077, 0x1001, 0x603F) live in typed fields, the PDOs in [`Pdo`]s that mirror
+//! their communication and mapping objects; every other sub-index is a plain
+//! value in the [`Dictionary`]. An object the profile does not list does not
+//! exist, whatever this module knows about it.
 
+use super::abort;
+use super::dictionary::{Dictionary, Value};
+use super::pdo::{Direction, Live, Pdo, Source};
+use super::profile;
 use crate::canopen::cob;
-use crate::canopen::pdo::{MapEntry, PdoComm, PdoMapping};
 use crate::canopen::sdo::{AbortCode, ObjectDictionary};
+use crate::eds::{Eds, EdsError};
 
 /// 0x1018 identity and 0x1008 name of a drive.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -24,66 +36,36 @@ pub const DEVICE_TYPE_SERVO: u32 = 0x0002_0192;
 /// 0x6060 value of cyclic synchronous torque mode.
 pub const MODE_CST: i8 = 10;
 
-/// Objects RPDOs may carry.
-const RPDO_MAPPABLE: [(u16, u8); 3] = [(0x6040, 16), (0x6060, 8), (0x6071, 16)];
-/// Objects TPDOs may carry.
-const TPDO_MAPPABLE: [(u16, u8); 5] = [(0x6041, 16), (0x6061, 8), (0x6064, 32), (0x606C, 32), (0x6077, 16)];
-
-/// One PDO's communication and mapping objects, as written by SDO.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct PdoObjects {
-    /// Communication parameters (0x1400+n / 0x1800+n).
-    pub comm: PdoComm,
-    /// Mapping entries (0x1600+n / 0x1A00+n, sub 1..8).
-    pub entries: [u32; 8],
-    /// Sub 0 of the mapping: the number of active entries.
-    pub count: u8,
+/// What an SDO write changed that the device must act on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Written {
+    /// 0x6040: the power state machine must see the controlword.
+    pub controlword: bool,
+    /// 0x1017: the producer heartbeat time.
+    pub heartbeat: bool,
+    /// 0x1016 sub n: a consumer heartbeat entry (its sub-index).
+    pub consumer: Option<u8>,
 }
 
-impl PdoObjects {
-    fn new(cob_id: u32, entries: &[MapEntry]) -> PdoObjects {
-        let mut e = [0u32; 8];
-        for (i, m) in entries.iter().enumerate() {
-            e[i] = m.to_u32();
-        }
-        PdoObjects { comm: PdoComm { cob_id, transmission: 1 }, entries: e, count: entries.len() as u8 }
-    }
-
-    /// The active mapping (checked when `count` was written).
-    pub fn mapping(&self) -> PdoMapping {
-        let n = self.count as usize;
-        let mut es = [MapEntry::default(); 8];
-        for (e, raw) in es.iter_mut().zip(&self.entries[..n]) {
-            *e = MapEntry::from_u32(*raw);
-        }
-        PdoMapping::new(&es[..n]).unwrap_or_default()
-    }
-}
-
-/// Everything the drive exposes over SDO, plus the process values PDOs carry.
+/// Everything the drive exposes over SDO and PDO.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct DriveObjects {
-    /// Node id (for the default COB-IDs).
+    /// Node id (for the default COB-IDs and `$NODEID`).
     pub node: u8,
+    dict: Dictionary,
+    /// RPDOs the profile has, in order.
+    pub rpdo: Vec<Pdo>,
+    /// TPDOs the profile has, in order.
+    pub tpdo: Vec<Pdo>,
     /// 0x1001 error register.
     pub error_register: u8,
-    /// 0x1005 COB-ID SYNC.
-    pub sync_cob_id: u32,
-    /// 0x1006 communication cycle period, µs.
-    pub cycle_period_us: u32,
-    /// 0x1017 producer heartbeat time, ms.
-    pub heartbeat_ms: u16,
-    /// 0x1008 and 0x1018.
-    pub identity: Identity,
-    /// RPDO1..4.
-    pub rpdo: [PdoObjects; 4],
-    /// TPDO1..4.
-    pub tpdo: [PdoObjects; 4],
+    /// 0x603F error code (the last error's EMCY code).
+    pub error_code: u16,
     /// 0x6040 controlword (last written).
     pub controlword: u16,
     /// 0x6041 statusword (kept by the power state machine).
     pub statusword: u16,
-    /// 0x6060 modes of operation.
+    /// 0x6060 modes of operation (0x6061 displays it).
     pub mode: i8,
     /// 0x6064 position actual value, counts.
     pub position: i32,
@@ -91,282 +73,296 @@ pub struct DriveObjects {
     pub velocity: i32,
     /// 0x6071 target torque, per-mille of rated.
     pub target_torque: i16,
-    /// 0x6076 motor rated torque, mN·m.
-    pub rated_torque_mnm: u32,
     /// 0x6077 torque actual value, per-mille of rated.
     pub torque_actual: i16,
-    /// Set when 0x6040 was written by SDO (the state machine must see it).
-    pub controlword_written: bool,
+    /// What the last SDO write changed (taken by the device).
+    pub written: Written,
 }
 
 impl DriveObjects {
-    /// Power-on values: PDO1s with the CiA 402 CST mapping on the default COB-IDs,
-    /// PDO2..4 off, mode 0 (none), heartbeat off.
+    /// The built-in generic profile (`generic.eds`) for `node`, with `identity`
+    /// and `rated_torque_mnm` (0x6076) in place of the data sheet's values.
     pub fn new(node: u8, identity: Identity, rated_torque_mnm: u32) -> DriveObjects {
-        let n = node as u32;
-        let off = |base: u16| PdoObjects::new(PdoComm::INVALID | (base as u32 + n), &[]);
-        DriveObjects {
+        DriveObjects::from_eds(&profile::generic(), node, &identity, rated_torque_mnm)
+            .expect("the built-in generic profile serves any node (tested)")
+    }
+
+    /// The dictionary `eds` describes for `node` (1..=127), with the owner's
+    /// `identity` (0x1018 sub 1..4, 0x1008) and `rated_torque_mnm` (0x6076) over the
+    /// sheet's values, as a DCF would set them. Errors name the file and line.
+    pub fn from_eds(eds: &Eds, node: u8, identity: &Identity, rated_torque_mnm: u32) -> Result<DriveObjects, EdsError> {
+        profile::check(eds, node)?;
+        let mut dict = Dictionary::from_eds(eds, node)?;
+        for (sub, v) in
+            [identity.vendor_id, identity.product_code, identity.revision, identity.serial].into_iter().enumerate()
+        {
+            dict.set_num(0x1018, sub as u8 + 1, v as u64);
+        }
+        dict.set_bytes(0x1008, 0, identity.name.as_bytes());
+        dict.set_num(0x6076, 0, rated_torque_mnm as u64);
+        let pdos = |direction: Direction, declared: Option<u16>| -> Result<Vec<Pdo>, EdsError> {
+            let mut out = Vec::new();
+            for n in 0..512 {
+                if let Some(p) = Pdo::from_dictionary(&dict, direction, n)? {
+                    out.push(p);
+                }
+            }
+            if let Some(d) = declared.filter(|d| *d as usize > out.len()) {
+                let kind = if direction == Direction::Receive { "NrOfRXPDO" } else { "NrOfTXPDO" };
+                return Err(EdsError {
+                    origin: eds.origin.clone(),
+                    line: 0,
+                    message: format!(
+                        "[DeviceInfo] {kind}={d}, but {} PDOs have both their communication and mapping objects",
+                        out.len()
+                    ),
+                });
+            }
+            Ok(out)
+        };
+        let rpdo = pdos(Direction::Receive, profile::declared_pdos(eds, "nrofrxpdo"))?;
+        let tpdo = pdos(Direction::Transmit, profile::declared_pdos(eds, "nroftxpdo"))?;
+        let num = |i: u16| dict.get(i, 0).unwrap_or(0);
+        Ok(DriveObjects {
             node,
-            error_register: 0,
-            sync_cob_id: cob::SYNC as u32,
-            cycle_period_us: 0,
-            heartbeat_ms: 0,
-            identity,
-            rpdo: [
-                PdoObjects::new(cob::RPDO[0] as u32 + n, &[MapEntry::new(0x6040, 0, 16), MapEntry::new(0x6071, 0, 16)]),
-                off(cob::RPDO[1]),
-                off(cob::RPDO[2]),
-                off(cob::RPDO[3]),
-            ],
-            tpdo: [
-                PdoObjects::new(
-                    cob::TPDO[0] as u32 + n,
-                    &[MapEntry::new(0x6041, 0, 16), MapEntry::new(0x6064, 0, 32), MapEntry::new(0x6077, 0, 16)],
-                ),
-                off(cob::TPDO[1]),
-                off(cob::TPDO[2]),
-                off(cob::TPDO[3]),
-            ],
-            controlword: 0,
+            rpdo,
+            tpdo,
+            error_register: num(0x1001) as u8,
+            error_code: num(0x603F) as u16,
+            controlword: num(0x6040) as u16,
             statusword: 0,
-            mode: 0,
+            mode: num(0x6060) as u8 as i8,
             position: 0,
             velocity: 0,
-            target_torque: 0,
-            rated_torque_mnm,
+            target_torque: num(0x6071) as u16 as i16,
             torque_actual: 0,
-            controlword_written: false,
+            written: Written::default(),
+            dict,
+        })
+    }
+
+    /// The dictionary (every sub-index the profile lists).
+    pub fn dictionary(&self) -> &Dictionary {
+        &self.dict
+    }
+
+    /// True when the profile has the object.
+    pub fn has(&self, index: u16) -> bool {
+        self.dict.has_object(index)
+    }
+
+    /// A numeric sub-index's raw value, if it exists.
+    pub fn value(&self, index: u16, sub: u8) -> Option<u64> {
+        self.dict.get(index, sub)
+    }
+
+    /// 0x1005 COB-ID SYNC (0x80 where the profile has no 0x1005).
+    pub fn sync_id(&self) -> u16 {
+        self.dict.get(0x1005, 0).map_or(cob::SYNC, |v| (v & 0x7FF) as u16)
+    }
+
+    /// 0x1017 producer heartbeat time, ms (0 = none).
+    pub fn heartbeat_ms(&self) -> u16 {
+        self.dict.get(0x1017, 0).unwrap_or(0) as u16
+    }
+
+    /// 0x1016 sub `n`: (producer node, consumer time ms), when the entry is in use.
+    pub fn consumer(&self, n: u8) -> Option<(u8, u16)> {
+        let v = self.dict.get(0x1016, n)? as u32;
+        let (node, ms) = ((v >> 16) as u8, v as u16);
+        (node != 0 && ms != 0).then_some((node, ms))
+    }
+
+    /// Sub-indices of 0x1016 that hold consumer entries.
+    pub fn consumer_subs(&self) -> impl Iterator<Item = u8> + '_ {
+        (1..=127u8).filter(|s| self.dict.find(0x1016, *s).is_some())
+    }
+
+    /// 0x6007 abort connection option code (0 where the profile has no 0x6007).
+    pub fn abort_connection_option(&self) -> i16 {
+        self.dict.get(0x6007, 0).unwrap_or(0) as u16 as i16
+    }
+
+    /// 0x1029 sub 1 error behaviour on a communication error (1, no state change,
+    /// where the profile has no 0x1029).
+    pub fn communication_error_behaviour(&self) -> u8 {
+        self.dict.get(0x1029, 1).unwrap_or(1) as u8
+    }
+
+    /// 0x6072 max torque, per-mille of rated (`i16::MAX` where the profile has none).
+    pub fn max_torque(&self) -> i16 {
+        self.dict.get(0x6072, 0).map_or(i16::MAX, |v| v.min(i16::MAX as u64) as i16)
+    }
+
+    /// Is modes of operation `m` supported (0x6502, CiA 402 §6.2.4: bit m−1 for the
+    /// modes 1..=10)? A profile without 0x6502 supports CST only; 0 (no mode) always.
+    pub fn mode_supported(&self, m: i8) -> bool {
+        match (m, self.dict.get(0x6502, 0)) {
+            (0, _) => true,
+            (1..=10, Some(modes)) => modes & (1 << (m - 1)) != 0,
+            (_, None) => m == MODE_CST,
+            _ => false,
         }
     }
 
-    /// The raw value of a mappable object, for TPDO packing.
-    pub fn pdo_value(&self, index: u16) -> u32 {
-        match index {
-            0x6040 => self.controlword as u32,
-            0x6041 => self.statusword as u32,
-            0x6060 | 0x6061 => self.mode as u8 as u32,
-            0x6064 => self.position as u32,
-            0x606C => self.velocity as u32,
-            0x6071 => self.target_torque as u16 as u32,
-            0x6077 => self.torque_actual as u16 as u32,
-            _ => 0,
+    /// Reset the communication area (0x1000..=0x1FFF) to `power_on`'s values
+    /// (NMT reset communication, CiA 301 §7.3.2.2.2); the application objects keep
+    /// theirs.
+    pub fn reset_communication(&mut self, power_on: &DriveObjects) {
+        self.dict.restore(&power_on.dict, 0x1000..=0x1FFF);
+        self.rpdo.clone_from(&power_on.rpdo);
+        self.tpdo.clone_from(&power_on.tpdo);
+        self.error_register = power_on.error_register;
+        self.written = Written::default();
+    }
+
+    /// The raw value of a mapped source, for TPDO packing.
+    #[inline]
+    pub fn source_value(&self, s: Source) -> u32 {
+        match s {
+            Source::Slot(i) => self.dict.entry(i).raw() as u32,
+            Source::Live(l) => self.live(l),
         }
     }
 
-    fn pdo_write(&mut self, pdos: PdoKind, n: usize, mapping: bool, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
-        let table = match pdos {
-            PdoKind::Rpdo => &mut self.rpdo,
-            PdoKind::Tpdo => &mut self.tpdo,
-        };
-        let p = &mut table[n];
-        if mapping {
-            match sub {
-                0 => {
-                    let count = u8_of(data)?;
-                    if count > 8 {
-                        return Err(AbortCode::VALUE_TOO_HIGH);
-                    }
-                    if p.comm.is_valid() {
-                        return Err(AbortCode::UNSUPPORTED);
-                    }
-                    let allowed: &[(u16, u8)] = match pdos {
-                        PdoKind::Rpdo => &RPDO_MAPPABLE,
-                        PdoKind::Tpdo => &TPDO_MAPPABLE,
-                    };
-                    let mut es = [MapEntry::default(); 8];
-                    for (e, raw) in es.iter_mut().zip(&p.entries[..count as usize]) {
-                        *e = MapEntry::from_u32(*raw);
-                        if !allowed.contains(&(e.index, e.bits)) || e.sub != 0 {
-                            return Err(AbortCode::NOT_MAPPABLE);
-                        }
-                    }
-                    PdoMapping::new(&es[..count as usize])?;
-                    p.count = count;
-                    Ok(())
-                }
-                1..=8 => {
-                    if p.count != 0 || p.comm.is_valid() {
-                        return Err(AbortCode::UNSUPPORTED);
-                    }
-                    p.entries[sub as usize - 1] = u32_of(data)?;
-                    Ok(())
-                }
-                _ => Err(AbortCode::NO_SUBINDEX),
-            }
-        } else {
-            match sub {
-                1 => {
-                    let v = u32_of(data)?;
-                    // The COB-ID may change only while the PDO is invalid (CiA 301).
-                    if p.comm.is_valid() && v & PdoComm::INVALID == 0 && v != p.comm.cob_id {
-                        return Err(AbortCode::VALUE_INVALID);
-                    }
-                    if v & 0x7FF == 0 || v & 0x1FFF_F800 != 0 {
-                        return Err(AbortCode::VALUE_INVALID);
-                    }
-                    p.comm.cob_id = v;
-                    Ok(())
-                }
-                2 => {
-                    let t = u8_of(data)?;
-                    // Synchronous (1..=240) and event-driven (254, 255) types exist;
-                    // these drives run synchronously only.
-                    if t == 0 || t > 240 {
-                        return Err(AbortCode::VALUE_INVALID);
-                    }
-                    p.comm.transmission = t;
-                    Ok(())
-                }
-                3 | 5 if matches!(pdos, PdoKind::Tpdo) => {
-                    u16_of(data)?;
-                    Ok(())
-                }
-                0 => Err(AbortCode::READ_ONLY),
-                _ => Err(AbortCode::NO_SUBINDEX),
-            }
+    fn live(&self, l: Live) -> u32 {
+        match l {
+            Live::ErrorRegister => self.error_register as u32,
+            Live::ErrorCode => self.error_code as u32,
+            Live::Controlword => self.controlword as u32,
+            Live::Statusword => self.statusword as u32,
+            Live::Mode | Live::ModeDisplay => self.mode as u8 as u32,
+            Live::Position => self.position as u32,
+            Live::Velocity => self.velocity as u32,
+            Live::TargetTorque => self.target_torque as u16 as u32,
+            Live::TorqueActual => self.torque_actual as u16 as u32,
         }
     }
 
-    fn pdo_read(&self, pdos: PdoKind, n: usize, mapping: bool, sub: u8) -> Result<Vec<u8>, AbortCode> {
-        let p = match pdos {
-            PdoKind::Rpdo => &self.rpdo[n],
-            PdoKind::Tpdo => &self.tpdo[n],
-        };
-        if mapping {
-            return match sub {
-                0 => Ok(vec![p.count]),
-                1..=8 => Ok(p.entries[sub as usize - 1].to_le_bytes().to_vec()),
-                _ => Err(AbortCode::NO_SUBINDEX),
-            };
-        }
-        match (pdos, sub) {
-            (PdoKind::Rpdo, 0) => Ok(vec![2]),
-            (PdoKind::Tpdo, 0) => Ok(vec![5]),
-            (_, 1) => Ok(p.comm.cob_id.to_le_bytes().to_vec()),
-            (_, 2) => Ok(vec![p.comm.transmission]),
-            (PdoKind::Tpdo, 3 | 5) => Ok(vec![0, 0]),
-            _ => Err(AbortCode::NO_SUBINDEX),
-        }
-    }
-}
-
-#[derive(Clone, Copy)]
-enum PdoKind {
-    Rpdo,
-    Tpdo,
-}
-
-fn exact<const N: usize>(data: &[u8]) -> Result<[u8; N], AbortCode> {
-    data.try_into().map_err(|_| AbortCode::LENGTH)
-}
-fn u8_of(d: &[u8]) -> Result<u8, AbortCode> {
-    exact::<1>(d).map(|b| b[0])
-}
-fn u16_of(d: &[u8]) -> Result<u16, AbortCode> {
-    exact::<2>(d).map(u16::from_le_bytes)
-}
-fn u32_of(d: &[u8]) -> Result<u32, AbortCode> {
-    exact::<4>(d).map(u32::from_le_bytes)
-}
-
-impl ObjectDictionary for DriveObjects {
-    fn read(&mut self, index: u16, sub: u8) -> Result<Vec<u8>, AbortCode> {
-        let only0 = |v: Vec<u8>| {
-            if sub == 0 {
-                Ok(v)
-            } else {
-                Err(AbortCode::NO_SUBINDEX)
-            }
-        };
-        match index {
-            0x1000 => only0(DEVICE_TYPE_SERVO.to_le_bytes().to_vec()),
-            0x1001 => only0(vec![self.error_register]),
-            0x1005 => only0(self.sync_cob_id.to_le_bytes().to_vec()),
-            0x1006 => only0(self.cycle_period_us.to_le_bytes().to_vec()),
-            0x1008 => only0(self.identity.name.as_bytes().to_vec()),
-            0x1017 => only0(self.heartbeat_ms.to_le_bytes().to_vec()),
-            0x1018 => match sub {
-                0 => Ok(vec![4]),
-                1 => Ok(self.identity.vendor_id.to_le_bytes().to_vec()),
-                2 => Ok(self.identity.product_code.to_le_bytes().to_vec()),
-                3 => Ok(self.identity.revision.to_le_bytes().to_vec()),
-                4 => Ok(self.identity.serial.to_le_bytes().to_vec()),
-                _ => Err(AbortCode::NO_SUBINDEX),
-            },
-            0x1400..=0x1403 => self.pdo_read(PdoKind::Rpdo, (index - 0x1400) as usize, false, sub),
-            0x1600..=0x1603 => self.pdo_read(PdoKind::Rpdo, (index - 0x1600) as usize, true, sub),
-            0x1800..=0x1803 => self.pdo_read(PdoKind::Tpdo, (index - 0x1800) as usize, false, sub),
-            0x1A00..=0x1A03 => self.pdo_read(PdoKind::Tpdo, (index - 0x1A00) as usize, true, sub),
-            0x6040 => only0(self.controlword.to_le_bytes().to_vec()),
-            0x6041 => only0(self.statusword.to_le_bytes().to_vec()),
-            0x6060 | 0x6061 => only0(vec![self.mode as u8]),
-            0x6064 => only0(self.position.to_le_bytes().to_vec()),
-            0x606C => only0(self.velocity.to_le_bytes().to_vec()),
-            0x6071 => only0(self.target_torque.to_le_bytes().to_vec()),
-            0x6076 => only0(self.rated_torque_mnm.to_le_bytes().to_vec()),
-            0x6077 => only0(self.torque_actual.to_le_bytes().to_vec()),
-            _ => Err(AbortCode::NO_OBJECT),
-        }
-    }
-
-    fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
-        let need0 = || {
-            if sub == 0 {
-                Ok(())
-            } else {
-                Err(AbortCode::NO_SUBINDEX)
-            }
-        };
-        match index {
-            0x1000 | 0x1001 | 0x1008 | 0x1018 | 0x6041 | 0x6061 | 0x6064 | 0x606C | 0x6076 | 0x6077 => {
-                self.read(index, sub)?;
-                Err(AbortCode::READ_ONLY)
-            }
-            0x1005 => {
-                need0()?;
-                let v = u32_of(data)?;
-                if v & 0x7FF == 0 {
-                    return Err(AbortCode::VALUE_INVALID);
+    /// Store an RPDO's value for `s`. Returns true when it was the controlword.
+    /// A mode the drive does not support is ignored (an SDO write of it aborts).
+    #[inline]
+    pub fn receive(&mut self, s: Source, raw: u32) -> bool {
+        match s {
+            Source::Slot(i) => {
+                let e = self.dict.entry(i);
+                if e.check_limits(raw as u64).is_ok() {
+                    self.dict.set(i, Value::Num(raw as u64));
                 }
-                self.sync_cob_id = v & 0x7FF;
-                Ok(())
             }
-            0x1006 => {
-                need0()?;
-                self.cycle_period_us = u32_of(data)?;
-                Ok(())
+            Source::Live(Live::Controlword) => {
+                self.controlword = raw as u16;
+                return true;
             }
-            0x1017 => {
-                need0()?;
-                self.heartbeat_ms = u16_of(data)?;
-                Ok(())
+            Source::Live(Live::TargetTorque) => {
+                // Out-of-range set-points are limited to 0x6071's limits.
+                let t = raw as u16 as i16 as i128;
+                let e = self.dict.find(0x6071, 0).map(|i| self.dict.entry(i));
+                let (lo, hi) = e.map_or((i16::MIN as i128, i16::MAX as i128), |e| {
+                    (e.low.unwrap_or(i16::MIN as i128), e.high.unwrap_or(i16::MAX as i128))
+                });
+                self.target_torque = t.clamp(lo, hi) as i16;
             }
-            0x1400..=0x1403 => self.pdo_write(PdoKind::Rpdo, (index - 0x1400) as usize, false, sub, data),
-            0x1600..=0x1603 => self.pdo_write(PdoKind::Rpdo, (index - 0x1600) as usize, true, sub, data),
-            0x1800..=0x1803 => self.pdo_write(PdoKind::Tpdo, (index - 0x1800) as usize, false, sub, data),
-            0x1A00..=0x1A03 => self.pdo_write(PdoKind::Tpdo, (index - 0x1A00) as usize, true, sub, data),
-            0x6040 => {
-                need0()?;
-                self.controlword = u16_of(data)?;
-                self.controlword_written = true;
-                Ok(())
+            Source::Live(Live::Mode) => {
+                let m = raw as u8 as i8;
+                if self.mode_supported(m) {
+                    self.mode = m;
+                }
             }
-            0x6060 => {
-                need0()?;
-                let m = u8_of(data)? as i8;
-                // Only cyclic synchronous torque is implemented by these drives.
-                if m != MODE_CST {
+            Source::Live(_) => {}
+        }
+        false
+    }
+
+    /// The hook of each object with behaviour, after the generic checks passed.
+    fn write_hook(&mut self, index: u16, sub: u8, slot: usize, raw: u64) -> Result<(), AbortCode> {
+        match (index, Live::of(index, sub)) {
+            (_, Some(Live::Controlword)) => {
+                self.controlword = raw as u16;
+                self.written.controlword = true;
+            }
+            (_, Some(Live::Mode)) => {
+                let m = raw as u8 as i8;
+                if !self.mode_supported(m) {
                     return Err(AbortCode::VALUE_INVALID);
                 }
                 self.mode = m;
-                Ok(())
             }
-            0x6071 => {
-                need0()?;
-                self.target_torque = u16_of(data)? as i16;
-                Ok(())
+            (_, Some(Live::TargetTorque)) => self.target_torque = raw as u16 as i16,
+            (_, Some(_)) => return Err(AbortCode::READ_ONLY),
+            (0x1005, _) => {
+                // Bit 30 (the device produces SYNC) and 29-bit ids are not supported.
+                if raw & 0x7FF == 0 || raw & 0x7FFF_F800 != 0 {
+                    return Err(AbortCode::VALUE_INVALID);
+                }
             }
-            _ => Err(AbortCode::NO_OBJECT),
+            (0x1016, _) if sub > 0 => {
+                // CiA 301 §7.5.2.12: bits 24..31 reserved; one entry per producer.
+                let (node, ms) = ((raw >> 16) as u8, raw as u16);
+                if raw >> 24 != 0 {
+                    return Err(AbortCode::VALUE_INVALID);
+                }
+                if node != 0
+                    && ms != 0
+                    && self.consumer_subs().any(|s| s != sub && self.consumer(s).is_some_and(|c| c.0 == node))
+                {
+                    return Err(abort::INCOMPATIBLE);
+                }
+                self.written.consumer = Some(sub);
+            }
+            (0x1017, _) => self.written.heartbeat = true,
+            (0x1400..=0x15FF | 0x1600..=0x17FF | 0x1800..=0x19FF | 0x1A00..=0x1BFF, _) => {
+                let mapping = matches!(index, 0x1600..=0x17FF | 0x1A00..=0x1BFF);
+                let comm = if mapping { index - 0x200 } else { index };
+                let pdos = if comm < 0x1800 { &mut self.rpdo } else { &mut self.tpdo };
+                if let Some(p) = pdos.iter_mut().find(|p| p.comm_index() == comm) {
+                    // The write is checked against the dictionary as it will be:
+                    // stored first, undone on refusal.
+                    let old = self.dict.entry(slot).value.clone();
+                    self.dict.set(slot, Value::Num(raw));
+                    if let Err(code) = p.write(&self.dict, mapping, sub, raw) {
+                        self.dict.set(slot, old);
+                        return Err(code);
+                    }
+                }
+            }
+            _ => {}
         }
+        Ok(())
+    }
+}
+
+impl ObjectDictionary for DriveObjects {
+    /// CiA 301 SDO upload: 0x06020000 no object, 0x06090011 no sub-index,
+    /// 0x06010001 write-only; the live values from their fields.
+    fn read(&mut self, index: u16, sub: u8) -> Result<Vec<u8>, AbortCode> {
+        let slot = self.dict.slot(index, sub)?;
+        let e = self.dict.entry(slot);
+        if !e.access.readable() {
+            return Err(AbortCode::WRITE_ONLY);
+        }
+        Ok(match Live::of(index, sub) {
+            Some(l) => {
+                let w = e.width().unwrap_or(4);
+                self.live(l).to_le_bytes()[..w.min(4)].to_vec()
+            }
+            None => e.bytes(),
+        })
+    }
+
+    /// CiA 301 SDO download: existence, 0x06010002 read-only/const, length
+    /// (0x06070012/13), limits (0x06090031/32), then the object's own rules.
+    fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
+        let slot = self.dict.slot(index, sub)?;
+        let e = self.dict.entry(slot);
+        if !e.access.writable() {
+            return Err(AbortCode::READ_ONLY);
+        }
+        let value = e.check_write(data)?;
+        if let Value::Num(raw) = value {
+            self.write_hook(index, sub, slot, raw)?;
+        }
+        self.dict.set(slot, value);
+        Ok(())
     }
 }

@@ -5,7 +5,6 @@
 
 use crate::device::{CstDevice, DeviceConfig, DriveObjects, Identity};
 use crate::master::BusConfig;
-use crate::time::Duration;
 use crate::units::JointUnits;
 
 /// A drive at `node` with `counts_per_rev` and `rated_torque_mnm`, not reversed,
@@ -36,9 +35,11 @@ pub fn bus_config() -> BusConfig {
     }
 }
 
-/// An emulated drive for `u`, with `identity`'s vendor id, quick-stopping after
-/// `rpdo_timeout_syncs` SYNCs without an RPDO (0 = never).
-pub fn device(u: &JointUnits, vendor_id: u32, rpdo_timeout_syncs: u32) -> CstDevice {
+/// An emulated drive for `u` serving the generic profile with `vendor_id`, whose
+/// manufacturer-specific watchdog quick-stops it after
+/// `vendor_rpdo_watchdog_syncs` SYNCs without an RPDO (0 = never, as a standard
+/// drive).
+pub fn device(u: &JointUnits, vendor_id: u32, vendor_rpdo_watchdog_syncs: u32) -> CstDevice {
     let id = Identity {
         vendor_id,
         product_code: 402,
@@ -48,6 +49,6 @@ pub fn device(u: &JointUnits, vendor_id: u32, rpdo_timeout_syncs: u32) -> CstDev
     };
     CstDevice::new(
         DriveObjects::new(u.node, id, u.rated_torque_mnm),
-        DeviceConfig { rpdo_timeout_syncs, rpdo_timeout: Duration::ZERO },
+        DeviceConfig { vendor_rpdo_watchdog_syncs, ..DeviceConfig::default() },
     )
 }
