@@ -20,6 +20,8 @@ pub mod dictionary;
 pub mod objects;
 pub mod pdo;
 pub mod profile;
+#[cfg(test)]
+mod tests;
 
 use crate::canopen::emcy::{self, Emcy};
 use crate::canopen::heartbeat::HeartbeatProducer;

@@ -290,12 +290,8 @@ impl DriveObjects {
             }
             (_, Some(Live::TargetTorque)) => self.target_torque = raw as u16 as i16,
             (_, Some(_)) => return Err(AbortCode::READ_ONLY),
-            (0x1005, _) => {
-                // Bit 30 (the device produces SYNC) and 29-bit ids are not supported.
-                if raw & 0x7FF == 0 || raw & 0x7FFF_F800 != 0 {
-                    return Err(AbortCode::VALUE_INVALID);
-                }
-            }
+            // 0x1005: bit 30 (the device produces SYNC) and 29-bit ids are not supported.
+            (0x1005, _) if raw & 0x7FF == 0 || raw & 0x7FFF_F800 != 0 => return Err(AbortCode::VALUE_INVALID),
             (0x1016, _) if sub > 0 => {
                 // CiA 301 §7.5.2.12: bits 24..31 reserved; one entry per producer.
                 let (node, ms) = ((raw >> 16) as u8, raw as u16);
@@ -311,7 +307,8 @@ impl DriveObjects {
                 self.written.consumer = Some(sub);
             }
             (0x1017, _) => self.written.heartbeat = true,
-            (0x1400..=0x15FF | 0x1600..=0x17FF | 0x1800..=0x19FF | 0x1A00..=0x1BFF, _) => {
+            // PDO communication and mapping, 0x1400..=0x1BFF.
+            (0x1400..=0x1BFF, _) => {
                 let mapping = matches!(index, 0x1600..=0x17FF | 0x1A00..=0x1BFF);
                 let comm = if mapping { index - 0x200 } else { index };
                 let pdos = if comm < 0x1800 { &mut self.rpdo } else { &mut self.tpdo };

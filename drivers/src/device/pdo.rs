@@ -203,7 +203,12 @@ impl Pdo {
             Direction::Receive => entry.access.writable(),
             Direction::Transmit => entry.access.readable(),
         };
-        if !entry.pdo_mappable || !carried || entry.data_type.bits() != Some(e.bits) || e.bits % 8 != 0 || e.bits > 32 {
+        if !entry.pdo_mappable
+            || !carried
+            || entry.data_type.bits() != Some(e.bits)
+            || !e.bits.is_multiple_of(8)
+            || e.bits > 32
+        {
             return Err(AbortCode::NOT_MAPPABLE);
         }
         Ok((e, Live::of(e.index, e.sub).map_or(Source::Slot(slot), Source::Live)))
