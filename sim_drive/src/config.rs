@@ -10,31 +10,39 @@ use crate::faults::FaultSpec;
 use crate::plant::PlantConfig;
 use arm::range::{above, sig, within};
 use arm::ArmParams;
+use drivers::device::{profile, DriveObjects, Identity};
+use drivers::eds::{Eds, EdsError};
 use drivers::units::JointUnits;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-/// `[sim]`: how the emulator behaves beyond the physics.
+/// `[sim]`: how the emulator behaves beyond the physics. By default its drives
+/// behave as standard CiA 301/402 drives: no private watchdog, immediate SDO
+/// replies.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimSection {
     /// Seed of the fault generator.
     pub seed: u64,
-    /// Quick stop with EMCY 0x8250 after this many SYNCs without an RPDO.
-    pub rpdo_timeout_syncs: u32,
-    /// Quick stop with EMCY 0x8250 after this many ms of wall clock without an RPDO,
-    /// also when SYNCs stop (the master died).
-    #[serde(default = "default_rpdo_timeout_ms")]
-    pub rpdo_timeout_ms: u64,
-}
-
-fn default_rpdo_timeout_ms() -> u64 {
-    500
+    /// A manufacturer-specific watchdog no standard drive has unless configured:
+    /// quick stop with EMCY 0x8250 after this many SYNCs without an RPDO; 0 = off.
+    #[serde(default)]
+    pub vendor_rpdo_watchdog_syncs: u32,
+    /// The same manufacturer-specific watchdog on the drive's own clock: quick stop
+    /// with EMCY 0x8250 after this many ms without an RPDO, also when SYNCs stop
+    /// (the master died); 0 = off. A standard drive notices a dead master only by
+    /// its 0x1016 heartbeat consumer or its RPDO event timer, as the master set it up.
+    #[serde(default)]
+    pub vendor_rpdo_watchdog_ms: u64,
+    /// Each drive answers each SDO request this many ms later (a slow set-up, for
+    /// tests); 0 = at once.
+    #[serde(default)]
+    pub sdo_reply_delay_ms: u64,
 }
 
 impl Default for SimSection {
     fn default() -> Self {
-        SimSection { seed: 1, rpdo_timeout_syncs: 10, rpdo_timeout_ms: default_rpdo_timeout_ms() }
+        SimSection { seed: 1, vendor_rpdo_watchdog_syncs: 0, vendor_rpdo_watchdog_ms: 0, sdo_reply_delay_ms: 0 }
     }
 }
 
@@ -75,8 +83,12 @@ impl SimSections {
         for i in 0..2 {
             bad(format!("plant.q0_deg[{i}]"), within(p.q0_deg[i], -360.0, 360.0, "°", "one turn either way"));
         }
-        bad("sim.rpdo_timeout_syncs".into(), rpdo_syncs_problem(self.sim.rpdo_timeout_syncs, period));
-        bad("sim.rpdo_timeout_ms".into(), watchdog_problem(self.sim.rpdo_timeout_ms, heartbeat_timeout_ms));
+        bad("sim.vendor_rpdo_watchdog_syncs".into(), rpdo_syncs_problem(self.sim.vendor_rpdo_watchdog_syncs, period));
+        bad(
+            "sim.vendor_rpdo_watchdog_ms".into(),
+            watchdog_problem(self.sim.vendor_rpdo_watchdog_ms, heartbeat_timeout_ms),
+        );
+        bad("sim.sdo_reply_delay_ms".into(), sdo_delay_problem(self.sim.sdo_reply_delay_ms));
         for (i, d) in drives.iter().enumerate() {
             if let Some(cpr) = p.counts_per_rev.get(i) {
                 bad(format!("drives[{i}].counts_per_rev"), counts_mismatch(d.counts_per_rev, *cpr, i));
@@ -155,18 +167,19 @@ fn torque_limit_problem(t: f64) -> Option<String> {
     above(t, TORQUE_LIMIT.0, TORQUE_LIMIT.1, "N·m", "positive, and at most the largest direct-drive motors' 5 kN·m")
 }
 
-/// The drive's own watchdog: 0 (off) or at most a second of SYNCs, beyond which a
-/// drive whose master stopped sending keeps its last torque for longer than an arm
-/// at speed may move unwatched.
+/// The vendor watchdog counted in SYNCs: 0 (off) or at most a second of SYNCs,
+/// beyond which it would hold the last torque for longer than an arm at speed may
+/// move unwatched, and be no watchdog.
 fn rpdo_syncs_problem(n: u32, period: f64) -> Option<String> {
     let hi = if period > 0.0 && period.is_finite() { (1.0 / period).floor() } else { 1000.0 };
     within(n as f64, 0.0, hi, "SYNCs", "0 for none, at most a second of periods")
 }
 
-/// The wall-clock watchdog: 0 (off), or longer than the gateway's heartbeat timeout
-/// (otherwise, when one drive goes silent, the other quick-stops on its watchdog
-/// before the gateway notices, and the log blames the wrong drive), and at most
-/// 10 s: a drive that holds its torque longer without a master is no watchdog.
+/// The vendor watchdog on the drive's clock: 0 (off), or, when configured, longer
+/// than the gateway's heartbeat timeout (otherwise, when one drive goes silent, the
+/// other quick-stops on its watchdog before the gateway notices, and the log blames
+/// the wrong drive), and at most 10 s: a drive that holds its torque longer
+/// without a master is no watchdog.
 fn watchdog_problem(ms: u64, heartbeat_timeout_ms: u16) -> Option<String> {
     let lo = heartbeat_timeout_ms as f64 + 1.0;
     if ms == 0 || lo > WATCHDOG_MAX_MS {
@@ -181,8 +194,15 @@ fn watchdog_problem(ms: u64, heartbeat_timeout_ms: u16) -> Option<String> {
     within(ms as f64, lo, WATCHDOG_MAX_MS, "ms", &why)
 }
 
-/// Longest wall-clock RPDO watchdog, ms (see [`watchdog_problem`]).
+/// Longest vendor RPDO watchdog, ms (see [`watchdog_problem`]).
 const WATCHDOG_MAX_MS: f64 = 10_000.0;
+
+/// Longest SDO reply delay, ms: a minute, beyond any master's SDO timeout.
+pub const SDO_DELAY_MAX_MS: u64 = 60_000;
+
+fn sdo_delay_problem(ms: u64) -> Option<String> {
+    within(ms as f64, 0.0, SDO_DELAY_MAX_MS as f64, "ms", "0 for immediate replies; at most a minute")
+}
 
 fn counts_mismatch(drive: u32, plant: u32, i: usize) -> Option<String> {
     (drive != plant).then(|| {
@@ -200,8 +220,52 @@ pub struct BusTimes {
     pub heartbeat_timeout_ms: u16,
 }
 
+/// Which data sheet a drive serves: `[[drives]] profile`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ProfileSource {
+    /// `"generic"` or no `profile` key: the emulator's built-in profile.
+    Generic,
+    /// A CiA 306 EDS or DCF file (the path as written is relative to the config
+    /// file's directory).
+    File(PathBuf),
+}
+
+impl ProfileSource {
+    /// The source a `profile` value names, relative to `dir`.
+    pub fn of(value: &str, dir: &Path) -> ProfileSource {
+        if value == profile::GENERIC {
+            ProfileSource::Generic
+        } else {
+            ProfileSource::File(dir.join(value))
+        }
+    }
+
+    /// Read the data sheet and check that a drive at `node` can serve it.
+    pub fn load(&self, node: u8) -> Result<Eds, EdsError> {
+        let eds = match self {
+            ProfileSource::Generic => profile::generic(),
+            ProfileSource::File(path) => Eds::load(path)?,
+        };
+        // Served once here, so that a sheet the device cannot serve is refused now.
+        let id = Identity { vendor_id: 0, product_code: 0, revision: 0, serial: 0, name: String::new() };
+        DriveObjects::from_eds(&eds, node, &id, 0)?;
+        Ok(eds)
+    }
+}
+
+/// What `sim_drive` reads of a set-up file, `[[drives]]` still as tables.
+#[derive(Deserialize)]
+struct RawSetup {
+    period: f64,
+    arm: ArmParams,
+    drives: Vec<toml::Spanned<toml::Table>>,
+    bus: BusTimes,
+    #[serde(flatten)]
+    sections: SimSections,
+}
+
 /// What `sim_drive` needs from a set-up file.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SimSetup {
     /// Control (SYNC) period, s.
     pub period: f64,
@@ -209,44 +273,91 @@ pub struct SimSetup {
     pub arm: ArmParams,
     /// The two drives.
     pub drives: Vec<JointUnits>,
+    /// Each drive's data sheet (`[[drives]] profile`), read.
+    pub profiles: Vec<Eds>,
     /// The gateway's heartbeat supervision, for the watchdog check.
     pub bus: BusTimes,
     /// The emulator's own sections.
-    #[serde(flatten)]
     pub sections: SimSections,
 }
 
+/// One `[[drives]]` table: its `profile` taken out, the rest read as the
+/// gateway reads it ([`JointUnits`]). Errors name the table's line and field.
+fn drive_of(
+    table: &toml::Spanned<toml::Table>,
+    i: usize,
+    text: &str,
+    origin: &str,
+    dir: &Path,
+) -> Result<(JointUnits, ProfileSource), String> {
+    let line = text[..table.span().start.min(text.len())].matches('\n').count() + 1;
+    let mut t = table.get_ref().clone();
+    let source = match t.remove("profile") {
+        None => ProfileSource::Generic,
+        Some(toml::Value::String(v)) => ProfileSource::of(&v, dir),
+        Some(other) => {
+            return Err(format!(
+                "{origin}:{line}: drives[{i}].profile: {other}: expected \"{}\" or the path of an EDS/DCF file",
+                profile::GENERIC
+            ))
+        }
+    };
+    let units: JointUnits = toml::Value::Table(t)
+        .try_into()
+        .map_err(|e: toml::de::Error| format!("{origin}:{line}: drives[{i}]: {}", e.message().trim()))?;
+    Ok((units, source))
+}
+
 impl SimSetup {
-    /// Read and parse `path`; errors name the file and line.
+    /// Read and parse `path`; errors name the file and line. Profiles are read
+    /// relative to the file's directory.
     pub fn load(path: &Path) -> Result<SimSetup, String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
         SimSetup::parse(&text, &path.display().to_string())
     }
 
-    /// Parse TOML text; `origin` names it in errors.
+    /// Parse TOML text; `origin` names it in errors, and its directory is where
+    /// profile paths start.
     pub fn parse(text: &str, origin: &str) -> Result<SimSetup, String> {
-        let s: SimSetup = toml::from_str(text).map_err(|e| {
+        let raw: RawSetup = toml::from_str(text).map_err(|e| {
             let line = e.span().map(|r| text[..r.start.min(text.len())].matches('\n').count() + 1);
             format!("{origin}:{}: {}", line.unwrap_or(0), e.message().trim())
         })?;
-        if s.drives.len() != 2 {
-            return Err(format!("{origin}: drives: the emulator has two drives, the file lists {}", s.drives.len()));
+        if raw.drives.len() != 2 {
+            return Err(format!("{origin}: drives: the emulator has two drives, the file lists {}", raw.drives.len()));
         }
-        for (i, d) in s.drives.iter().enumerate() {
+        let dir = Path::new(origin).parent().unwrap_or(Path::new("."));
+        let mut drives = Vec::new();
+        let mut sources = Vec::new();
+        for (i, table) in raw.drives.iter().enumerate() {
+            let (d, source) = drive_of(table, i, text, origin, dir)?;
             if let Some((field, why)) = d.problems().into_iter().next() {
                 return Err(format!("{origin}: drives[{i}].{field}: {why}"));
             }
+            drives.push(d);
+            sources.push(source);
         }
-        if s.drives[0].node == s.drives[1].node {
-            return Err(format!("{origin}: drives: both drives have node id {}", s.drives[0].node));
+        if drives[0].node == drives[1].node {
+            return Err(format!("{origin}: drives: both drives have node id {}", drives[0].node));
         }
         if let Some((field, why)) =
-            s.sections.problems(s.period, &s.drives, s.bus.heartbeat_timeout_ms).into_iter().next()
+            raw.sections.problems(raw.period, &drives, raw.bus.heartbeat_timeout_ms).into_iter().next()
         {
             return Err(format!("{origin}: {field}: {why}"));
         }
-        Ok(s)
+        let mut profiles = Vec::new();
+        for (i, (source, d)) in sources.iter().zip(&drives).enumerate() {
+            profiles.push(source.load(d.node).map_err(|e| format!("{origin}: drives[{i}].profile: {e}"))?);
+        }
+        Ok(SimSetup { period: raw.period, arm: raw.arm, drives, profiles, bus: raw.bus, sections: raw.sections })
     }
+}
+
+/// Each `[[drives]]` table's profile in a set-up file's `text`, read (the
+/// built-in generic profile where a table names none): for an owner that reads
+/// the drives itself and runs the emulator (the gateway's in-process trial).
+pub fn drive_profiles(text: &str, origin: &str) -> Result<Vec<Eds>, String> {
+    SimSetup::parse(text, origin).map(|s| s.profiles)
 }
 
 #[cfg(test)]
@@ -287,8 +398,22 @@ mod tests {
             ),
             ("q0_deg = [60.0, 100.0]", "q0_deg = [10000.0, 100.0]", "plant.q0_deg[0]: 10000°: expected -360–360"),
             ("fv = [2.288, 0.175]", "fv = [-2.288, 0.175]", "plant.friction.fv[0]: -2.288 N·m·s/rad: expected 0–100"),
-            ("rpdo_timeout_syncs = 10", "rpdo_timeout_syncs = 4000000000", "sim.rpdo_timeout_syncs: 4000000000 SYNCs"),
-            ("rpdo_timeout_ms = 500", "rpdo_timeout_ms = 100000", "sim.rpdo_timeout_ms: 100000 ms: expected 351–10000"),
+            (
+                "seed = 1  ",
+                "seed = 1\nvendor_rpdo_watchdog_syncs = 4000000000 #",
+                "sim.vendor_rpdo_watchdog_syncs: 4000000000 SYNCs",
+            ),
+            (
+                "seed = 1  ",
+                "seed = 1\nvendor_rpdo_watchdog_ms = 100000 #",
+                "sim.vendor_rpdo_watchdog_ms: 100000 ms: expected 351–10000",
+            ),
+            (
+                "seed = 1  ",
+                "seed = 1\nvendor_rpdo_watchdog_ms = 300 #",
+                "sim.vendor_rpdo_watchdog_ms: 300 ms: expected 351–10000",
+            ),
+            ("seed = 1  ", "seed = 1\nsdo_reply_delay_ms = 600000 #", "sim.sdo_reply_delay_ms: 600000 ms"),
         ];
         for (from, to, want) in cases {
             let e = SimSetup::parse(&with(from, to), "t.toml").expect_err(to);
@@ -304,7 +429,9 @@ mod tests {
         let text = with("sigma0 = [72.0, 17.0]          # N·m/rad, bristle", "sigma0 = [717000.0, 17.0] #");
         let e = SimSetup::parse(&text, "t.toml").unwrap_err();
         assert!(e.contains("plant.friction.sigma0[0]") && e.contains("RK4") && e.contains("plant.substeps to"), "{e}");
-        let s: SimSetup = toml::from_str(&text).unwrap();
-        assert!(s.sections.problems(s.period, &s.drives, 350).iter().all(|(f, _)| f != "plant.friction.sigma0[1]"));
+        let s: RawSetup = toml::from_str(&text).unwrap();
+        let drives: Vec<JointUnits> =
+            s.drives.iter().map(|t| toml::Value::Table(t.get_ref().clone()).try_into().unwrap()).collect();
+        assert!(s.sections.problems(s.period, &drives, 350).iter().all(|(f, _)| f != "plant.friction.sigma0[1]"));
     }
 }

@@ -61,8 +61,14 @@ impl Bus for DirectBus {
         Ok(())
     }
 
-    fn recv_timeout(&mut self, _timeout: Duration) -> Result<Option<Incoming>, BusError> {
+    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Incoming>, BusError> {
         if self.rx.is_empty() {
+            // A delayed SDO reply (`sdo_reply_delay_ms`) due within the wait is
+            // waited for on the wall clock, as it would be on a bus.
+            let now = self.now();
+            if let Some(due) = self.emu.next_sdo_reply().filter(|d| *d > now && *d - now <= timeout) {
+                std::thread::sleep((due - now).into());
+            }
             let now = self.now();
             self.emu.handle_timeout(now);
             self.collect();
@@ -71,7 +77,7 @@ impl Bus for DirectBus {
         if f.is_some() {
             self.stats.received += 1;
         }
-        // Nothing more can arrive until the caller sends: no point waiting.
+        // Nothing else can arrive until the caller sends: no point waiting.
         Ok(f.map(Incoming::Frame))
     }
 

@@ -7,7 +7,9 @@ use crate::faults::{FaultKind, FaultSpec, SplitMix};
 use crate::plant::{Plant, PlantConfig};
 use arm::{ArmParams, Vec2};
 use drivers::canopen::cob;
-use drivers::device::{CstDevice, DeviceConfig, DriveObjects, Identity};
+use drivers::device::{profile, CstDevice, DeviceConfig, DeviceEvent, DriveObjects, Identity};
+use drivers::eds::Eds;
+use drivers::eds::EdsError;
 use drivers::time::{Duration, Instant};
 use drivers::units::JointUnits;
 use drivers::Frame;
@@ -37,15 +39,47 @@ pub struct EmulatorConfig {
     pub period: f64,
     /// Lockstep or real time.
     pub pacing: Pacing,
-    /// Quick stop after this many SYNCs without an RPDO (0 = never).
-    pub rpdo_timeout_syncs: u32,
-    /// Quick stop after this much wall-clock time without an RPDO, ms (0 = never):
-    /// the watchdog that still fires when the master dies and SYNCs stop.
-    pub rpdo_timeout_ms: u64,
+    /// The data sheet each drive serves (see [`EmulatorConfig::generic_profiles`]).
+    pub profiles: [Eds; 2],
+    /// A manufacturer-specific watchdog no standard drive has unless configured:
+    /// quick stop after this many SYNCs without an RPDO (0 = off).
+    pub vendor_rpdo_watchdog_syncs: u32,
+    /// The same watchdog on the drive's own clock, ms (0 = off): it fires also when
+    /// the master dies and SYNCs stop.
+    pub vendor_rpdo_watchdog_ms: u64,
+    /// Each SDO reply leaves this many ms after its request (0 = at once).
+    pub sdo_reply_delay_ms: u64,
     /// Faults to inject.
     pub faults: Vec<FaultSpec>,
     /// Seed of the fault generator.
     pub seed: u64,
+}
+
+impl EmulatorConfig {
+    /// The built-in generic profile for both drives.
+    pub fn generic_profiles() -> [Eds; 2] {
+        [profile::generic(), profile::generic()]
+    }
+
+    /// The emulator a `sim_drive` set-up file describes: its drives, profiles and
+    /// `[sim]`, `[[faults]]` sections, paced as `pacing`.
+    pub fn from_setup(setup: &crate::config::SimSetup, pacing: Pacing) -> EmulatorConfig {
+        let sim = &setup.sections.sim;
+        let profile = |i: usize| setup.profiles.get(i).cloned().unwrap_or_else(profile::generic);
+        EmulatorConfig {
+            arm: setup.arm,
+            plant: setup.sections.plant,
+            drives: [setup.drives[0], setup.drives[1]],
+            period: setup.period,
+            pacing,
+            profiles: [profile(0), profile(1)],
+            vendor_rpdo_watchdog_syncs: sim.vendor_rpdo_watchdog_syncs,
+            vendor_rpdo_watchdog_ms: sim.vendor_rpdo_watchdog_ms,
+            sdo_reply_delay_ms: sim.sdo_reply_delay_ms,
+            faults: setup.sections.faults.clone(),
+            seed: sim.seed,
+        }
+    }
 }
 
 /// What the emulator did, for its log and for tests.
@@ -71,6 +105,8 @@ pub struct Summary {
     pub qd: [f64; 2],
     /// Torque acting at the end, N·m.
     pub tau: [f64; 2],
+    /// Connection losses the drives noticed (heartbeat, RPDO deadline, watchdog).
+    pub comm_losses: u64,
 }
 
 /// The plant's truth at one SYNC: what the arm really did.
@@ -104,15 +140,30 @@ pub struct Emulator {
     fault_fired: Vec<bool>,
     delayed: VecDeque<(u64, u8, Frame)>,
     out: VecDeque<Frame>,
+    events: VecDeque<(u8, DeviceEvent)>,
     truth: VecDeque<TruthRecord>,
     summary: Summary,
 }
 
 impl Emulator {
-    /// Two drives that have just powered up (boot-up messages queued).
+    /// Two drives that have just powered up (boot-up messages queued). The
+    /// profiles must be servable (a [`crate::config::SimSetup`] checked them when
+    /// it read the file; see [`Emulator::try_new`] otherwise).
     pub fn new(cfg: EmulatorConfig) -> Emulator {
+        Emulator::try_new(cfg).unwrap_or_else(|e| panic!("a drive's profile cannot be served: {e}"))
+    }
+
+    /// Two drives that have just powered up, or why a drive's profile cannot be
+    /// served (naming the data sheet and line).
+    pub fn try_new(cfg: EmulatorConfig) -> Result<Emulator, EdsError> {
         let units = [0, 1].map(|i| JointUnits { counts_per_rev: cfg.plant.counts_per_rev[i], ..cfg.drives[i] });
-        let devices = [0, 1].map(|i| {
+        let device_cfg = DeviceConfig {
+            vendor_rpdo_watchdog_syncs: cfg.vendor_rpdo_watchdog_syncs,
+            vendor_rpdo_watchdog: Duration::from_millis(cfg.vendor_rpdo_watchdog_ms),
+            sdo_reply_delay: Duration::from_millis(cfg.sdo_reply_delay_ms),
+        };
+        let mut devices = Vec::with_capacity(2);
+        for i in 0..2 {
             let u = &cfg.drives[i];
             let identity = Identity {
                 vendor_id: 0x0000_05A1,
@@ -121,15 +172,10 @@ impl Emulator {
                 serial: 1000 + u.node as u32,
                 name: format!("sim_drive CST axis {} (node {})", i + 1, u.node),
             };
-            let od = DriveObjects::new(u.node, identity, u.rated_torque_mnm);
-            CstDevice::new(
-                od,
-                DeviceConfig {
-                    rpdo_timeout_syncs: cfg.rpdo_timeout_syncs,
-                    rpdo_timeout: Duration::from_millis(cfg.rpdo_timeout_ms),
-                },
-            )
-        });
+            let od = DriveObjects::from_eds(&cfg.profiles[i], u.node, &identity, u.rated_torque_mnm)?;
+            devices.push(CstDevice::new(od, device_cfg));
+        }
+        let devices: [CstDevice; 2] = devices.try_into().unwrap_or_else(|_| unreachable!("two drives"));
         let plant = Plant::new(cfg.arm, &cfg.plant, cfg.period);
         let mut e = Emulator {
             rng: SplitMix::new(cfg.seed),
@@ -142,12 +188,13 @@ impl Emulator {
             frozen: [None; 2],
             delayed: VecDeque::with_capacity(64),
             out: VecDeque::with_capacity(64),
+            events: VecDeque::with_capacity(16),
             truth: VecDeque::with_capacity(16),
             summary: Summary::default(),
         };
         e.set_feedback();
         e.collect(false);
-        e
+        Ok(e)
     }
 
     /// The plant (truth).
@@ -196,8 +243,34 @@ impl Emulator {
         self.cfg.faults.iter().copied().find(|f| f.kind == kind && f.node == node && cycle >= f.at_cycle)
     }
 
+    /// The next connection loss a drive noticed: (node, event), for the
+    /// emulator's log. Each is a [`DeviceEvent::CommunicationLost`].
+    pub fn poll_event(&mut self) -> Option<(u8, DeviceEvent)> {
+        self.events.pop_front()
+    }
+
+    /// Take the drives' events: a connection loss whose action stops the torque
+    /// takes the torque off the arm at once (the drive's power stage is off, or
+    /// its quick stop has begun), not only at the next SYNC, which may never come.
+    fn drain_events(&mut self) {
+        for i in 0..2 {
+            while let Some(e) = self.devices[i].poll_event() {
+                if let DeviceEvent::CommunicationLost { action, .. } = e {
+                    self.summary.comm_losses += 1;
+                    if action.stops_torque() {
+                        self.plant.cut_torque(i);
+                    }
+                    if self.events.len() < 1024 {
+                        self.events.push_back((self.devices[i].node(), e));
+                    }
+                }
+            }
+        }
+    }
+
     /// Move the devices' frames to the bus, through the active faults.
     fn collect(&mut self, at_sync: bool) {
+        self.drain_events();
         let cycle = self.summary.syncs;
         if at_sync {
             // Release TPDOs whose delay has run out, before this SYNC's own.
@@ -330,9 +403,15 @@ impl Emulator {
         self.collect(false);
     }
 
-    /// When heartbeats are next due.
+    /// When a drive next needs [`Emulator::handle_timeout`] (heartbeats, delayed
+    /// SDO replies, heartbeat consumers, RPDO deadlines, watchdogs).
     pub fn next_deadline(&self) -> Option<Instant> {
         self.devices.iter().filter_map(|d| d.next_deadline()).min()
+    }
+
+    /// When the next delayed SDO reply is due, if one waits.
+    pub fn next_sdo_reply(&self) -> Option<Instant> {
+        self.devices.iter().filter_map(|d| d.next_sdo_reply()).min()
     }
 }
 
@@ -386,8 +465,10 @@ mod tests {
             drives: [unit(1, 1_024_000, 50_000), unit(2, 655_360, 5_000)],
             period: PERIOD.as_secs_f64(),
             pacing: Pacing::Lockstep,
-            rpdo_timeout_syncs: 10,
-            rpdo_timeout_ms: 0,
+            profiles: EmulatorConfig::generic_profiles(),
+            vendor_rpdo_watchdog_syncs: 0,
+            vendor_rpdo_watchdog_ms: 0,
+            sdo_reply_delay_ms: 0,
             faults,
             seed: 1,
         }

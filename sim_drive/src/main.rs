@@ -9,10 +9,18 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 const USAGE: &str = "\
 usage: sim_drive --iface IFACE --config FILE [--lockstep] [--fault SPEC]... [--seed N] [--truth FILE]
+       sim_drive --export-eds
   --lockstep     every SYNC advances the physics exactly one period (default: real time)
   --fault SPEC   kind=drop|delay|freeze|fault|no-heartbeat|silent,node=N,at=CYCLE|at_s=S[,fraction=F][,cycles=K]
+  --seed N       seed of the fault generator (default: [sim] seed)
   --truth FILE   write the plant's truth, one JSON line per SYNC
-Prints a JSON summary line on exit (SIGINT/SIGTERM end it cleanly).";
+  --export-eds   print the built-in generic profile (a CiA 306 EDS) and exit
+Each drive serves the data sheet its [[drives]] table names: profile = \"generic\" (the default)
+or an EDS/DCF path relative to the config file. The drives behave as standard CiA 301/402
+drives: [sim] vendor_rpdo_watchdog_syncs / vendor_rpdo_watchdog_ms turn on a manufacturer-specific
+RPDO watchdog (default off), sdo_reply_delay_ms delays every SDO reply (default 0).
+Prints each connection loss a drive notices on stderr, and a JSON summary line on exit
+(SIGINT/SIGTERM end it cleanly).";
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -44,6 +52,10 @@ fn run() -> Result<(), String> {
             "--fault" => faults.push(val()?),
             "--seed" => seed = Some(val()?.parse::<u64>().map_err(|e| format!("--seed: {e}"))?),
             "--truth" => truth = Some(val()?),
+            "--export-eds" => {
+                print!("{}", drivers::device::profile::GENERIC_EDS);
+                return Ok(());
+            }
             "-h" | "--help" => {
                 println!("{USAGE}");
                 return Ok(());
@@ -58,16 +70,11 @@ fn run() -> Result<(), String> {
     for f in &faults {
         all_faults.push(FaultSpec::parse(f, setup.period)?);
     }
+    let pacing = if lockstep { Pacing::Lockstep } else { Pacing::Realtime };
     let cfg = EmulatorConfig {
-        arm: setup.arm,
-        plant: setup.sections.plant,
-        drives: [setup.drives[0], setup.drives[1]],
-        period: setup.period,
-        pacing: if lockstep { Pacing::Lockstep } else { Pacing::Realtime },
-        rpdo_timeout_syncs: setup.sections.sim.rpdo_timeout_syncs,
-        rpdo_timeout_ms: setup.sections.sim.rpdo_timeout_ms,
         faults: all_faults,
         seed: seed.unwrap_or(setup.sections.sim.seed),
+        ..EmulatorConfig::from_setup(&setup, pacing)
     };
     // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
     unsafe {
@@ -75,15 +82,20 @@ fn run() -> Result<(), String> {
         libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
     }
     let mut bus = SocketCanBus::open(&iface, &[], false).map_err(|e| e.to_string())?;
-    let mut emu = Emulator::new(cfg);
+    let mut emu = Emulator::try_new(cfg).map_err(|e| e.to_string())?;
     let mut truth_out = match &truth {
         Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| format!("{p}: {e}"))?)),
         None => None,
     };
-    let summary = sim_drive::run::serve(&mut emu, &mut bus, &STOP, |t| {
+    let truth_line = |t: &sim_drive::TruthRecord| {
         if let Some(w) = truth_out.as_mut() {
             let _ = serde_json::to_writer(&mut *w, t);
             let _ = w.write_all(b"\n");
+        }
+    };
+    let summary = sim_drive::run::serve_logged(&mut emu, &mut bus, &STOP, truth_line, |node, e, t| {
+        if let drivers::device::DeviceEvent::CommunicationLost { cause, action } = e {
+            eprintln!("sim_drive: {:.3} s: node {node}: connection lost ({cause:?}): {action:?}", t.as_secs_f64());
         }
     })
     .map_err(|e| e.to_string())?;

@@ -98,6 +98,14 @@ impl Plant {
         self.pending = tau;
     }
 
+    /// Joint `i`'s drive stopped applying torque now (a connection loss took its
+    /// power stage off or quick-stopped it): none acts from here, nor after the
+    /// next SYNC.
+    pub fn cut_torque(&mut self, i: usize) {
+        self.active[i] = 0.0;
+        self.pending[i] = 0.0;
+    }
+
     /// Drop any commanded torque (drive disabled or quick stop): nothing acts after
     /// the next SYNC.
     pub fn release(&mut self) {

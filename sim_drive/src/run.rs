@@ -2,6 +2,7 @@
 
 use crate::emulator::{Emulator, Summary, TruthRecord};
 use drivers::bus::{Bus, BusError, Incoming};
+use drivers::device::DeviceEvent;
 use drivers::time::{Duration, Instant};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -14,7 +15,23 @@ pub fn serve(
     emu: &mut Emulator,
     bus: &mut dyn Bus,
     stop: &AtomicBool,
+    truth: impl FnMut(&TruthRecord),
+) -> Result<Summary, BusError> {
+    serve_logged(emu, bus, stop, truth, |_, _, _| {})
+}
+
+/// [`serve`], with `event` told of each connection loss a drive noticed: the
+/// node, the event, and the time since the call.
+///
+/// Every deadline the drives have is honoured on the wall clock, whatever the
+/// pacing of the physics: heartbeats, delayed SDO replies (`sdo_reply_delay_ms`),
+/// heartbeat consumers, RPDO deadlines.
+pub fn serve_logged(
+    emu: &mut Emulator,
+    bus: &mut dyn Bus,
+    stop: &AtomicBool,
     mut truth: impl FnMut(&TruthRecord),
+    mut event: impl FnMut(u8, &DeviceEvent, Duration),
 ) -> Result<Summary, BusError> {
     let start = std::time::Instant::now();
     let now = || Instant::ZERO + Duration::from(start.elapsed());
@@ -25,11 +42,14 @@ pub fn serve(
         while let Some(t) = emu.poll_truth() {
             truth(&t);
         }
+        while let Some((node, e)) = emu.poll_event() {
+            event(node, &e, Duration::from(start.elapsed()));
+        }
         if stop.load(Ordering::Relaxed) {
             return Ok(emu.summary());
         }
         let t = now();
-        // Wake for the next heartbeat, and at least every 20 ms to see `stop`.
+        // Wake for the drives' next deadline, and at least every 20 ms to see `stop`.
         let wait = emu.next_deadline().map_or(STOP_POLL, |d| (d - t).min(STOP_POLL));
         match bus.recv_timeout(wait.max(Duration::from_micros(1))) {
             Ok(Some(Incoming::Frame(f))) => emu.handle_frame(&f, now()),
