@@ -36,7 +36,7 @@ impl Profile {
     pub fn generic() -> Profile {
         // The text is part of this crate and read by its tests; a failure here is a
         // build defect, not input from outside.
-        let eds = Eds::parse(crate::device::GENERIC_EDS, GENERIC_NAME).unwrap_or_default();
+        let eds = Eds::parse(crate::device::profile::GENERIC_EDS, GENERIC_NAME).unwrap_or_default();
         Profile { origin: GENERIC_NAME.into(), eds }
     }
 
