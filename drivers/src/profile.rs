@@ -14,11 +14,18 @@ use std::path::Path;
 pub const GENERIC_NAME: &str = "generic";
 
 /// One drive's profile.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Clone, PartialEq)]
 pub struct Profile {
     /// Where it came from (a file path, or `generic`), for messages.
     pub origin: String,
     eds: Eds,
+}
+
+impl std::fmt::Debug for Profile {
+    /// The origin and the size: a whole dictionary in a debug print helps nobody.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Profile({}, {} objects)", self.origin, self.eds.objects.len())
+    }
 }
 
 impl Profile {

@@ -209,7 +209,9 @@ fn a_device_that_stops_answering_sdo_times_out_with_an_abort() {
     let (drive, e) = failure(&mut m).unwrap();
     assert_eq!(drive, Some(1));
     assert!(e.contains("1000:00 timed out after 50 ms"), "{e}");
-    assert_eq!(m.poll_frame().unwrap().to_string(), "601#8000100000000405", "abort 0x05040000");
+    // The gateway's own heartbeat (0x77F, operational) is due by now too.
+    let after: Vec<String> = std::iter::from_fn(|| m.poll_frame()).map(|f| f.to_string()).collect();
+    assert_eq!(after, ["77F#05", "601#8000100000000405"], "heartbeat, then abort 0x05040000");
 }
 
 #[test]

@@ -44,6 +44,9 @@ pub struct Setup {
     /// parsed (a relative path is the config file's directory's).
     #[serde(skip)]
     pub profiles: Vec<Profile>,
+    /// The directory relative profile paths are taken from.
+    #[serde(skip)]
+    pub base_dir: std::path::PathBuf,
     /// How the control thread runs.
     pub runtime: RuntimeConfig,
     /// Defaults for a trial.
@@ -222,19 +225,24 @@ impl Setup {
     /// Parse and validate TOML text; `origin` names it in errors, and a relative
     /// profile path is taken from its directory.
     pub fn parse(text: &str, origin: &str) -> Result<Setup, ConfigError> {
+        let setup = Setup::read(text, origin)?;
+        located(text, origin, setup.problems())?;
+        Ok(setup)
+    }
+
+    /// Parse TOML text and read the drives' profiles, without judging the values.
+    pub fn read(text: &str, origin: &str) -> Result<Setup, ConfigError> {
         let mut setup: Setup = parse_toml(text, origin)?;
         let problems = setup.load_profiles(origin);
-        if !problems.is_empty() {
-            return Err(located(text, origin, problems).unwrap_err());
-        }
-        located(text, origin, setup.problems())?;
+        located(text, origin, problems)?;
         Ok(setup)
     }
 
     /// Read each drive's profile; every one that does not read is a problem of
     /// its `drives[i].profile`.
     fn load_profiles(&mut self, origin: &str) -> Vec<Problem> {
-        let base = Path::new(origin).parent().unwrap_or(Path::new(""));
+        let base = Path::new(origin).parent().unwrap_or(Path::new("")).to_path_buf();
+        self.base_dir = base.clone();
         let mut out = Vec::new();
         self.profiles = self
             .drives
@@ -249,6 +257,32 @@ impl Setup {
                 }),
             })
             .collect();
+        out
+    }
+
+    /// `text` (this set-up's file) with every relative `profile` path made
+    /// absolute, for a copy of the file read from another directory (the
+    /// emulator's, beside the log).
+    pub fn with_absolute_profiles(&self, text: &str) -> String {
+        let mut out = String::with_capacity(text.len());
+        for line in text.split_inclusive('\n') {
+            let key = line.trim_start();
+            let is_profile = key.starts_with("profile") && key["profile".len()..].trim_start().starts_with('=');
+            let rel = self
+                .drives
+                .iter()
+                .filter_map(|d| d.profile.as_deref())
+                .find(|p| *p != GENERIC_NAME && Path::new(p).is_relative() && line.contains(&format!("\"{p}\"")));
+            match (is_profile, rel) {
+                (true, Some(p)) => {
+                    let abs = self.base_dir.join(p);
+                    let abs = std::fs::canonicalize(&abs).unwrap_or(abs);
+                    let quoted = toml::Value::String(abs.display().to_string()).to_string();
+                    out.push_str(&line.replacen(&format!("\"{p}\""), &quoted, 1));
+                }
+                _ => out.push_str(line),
+            }
+        }
         out
     }
 

@@ -38,7 +38,7 @@ impl EmulatedSetup {
 
     /// Parse and validate both parts of `text`.
     pub fn parse(text: &str, origin: &str) -> Result<EmulatedSetup, ConfigError> {
-        let setup: Setup = parse_toml(text, origin)?;
+        let setup = Setup::read(text, origin)?;
         let sim: SimSections = parse_toml(text, origin)?;
         let mut problems = setup.problems();
         let sim_problems = sim.problems(setup.period, &setup.units(), setup.bus.heartbeat_timeout_ms);
@@ -131,11 +131,11 @@ impl EmulatedSetup {
     /// In lockstep over a bus the first missing reply waits
     /// `runtime.lockstep_reply_timeout_ms`, the rest a period each; all
     /// `bus.missing_reply_cycles` of them must add up before the drive's wall-clock
-    /// watchdog `sim.rpdo_timeout_ms` quick-stops it, or the log names the watchdog
+    /// vendor watchdog `sim.vendor_rpdo_watchdog_ms` (when on) quick-stops it, or the log names the watchdog
     /// instead of the missing replies (see `RuntimeConfig::lockstep_reply_timeout_ms`).
     fn watchdog_problem(&self) -> Option<Problem> {
         let s = &self.setup;
-        let watchdog = self.sim.sim.rpdo_timeout_ms as f64;
+        let watchdog = self.sim.sim.vendor_rpdo_watchdog_ms as f64;
         let misses = s.bus.missing_reply_cycles.saturating_sub(1) as f64;
         let noticed = s.runtime.lockstep_reply_timeout_ms as f64 + misses * s.period * 1e3;
         (watchdog > 0.0 && noticed >= watchdog).then(|| Problem {
@@ -143,7 +143,7 @@ impl EmulatedSetup {
             line: None,
             message: format!(
                 "{} ms: expected 1–{} (with {} more missing cycles the gateway notices a silent drive after {} ms, \
-                 but the drive's watchdog sim.rpdo_timeout_ms = {} ms quick-stops it first)",
+                 but the drive's vendor watchdog sim.vendor_rpdo_watchdog_ms = {} ms quick-stops it first)",
                 s.runtime.lockstep_reply_timeout_ms,
                 sig((watchdog - misses * s.period * 1e3 - 1.0).floor().max(1.0)),
                 misses,
@@ -171,8 +171,10 @@ impl EmulatedSetup {
             drives: [s.drives[0].units, s.drives[1].units],
             period: s.period,
             pacing: Pacing::Lockstep,
-            rpdo_timeout_syncs: self.sim.sim.rpdo_timeout_syncs,
-            rpdo_timeout_ms: self.sim.sim.rpdo_timeout_ms,
+            profiles: [s.profile(0).eds().clone(), s.profile(1).eds().clone()],
+            vendor_rpdo_watchdog_syncs: self.sim.sim.vendor_rpdo_watchdog_syncs,
+            vendor_rpdo_watchdog_ms: self.sim.sim.vendor_rpdo_watchdog_ms,
+            sdo_reply_delay_ms: self.sim.sim.sdo_reply_delay_ms,
             faults: self.sim.faults.clone(),
             seed: self.sim.sim.seed,
         }

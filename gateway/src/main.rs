@@ -391,7 +391,7 @@ fn execute(p: Plan) -> Result<(), String> {
             setup: setup.clone(),
             #[cfg(feature = "emulator")]
             sim: p_sim.clone(),
-            setup_toml: text.clone(),
+            setup_toml: setup.with_absolute_profiles(&text),
             controller: *inner,
             seconds,
             log_path: out.join(format!("{}.mcap", inner.name())),

@@ -18,7 +18,7 @@ fn check(text: &str) -> (bool, String) {
 #[test]
 fn a_dozen_bad_configs_each_get_a_clear_message() {
     let base = gateway::config::DEFAULT_TOML;
-    let cases: [(&str, &str, &str); 15] = [
+    let cases: [(&str, &str, &str); 16] = [
         ("m2 = 3.880", "m2 = 0.0", "arm.m2"),
         ("kv = [15.0, 40.0]", "kv = [15.0, -40.0]", "control.gains.kv[1]"),
         ("kv = [15.0, 40.0]", "kv = [15.0, 4000.0]", "unstable in discrete time"),
@@ -33,7 +33,8 @@ fn a_dozen_bad_configs_each_get_a_clear_message() {
         ("reply_deadline_us = 600", "reply_deadline_us = 1500", "runtime.reply_deadline_us"),
         ("radius = 0.085", "radius = 0.085\nspeed = 3", "unknown field `speed`"),
         ("counts_per_rev = 655360 ", "counts_per_rev = 65536 ", "differs from plant.counts_per_rev[1]"),
-        ("rpdo_timeout_ms = 500 ", "rpdo_timeout_ms = 100 ", "must exceed bus.heartbeat_timeout_ms"),
+        ("zero_offset_counts = 0 ", "zero_offset_counts = 0\nprofile = \"drives/none.eds\" ", "drives[0].profile"),
+        ("node_id = 127 ", "node_id = 2 ", "bus.node_id"),
     ];
     for (from, to, want) in cases {
         assert!(base.contains(from), "the default config lacks `{from}`");

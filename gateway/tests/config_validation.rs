@@ -261,12 +261,6 @@ fn absurd_configs_are_refused_with_field_and_range() {
             "100 µs: expected 325–810 (",
         ),
         (
-            "lockstep_reply_timeout_ms = 250",
-            "lockstep_reply_timeout_ms = 600",
-            "runtime.lockstep_reply_timeout_ms",
-            "600 ms: expected 1–495 (",
-        ),
-        (
             "torque_limit = [200.0, 15.0]",
             "torque_limit = [200.0, 10.0]",
             "limits.torque_max[1]",
@@ -341,4 +335,19 @@ fn bus_needs_only_the_common_settings() {
     assert_eq!(s.setup.bus, d.setup.bus, "the defaults are the shipped values");
     let msg = errors(&format!("{DEFAULT_TOML}\n[protocol.odrive]\naxis_ids = [0, 1]\n"));
     assert!(msg.contains("protocol.odrive") && msg.contains("no protocol is called"), "{msg}");
+}
+
+/// The emulator's vendor watchdog, when switched on, must not beat the gateway's
+/// own missing-reply check in lockstep (off, as it is by default, it cannot).
+#[test]
+fn a_vendor_watchdog_must_not_beat_the_missing_reply_check() {
+    let text = with("[sim]", "[sim]\nvendor_rpdo_watchdog_ms = 400").replacen(
+        "lockstep_reply_timeout_ms = 250",
+        "lockstep_reply_timeout_ms = 600",
+        1,
+    );
+    let msg = errors(&text);
+    assert!(msg.contains("runtime.lockstep_reply_timeout_ms: 600 ms: expected 1–395 ("), "{msg}");
+    let off = with("lockstep_reply_timeout_ms = 250", "lockstep_reply_timeout_ms = 600");
+    EmulatedSetup::parse(&off, "test.toml").unwrap_or_else(|e| panic!("watchdog off: {e}"));
 }

@@ -188,9 +188,8 @@ fn killing_sim_drive_mid_trial_stops_safely() {
 #[test]
 #[ignore = "vcan: run through tests/with-vcan (see README)"]
 fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
-    // The standard path only: the drives watch the gateway's heartbeat (0x1016 =
-    // 127 << 16 | 100 ms) and quick-stop on its loss (0x6007 = 3); the emulator's
-    // own RPDO watchdog is off (it is by default).
+    // The standard path only: the drives watch the gateway's heartbeat (0x1016) and quick-stop on its loss (0x6007 = 3); the emulator's
+    // own RPDO watchdog is off (it is by default). 0x1016 = 127 << 16 | 300 ms.
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir("killgw");
     let cfg = config_with(&dir, "");
@@ -251,8 +250,8 @@ fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
         for (id, t) in &emcy {
             let ms = t.duration_since(hb).as_secs_f64() * 1e3;
             println!("drive 0x{:03X}: EMCY 0x8130 {ms:.1} ms after the gateway's last heartbeat", id - 0x80);
-            // 0x1016 time (100 ms) plus one period, and the VM's timer slack.
-            assert!(ms <= 100.0 + 1.0 + 10.0, "drive 0x{id:03X} reacted {ms:.1} ms after the last heartbeat");
+            // 0x1016 time (300 ms) plus one period, and the VM's timer slack.
+            assert!(ms <= 300.0 + 1.0 + 10.0, "drive 0x{id:03X} reacted {ms:.1} ms after the last heartbeat");
         }
     }
     let log = read_log(&dir.join("dahl.mcap")).expect("a killed trial's log still opens");

@@ -23,7 +23,6 @@ pub mod profile;
 #[cfg(test)]
 mod tests;
 
-
 use crate::canopen::emcy::{self, Emcy};
 use crate::canopen::heartbeat::HeartbeatProducer;
 use crate::canopen::nmt::{self, NmtAction, NmtCommand, NmtSlave, NmtState};

@@ -109,10 +109,10 @@ mod defaults {
         127
     }
     pub fn gateway_heartbeat_ms() -> u16 {
-        20
+        50
     }
     pub fn gateway_heartbeat_timeout_ms() -> u16 {
-        100
+        300
     }
     pub fn abort_connection() -> i16 {
         3
