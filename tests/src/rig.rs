@@ -28,9 +28,10 @@ pub fn setup() -> EmulatedSetup {
     s.setup.bus.sdo_timeout_ms = 2000;
     s.setup.bus.boot_timeout_ms = 10_000;
     s.setup.bus.enable_step_timeout_ms = 5000;
-    // The drives' wall-clock RPDO watchdog is tested on its own; elsewhere a test
-    // thread that is scheduled late must not quick-stop the drives.
-    s.sim.sim.rpdo_timeout_ms = 0;
+    // The drives watch the gateway's heartbeat on the wall clock: that reaction
+    // is tested on its own; elsewhere a test thread scheduled late must not
+    // quick-stop the drives.
+    s.setup.bus.gateway_heartbeat_timeout_ms = 3000;
     s
 }
 
