@@ -434,4 +434,59 @@ mod tests {
             s.drives.iter().map(|t| toml::Value::Table(t.get_ref().clone()).try_into().unwrap()).collect();
         assert!(s.sections.problems(s.period, &drives, 350).iter().all(|(f, _)| f != "plant.friction.sigma0[1]"));
     }
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("sim_drive-config-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(d.join("drives")).unwrap();
+        d
+    }
+
+    #[test]
+    fn drives_serve_the_generic_profile_unless_told_otherwise() {
+        let s = SimSetup::parse(CICESE, "config/cicese-arm.toml").unwrap();
+        assert_eq!(s.profiles, vec![profile::generic(), profile::generic()]);
+        assert_eq!(s.sections.sim, SimSection::default(), "the shipped config turns on no vendor option");
+        let named = with("node = 1 ", "profile = \"generic\"\nnode = 1 ");
+        assert_eq!(SimSetup::parse(&named, "t.toml").unwrap().profiles[0], profile::generic());
+    }
+
+    #[test]
+    fn a_profile_path_is_relative_to_the_config_file() {
+        let dir = temp_dir("path");
+        let sheet = profile::GENERIC_EDS.replace("VendorName=sim_drive", "VendorName=Other");
+        std::fs::write(dir.join("drives/other.eds"), &sheet).unwrap();
+        let text = with("node = 2 ", "profile = \"drives/other.eds\"\nnode = 2 ");
+        let path = dir.join("set-up.toml");
+        std::fs::write(&path, &text).unwrap();
+        let s = SimSetup::load(&path).unwrap();
+        assert_eq!(s.profiles[0], profile::generic());
+        assert_eq!(s.profiles[1].device_info.get("vendorname").map(String::as_str), Some("Other"));
+        assert_eq!(s.drives[1].node, 2, "the rest of the table is read as before");
+        assert_eq!(drive_profiles(&text, &path.display().to_string()).unwrap()[1], s.profiles[1]);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn a_bad_profile_names_the_file_and_field() {
+        let dir = temp_dir("bad");
+        let path = dir.join("set-up.toml").display().to_string();
+        let e = SimSetup::parse(&with("node = 2 ", "profile = \"drives/none.eds\"\nnode = 2 "), &path).unwrap_err();
+        assert!(e.starts_with(&format!("{path}: drives[1].profile: ")) && e.contains("none.eds"), "{e}");
+        // A sheet that reads but lacks what a CST drive needs.
+        let no_cw = profile::GENERIC_EDS.replace("[6040]", "[2040]");
+        std::fs::write(dir.join("drives/no-cw.eds"), no_cw).unwrap();
+        let e = SimSetup::parse(&with("node = 1 ", "profile = \"drives/no-cw.eds\"\nnode = 1 "), &path).unwrap_err();
+        assert!(e.contains("drives[0].profile: ") && e.contains("0x6040"), "{e}");
+        // A line of the sheet that does not read.
+        let broken = profile::GENERIC_EDS.replace("AccessType=rww", "AccessType=sometimes");
+        std::fs::write(dir.join("drives/broken.eds"), broken).unwrap();
+        let e = SimSetup::parse(&with("node = 1 ", "profile = \"drives/broken.eds\"\nnode = 1 "), &path).unwrap_err();
+        assert!(e.contains("drives[0].profile: ") && e.contains("broken.eds:") && e.contains("sometimes"), "{e}");
+        let e = SimSetup::parse(&with("node = 1 ", "profile = 7\nnode = 1 "), &path).unwrap_err();
+        assert!(e.contains("drives[0].profile: 7: expected \"generic\""), "{e}");
+        // Unknown keys of a drive are still refused, with the table's line.
+        let e = SimSetup::parse(&with("node = 1 ", "nod = 1\nnode = 1 "), "t.toml").unwrap_err();
+        assert!(e.starts_with("t.toml:67: drives[0]: ") && e.contains("nod"), "{e}");
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }

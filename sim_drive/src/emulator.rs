@@ -527,4 +527,57 @@ mod tests {
         assert!((200..220).contains(&stop), "{stop}");
         assert!(run.missing_cycles >= 5);
     }
+
+    fn ms(t: u64) -> Instant {
+        Instant::from_micros(t * 1000)
+    }
+
+    /// Node 1 consumes node 127's heartbeat (0x1016 sub 1 = 127, 100 ms) and is
+    /// enabled with 1000 ‰ (50 N·m); the heartbeat stops: EMCY 0x8130, the
+    /// 0x6007 quick stop, and the arm has no torque from that moment, not from a
+    /// SYNC that a dead master never sends.
+    #[test]
+    fn a_lost_master_heartbeat_takes_the_torque_off_at_once() {
+        let mut e = Emulator::new(config(Vec::new()));
+        let send = |e: &mut Emulator, f: &str, t: Instant| e.handle_frame(&Frame::parse(f).unwrap(), t);
+        send(&mut e, "601#2F6060000A000000", ms(0));
+        send(&mut e, "601#2316100164007F00", ms(0));
+        send(&mut e, "000#0100", ms(0));
+        for cw in ["06", "07", "0F"] {
+            send(&mut e, &format!("201#{cw}00E803"), ms(0));
+            send(&mut e, "080#", ms(0));
+        }
+        send(&mut e, "080#", ms(1));
+        assert_eq!(e.plant().applied_torque()[0], 50.0);
+        while e.poll_frame().is_some() {}
+        send(&mut e, "77F#05", ms(10));
+        e.handle_timeout(ms(110));
+        assert_eq!(e.poll_event(), None, "in time");
+        e.handle_timeout(ms(111));
+        assert_eq!(e.plant().applied_torque()[0], 0.0);
+        let lost = drivers::device::DeviceEvent::CommunicationLost {
+            cause: drivers::device::CommLoss::Heartbeat { producer: 127 },
+            action: drivers::device::LossAction::QuickStop,
+        };
+        assert_eq!(e.poll_event(), Some((1, lost)));
+        assert_eq!(e.poll_frame().map(|f| f.to_string()).as_deref(), Some("081#3081110000000000"));
+        assert_eq!((e.summary().comm_losses, e.device(0).power_state()), (1, drivers::cia402::State::QuickStopActive));
+    }
+
+    /// `sdo_reply_delay_ms`: the reply comes that late, on the wall clock, also
+    /// through the in-process bus.
+    #[test]
+    fn sdo_replies_come_after_the_configured_delay() {
+        use drivers::bus::{Bus, Incoming};
+        let mut cfg = config(Vec::new());
+        cfg.sdo_reply_delay_ms = 20;
+        let mut b = crate::direct::DirectBus::new(cfg);
+        while b.recv_timeout(Duration::ZERO).unwrap().is_some() {}
+        let start = std::time::Instant::now();
+        b.send(&drivers::canopen::sdo::upload_request(1, 0x1000, 0)).unwrap();
+        assert_eq!(b.recv_timeout(Duration::ZERO).unwrap(), None, "not yet");
+        let reply = b.recv_timeout(Duration::from_millis(2000)).unwrap();
+        assert!(start.elapsed() >= std::time::Duration::from_millis(20));
+        assert!(matches!(reply, Some(Incoming::Frame(f)) if f.to_string() == "581#4300100092010200"), "{reply:?}");
+    }
 }

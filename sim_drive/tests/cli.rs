@@ -1,0 +1,35 @@
+//! The `sim_drive` binary's own outputs: the exported profile and the usage text.
+
+use std::process::Command;
+
+fn sim_drive(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_sim_drive")).args(args).output().expect("sim_drive runs");
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// `config/drives/generic.eds` is what `--export-eds` prints: regenerate it with
+/// `sim_drive --export-eds > config/drives/generic.eds` when the profile changes.
+#[test]
+fn the_shipped_generic_eds_is_the_export() {
+    let (ok, out) = sim_drive(&["--export-eds"]);
+    assert!(ok);
+    let shipped = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/drives/generic.eds"))
+        .expect("config/drives/generic.eds");
+    assert!(out == shipped, "config/drives/generic.eds differs from `sim_drive --export-eds`");
+    assert_eq!(out, drivers::device::profile::GENERIC_EDS);
+    drivers::eds::Eds::parse(&out, "export").expect("the export reads as a data sheet");
+}
+
+#[test]
+fn the_usage_names_every_option() {
+    let (ok, out) = sim_drive(&["--help"]);
+    assert!(ok);
+    for opt in ["--iface", "--config", "--lockstep", "--fault", "--seed", "--truth", "--export-eds", "profile"] {
+        assert!(out.contains(opt), "--help lacks {opt}: {out}");
+    }
+    for key in ["vendor_rpdo_watchdog_syncs", "vendor_rpdo_watchdog_ms", "sdo_reply_delay_ms"] {
+        assert!(out.contains(key), "--help lacks [sim] {key}");
+    }
+    let (ok, _) = sim_drive(&["--bogus"]);
+    assert!(!ok);
+}
