@@ -28,9 +28,9 @@ pub fn setup() -> EmulatedSetup {
     s.setup.bus.sdo_timeout_ms = 2000;
     s.setup.bus.boot_timeout_ms = 10_000;
     s.setup.bus.enable_step_timeout_ms = 5000;
-    // The drives' wall-clock RPDO watchdog is tested on its own; elsewhere a test
+    // The drives' vendor RPDO watchdog is off unless a test turns it on: a test
     // thread that is scheduled late must not quick-stop the drives.
-    s.sim.sim.rpdo_timeout_ms = 0;
+    s.sim.sim.vendor_rpdo_watchdog_ms = 0;
     s
 }
 

@@ -168,34 +168,59 @@ fn reenable_by_hand(s: &Setup, bus: &mut dyn drivers::bus::Bus) {
     }
 }
 
+fn emcy_codes(log: &[Frame]) -> Vec<u16> {
+    log.iter()
+        .filter(|f| f.id() == 0x081 || f.id() == 0x082)
+        .filter_map(|f| Emcy::decode(f).ok())
+        .map(|e| e.1.code)
+        .collect()
+}
+
+/// A standard drive does not stop by itself when RPDOs stop: without a heartbeat
+/// consumer or an RPDO event timer set up, and with no vendor watchdog, it keeps
+/// its state and sends no EMCY.
 #[test]
-fn rpdo_timeout_quick_stops_with_emcy_8250() {
+fn standard_drives_keep_going_when_rpdos_stop() {
     let s = setup();
+    assert_eq!(s.sim.sim.vendor_rpdo_watchdog_syncs, 0, "off in the shipped config");
+    let drives = Drives::in_process(emulator_config(&s, &[]));
+    let mut tap = drives.endpoint();
+    let mut bus = drives.endpoint();
+    reenable_by_hand(&s.setup, bus.as_mut());
+    for _ in 0..50 {
+        bus.send(&Frame::new(0x080, &[]).unwrap()).unwrap();
+    }
+    let log = drain_log(tap.as_mut());
+    assert_eq!(emcy_codes(&log), Vec::<u16>::new(), "{log:?}");
+    // Still operation enabled: statusword 0x0237 in the last TPDOs.
+    let last = log.iter().rev().find(|f| f.id() == 0x181).expect("TPDOs go on");
+    assert_eq!(u16::from_le_bytes([last.data()[0], last.data()[1]]) & 0x6F, 0x27, "{last}");
+    drives.finish();
+}
+
+#[test]
+fn vendor_rpdo_watchdog_quick_stops_with_emcy_8250() {
+    let mut s = setup();
+    s.sim.sim.vendor_rpdo_watchdog_syncs = 10;
     let drives = Drives::in_process(emulator_config(&s, &[]));
     let mut tap = drives.endpoint();
     let mut bus = drives.endpoint();
     // Then a SYNC storm without RPDOs from the enabled drives.
     reenable_by_hand(&s.setup, bus.as_mut());
-    for _ in 0..(s.sim.sim.rpdo_timeout_syncs + 2) {
+    for _ in 0..(s.sim.sim.vendor_rpdo_watchdog_syncs + 2) {
         bus.send(&Frame::new(0x080, &[]).unwrap()).unwrap();
     }
     let log = drain_log(tap.as_mut());
-    let emcys: Vec<u16> = log
-        .iter()
-        .filter(|f| f.id() == 0x081 || f.id() == 0x082)
-        .filter_map(|f| Emcy::decode(f).ok())
-        .map(|e| e.1.code)
-        .collect();
-    assert_eq!(emcys, vec![RPDO_TIMEOUT, RPDO_TIMEOUT], "{log:?}");
+    assert_eq!(emcy_codes(&log), vec![RPDO_TIMEOUT, RPDO_TIMEOUT], "{log:?}");
     drives.finish();
 }
 
 #[test]
-fn rpdo_watchdog_on_wall_time_quick_stops_when_syncs_stop_too() {
-    // A master that dies takes its SYNCs with it: the drives' watchdog must still
-    // run on their own clock.
+fn vendor_rpdo_watchdog_on_wall_time_quick_stops_when_syncs_stop_too() {
+    // A master that dies takes its SYNCs with it: the vendor watchdog, where
+    // configured, must still run on the drives' own clock.
     let mut s = setup();
-    s.sim.sim.rpdo_timeout_ms = 100;
+    s.sim.sim.vendor_rpdo_watchdog_ms = 100;
     let drives = Drives::in_process(emulator_config(&s, &[]));
     let mut tap = drives.endpoint();
     let mut bus = drives.endpoint();
@@ -214,6 +239,45 @@ fn rpdo_watchdog_on_wall_time_quick_stops_when_syncs_stop_too() {
     for (_, after) in &emcys {
         assert!(*after >= std::time::Duration::from_millis(100), "watchdog fired early: {emcys:?}");
     }
+    drives.finish();
+}
+
+/// The standard way a drive notices a dead master (CiA 301 §7.2.8.3.2.2): each
+/// drive consumes the master's heartbeat (0x1016 sub 1 = node 127, 100 ms); the
+/// heartbeat stops, and each sends EMCY 0x8130, quick-stops (0x6007 = 3) and goes
+/// pre-operational (0x1029 = 0): no more TPDOs.
+#[test]
+fn drives_that_consume_the_master_heartbeat_stop_when_it_stops() {
+    let s = setup();
+    let drives = Drives::in_process(emulator_config(&s, &[]));
+    let mut tap = drives.endpoint();
+    let mut bus = drives.endpoint();
+    reenable_by_hand(&s.setup, bus.as_mut());
+    for node in [1u8, 2] {
+        let entry = (127u32 << 16 | 100).to_le_bytes();
+        bus.send(&drivers::canopen::sdo::download_request(node, 0x1016, 1, &entry).unwrap()).unwrap();
+    }
+    bus.send(&Frame::parse("77F#05").unwrap()).unwrap();
+    let silent = std::time::Instant::now();
+    let mut emcys = Vec::new();
+    let mut confirmed = 0;
+    while emcys.len() < 2 && silent.elapsed() < std::time::Duration::from_secs(5) {
+        if let Ok(Some(drivers::bus::Incoming::Frame(f))) = tap.recv_timeout(Duration::from_millis(20)) {
+            confirmed += (f.to_string() == format!("58{}#6016100100000000", f.id() & 0xF)) as usize;
+            if let Ok((node, e)) = Emcy::decode(&f) {
+                emcys.push((node, e.code, silent.elapsed()));
+            }
+        }
+    }
+    assert_eq!(confirmed, 2, "both drives took the entry");
+    assert_eq!(emcys.len(), 2, "{emcys:?}");
+    for (_, code, after) in &emcys {
+        assert_eq!(*code, drivers::canopen::emcy::HEARTBEAT_ERROR, "{emcys:?}");
+        assert!(*after >= std::time::Duration::from_millis(100), "lost early: {emcys:?}");
+    }
+    bus.send(&Frame::new(0x080, &[]).unwrap()).unwrap();
+    let log = drain_log(tap.as_mut());
+    assert!(!log.iter().any(|f| f.id() == 0x181 || f.id() == 0x182), "pre-operational: no TPDO: {log:?}");
     drives.finish();
 }
 
