@@ -30,8 +30,9 @@ pub fn setup() -> EmulatedSetup {
     s.setup.bus.enable_step_timeout_ms = 5000;
     // The drives watch the gateway's heartbeat on the wall clock: that reaction
     // is tested on its own; elsewhere a test thread scheduled late must not
-    // quick-stop the drives.
+    // quick-stop the drives (nor the vendor watchdog, off unless a test turns it on).
     s.setup.bus.gateway_heartbeat_timeout_ms = 3000;
+    s.sim.sim.vendor_rpdo_watchdog_ms = 0;
     s
 }
 
