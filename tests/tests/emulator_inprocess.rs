@@ -159,7 +159,7 @@ fn no_heartbeat_is_lost_heartbeat() {
 /// then a SYNC) and leave the bus to the test.
 fn reenable_by_hand(s: &Setup, bus: &mut dyn drivers::bus::Bus) {
     let run = run_master(s, bus, 50, hold_posture(s), |_| false);
-    assert_eq!(run.phase, Phase::Stopped);
+    assert_eq!(run.phase, Phase::Stopped, "{:#?}", &run.events[run.events.len().saturating_sub(12)..]);
     for cw in [0x06u8, 0x07, 0x0F] {
         for node in [1u16, 2] {
             bus.send(&Frame::new(0x200 + node, &[cw, 0, 0, 0]).unwrap()).unwrap();
@@ -253,6 +253,8 @@ fn drives_that_consume_the_master_heartbeat_stop_when_it_stops() {
     let mut tap = drives.endpoint();
     let mut bus = drives.endpoint();
     reenable_by_hand(&s.setup, bus.as_mut());
+    // The master's own set-up wrote 0x1016 too: only what follows counts.
+    drain_log(tap.as_mut());
     for node in [1u8, 2] {
         let entry = (127u32 << 16 | 100).to_le_bytes();
         bus.send(&drivers::canopen::sdo::download_request(node, 0x1016, 1, &entry).unwrap()).unwrap();

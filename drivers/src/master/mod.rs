@@ -582,7 +582,9 @@ impl Master {
                 // A heartbeat sent just before the drive handled NMT start still says
                 // pre-operational: only leaving operational, once reached, counts.
                 let d = &mut self.drives[i];
-                d.nmt = Some(s);
+                if s == NmtState::Operational || d.nmt_operational || !d.configured {
+                    d.nmt = Some(s);
+                }
                 if s == NmtState::Operational {
                     d.nmt_operational = true;
                 } else if d.nmt_operational && matches!(self.phase, Phase::Ready | Phase::Enabling | Phase::Running) {
@@ -604,8 +606,9 @@ impl Master {
             let node = d.units.node;
             self.events.push_back(DriveEvent::Configured { drive: node });
             if self.phase == Phase::Configuring && self.drives.iter().all(|d| d.configured) {
-                for d in &self.drives {
+                for d in &mut self.drives {
                     self.out.push_back(nmt::encode(NmtCommand::Start, d.units.node));
+                    d.nmt = Some(NmtState::Operational);
                 }
                 self.phase = Phase::Ready;
                 self.events.push_back(DriveEvent::Ready);
