@@ -233,9 +233,15 @@ impl CstDevice {
     }
 
     /// The torque the drive applies now, per-mille of rated: what the last SYNC
-    /// latched, or zero since a connection loss whose action stops the torque.
+    /// latched while the power stage is on; zero once it is off (a disable by
+    /// SDO takes effect at once, with or without SYNCs) or since a connection
+    /// loss whose action stops the torque.
     pub fn applied_torque(&self) -> i16 {
-        self.applied
+        if self.power.state().torque_enabled() {
+            self.applied
+        } else {
+            0
+        }
     }
 
     /// Next frame to transmit.

@@ -246,7 +246,11 @@ enum SdoStop {
 /// Statusword reads before the SDO fallback gives up on a drive that stays enabled.
 const CONFIRM_TRIES: u8 = 20;
 /// How long the last-resort reset may take to show a boot-up.
-const RESET_WAIT: Duration = Duration::from_millis(200);
+const RESET_WAIT: Duration = Duration::from_millis(100);
+/// SDO timeout of the stop's fallback, ms: a live drive answers within a
+/// millisecond or two, and the whole fallback (two tries, the reset) must fit
+/// the owner's stop budget of a few hundred cycles.
+const STOP_SDO_TIMEOUT_MS: u64 = 25;
 
 #[derive(Debug, Clone)]
 struct Drive {
@@ -765,6 +769,8 @@ impl Master {
     /// first where it is known to be stopped.
     fn stop_over_sdo(&mut self, i: usize, now: Instant) {
         let node = self.drives[i].units.node;
+        // A fresh client: the set-up's may still wait on a reply that never comes.
+        self.drives[i].sdo = SdoClient::new(node, STOP_SDO_TIMEOUT_MS.min(self.cfg.sdo_timeout_ms));
         if self.drives[i].nmt == Some(NmtState::Stopped) {
             self.pre_operational(i);
         }
@@ -784,12 +790,8 @@ impl Master {
     fn stop_sdo_write(&mut self, i: usize, step: SdoStop, cw: u16, now: Instant) {
         let d = &mut self.drives[i];
         d.stop = StopPath::Sdo(step);
-        if d.sdo.download(0x6040, 0, &cw.to_le_bytes(), now).is_err() {
-            // The client is still busy with an old transfer: that one's timeout
-            // frees it, and the stop takes the next step from there.
-            d.sdo = SdoClient::new(d.units.node, self.cfg.sdo_timeout_ms);
-            let _ = d.sdo.download(0x6040, 0, &cw.to_le_bytes(), now);
-        }
+        // The fallback's transfers follow one another: the client is idle here.
+        let _ = d.sdo.download(0x6040, 0, &cw.to_le_bytes(), now);
         while let Some(f) = d.sdo.poll_frame() {
             self.out.push_back(f);
         }
