@@ -333,3 +333,49 @@ fn a_slow_set_up_still_boots_and_enables() {
     // 20 ms per SDO and more than 30 SDOs per drive: the set-up really was slow.
     assert!(configured > 0.6, "the set-up took only {configured} s: the delay did not apply");
 }
+
+/// The default trial against the emulator serving each shipped profile other
+/// than the generic one (the default test above): over vcan bit-identical to
+/// in-process, every set-up accepted by the strict emulator. The EPOS4-like
+/// drive takes ±2000 ‰ (0x6071), so its set-up lowers `limits.torque_max` to
+/// what that is.
+#[test]
+#[ignore = "vcan: run through tests/with-vcan (see README)"]
+fn the_default_trial_runs_the_same_on_every_shipped_profile() {
+    let iface = vcan_ifaces(1)[0].clone();
+    for (name, limits) in [("epos4-like", "torque_max = [100.0, 10.0]"), ("elmo-like", "torque_max = [200.0, 15.0]")] {
+        let dir = tmpdir(&format!("profile-{name}"));
+        let sheet = repo_root().join(format!("config/drives/{name}.eds"));
+        let profile = format!("profile = {}", toml::Value::String(sheet.display().to_string()));
+        let base = std::fs::read_to_string(repo_root().join("config/cicese-arm.toml")).unwrap();
+        assert_eq!(base.matches("profile = \"generic\"").count(), 2);
+        let edited = base.replace("profile = \"generic\"", &profile).replacen("torque_max = [200.0, 15.0]", limits, 1);
+        let cfg = dir.join(format!("{name}.toml"));
+        std::fs::write(&cfg, edited).unwrap();
+        let (a, b) = (dir.join("inproc"), dir.join("vcan"));
+        let run = |out: &Path, over: Option<&str>| {
+            let mut args = vec!["trial", "--config", cfg.to_str().unwrap(), "--seconds", "3"];
+            args.extend(["--out", out.to_str().unwrap()]);
+            if let Some(i) = over {
+                args.extend(["--iface", i]);
+            }
+            gateway(&args)
+        };
+        let (o1, o2) = (run(&a, None), run(&b, Some(&iface)));
+        assert!(o1.status.success(), "{name}: {}", text(&o1));
+        assert!(o2.status.success(), "{name}: {}", text(&o2));
+        for loop_ in ["dahl.mcap", "viscous.mcap"] {
+            let (la, lb) = (read_log(&a.join(loop_)).unwrap(), read_log(&b.join(loop_)).unwrap());
+            assert!(la.complete && lb.complete);
+            assert_eq!(la.control.len(), 3000, "{name} {loop_}");
+            assert_eq!(la.control.len(), lb.control.len());
+            for (x, y) in la.control.iter().zip(&lb.control) {
+                assert_eq!((x.q, x.tau), (y.q, y.tau), "{name} {loop_} cycle {}", x.cycle);
+            }
+            // What the set-up wrote is the profile's: no 0x1006 on the EPOS4-like.
+            let wrote_1006 = lb.can.iter().any(|c| c.tx && c.id == 0x601 && c.data[..4] == [0x23, 0x06, 0x10, 0x00]);
+            assert_eq!(wrote_1006, name != "epos4-like", "{name}: 0x1006 written?");
+        }
+        println!("{name}: vcan and in-process identical over 3 s, both loops");
+    }
+}
