@@ -235,7 +235,7 @@ fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
         } else {
             std::thread::sleep(Duration::from_micros(200));
         }
-        if sent % 2000 == 0 {
+        if sent.is_multiple_of(2000) {
             std::thread::sleep(Duration::from_millis(1));
         }
     }

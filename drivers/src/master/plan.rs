@@ -148,7 +148,7 @@ pub fn interpolation_period(period: Duration) -> Option<(u8, i8)> {
     (-9i8..=0).rev().find_map(|e| {
         let unit = 10u64.checked_pow((9 + e) as u32)?;
         let v = ns / unit;
-        (ns % unit == 0 && (1..=255).contains(&v)).then_some((v as u8, e))
+        (ns.is_multiple_of(unit) && (1..=255).contains(&v)).then_some((v as u8, e))
     })
 }
 

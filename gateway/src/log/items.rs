@@ -270,6 +270,11 @@ impl<R> LogItem<R> {
     }
 }
 
+/// A foreign frame's kind as the log names it.
+fn kind_name(k: &ForeignKind) -> String {
+    serde_json::to_value(k).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -307,9 +312,4 @@ mod tests {
         let rtr = CanRecord::of(&Frame::parse("201#R4").unwrap(), 0.0, true);
         assert_eq!((rtr.remote, rtr.len, rtr.payload_len()), (true, 4, 0));
     }
-}
-
-/// A foreign frame's kind as the log names it.
-fn kind_name(k: &ForeignKind) -> String {
-    serde_json::to_value(k).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
 }
