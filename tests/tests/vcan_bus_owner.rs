@@ -197,17 +197,18 @@ fn a_foreign_sdo_read_is_ridden_through() {
     );
 }
 
-/// 100,000 random frames on ids no drive or the gateway uses leave a lockstep
-/// trial's trajectory as it is without them.
+/// 100,000 random frames on ids no drive or the gateway uses, at 10,000 a second
+/// (more than a 1 Mbit/s bus carries beside the trial's own frames), leave a
+/// lockstep trial's trajectory exactly as it is without them.
 #[test]
 #[ignore = "vcan: run through tests/with-vcan (see README)"]
 fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
     let iface = vcan_ifaces(1)[0].clone();
     let (a, b) = (tmpdir("quiet"), tmpdir("noisy"));
-    let quiet = trial(&iface, &a, 10);
-    let out_a = finish(quiet);
+    let seconds = 40;
+    let out_a = finish(trial(&iface, &a, seconds));
     let mut bus = SocketCanBus::open(&iface, &[], false).unwrap();
-    let noisy = trial(&iface, &b, 10);
+    let mut noisy = trial(&iface, &b, seconds);
     wait_running(&mut bus);
     let mut rng = 0x2545_F491_4F6C_DD1Du64;
     let mut next = || {
@@ -216,11 +217,11 @@ fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
         rng ^= rng << 17;
         rng
     };
-    let mut sent = 0u32;
+    let (start, mut sent) = (Instant::now(), 0u32);
     while sent < 100_000 {
         let r = next();
         // Function codes 2..=15 with node ids 3..=126: nobody's in this set-up
-        // (drives 1 and 2, the gateway 127), and never NMT or SYNC.
+        // (drives 1 and 2, the gateway 127), and never NMT or SYNC; and 29-bit ids.
         let node = 3 + (r % 124) as u16;
         let fc = 2 + ((r >> 8) % 14) as u16;
         let len = ((r >> 16) % 9) as usize;
@@ -232,13 +233,16 @@ fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
         };
         if bus.send(&f).is_ok() {
             sent += 1;
-        } else {
-            std::thread::sleep(Duration::from_micros(200));
         }
-        if sent.is_multiple_of(2000) {
-            std::thread::sleep(Duration::from_millis(1));
+        // Paced: frame k goes out at k / 10,000 s.
+        let due = Duration::from_micros(sent as u64 * 100);
+        if let Some(wait) = due.checked_sub(start.elapsed()) {
+            std::thread::sleep(wait);
         }
+        // Drain what the listener hears, so its own queue never blocks the sends.
+        while let Ok(Some(_)) = bus.try_recv() {}
     }
+    assert!(noisy.try_wait().unwrap().is_none(), "the trial ended before the 100,000 frames were sent: lengthen it");
     let out_b = finish(noisy);
     let (la, lb) = (read_log(&a.join("dahl.mcap")).unwrap(), read_log(&b.join("dahl.mcap")).unwrap());
     assert_eq!(la.stop_reason(), Some(StopReason::Completed), "{out_a}");
@@ -247,7 +251,10 @@ fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
     for (x, y) in la.control.iter().zip(&lb.control) {
         assert_eq!((x.q, x.tau), (y.q, y.tau), "cycle {}", x.cycle);
     }
-    let heard = lb.can.iter().filter(|c| !c.tx && (c.extended || c.id & 0x7F >= 3 && c.id & 0x7F <= 126)).count();
-    println!("{sent} random frames sent, {heard} of them logged during the trial; trajectory unchanged");
-    assert!(heard > 1000, "the noise reached the gateway during the trial ({heard} frames)");
+    let heard = lb.can.iter().filter(|c| !c.tx && (c.extended || (3..=126).contains(&(c.id & 0x7F)))).count();
+    println!(
+        "{sent} random frames in {:?}, {heard} of them logged by the gateway; trajectory unchanged",
+        start.elapsed()
+    );
+    assert!(heard >= 99_000, "the noise reached the gateway during the trial ({heard} frames logged)");
 }

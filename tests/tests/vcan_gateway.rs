@@ -193,8 +193,11 @@ fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir("killgw");
     let cfg = config_with(&dir, "");
-    let text_cfg = std::fs::read_to_string(&cfg).unwrap();
-    assert!(!text_cfg.contains("vendor_rpdo_watchdog"), "the vendor watchdog stays off in this test");
+    let table: toml::Table = toml::from_str(&std::fs::read_to_string(&cfg).unwrap()).unwrap();
+    let sim = table.get("sim").and_then(|s| s.as_table()).cloned().unwrap_or_default();
+    for key in ["vendor_rpdo_watchdog_syncs", "vendor_rpdo_watchdog_ms"] {
+        assert!(sim.get(key).is_none_or(|v| v.as_integer() == Some(0)), "{key}: the vendor watchdog stays off here");
+    }
     let mut listener = SocketCanBus::open(&iface, &[], false).unwrap();
     let mut child = Command::new(workspace_bin("gateway"))
         .args(["trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--seconds", "60"])
@@ -348,8 +351,12 @@ fn the_default_trial_runs_the_same_on_every_shipped_profile() {
         let sheet = repo_root().join(format!("config/drives/{name}.eds"));
         let profile = format!("profile = {}", toml::Value::String(sheet.display().to_string()));
         let base = std::fs::read_to_string(repo_root().join("config/cicese-arm.toml")).unwrap();
-        assert_eq!(base.matches("profile = \"generic\"").count(), 2);
-        let edited = base.replace("profile = \"generic\"", &profile).replacen("torque_max = [200.0, 15.0]", limits, 1);
+        let edited: String = base
+            .split_inclusive('\n')
+            .map(|l| if l.starts_with("profile = \"generic\"") { format!("{profile}\n") } else { l.to_string() })
+            .collect();
+        assert_eq!(edited.matches(&profile).count(), 2, "both drives get the profile");
+        let edited = edited.replacen("torque_max = [200.0, 15.0]", limits, 1);
         let cfg = dir.join(format!("{name}.toml"));
         std::fs::write(&cfg, edited).unwrap();
         let (a, b) = (dir.join("inproc"), dir.join("vcan"));

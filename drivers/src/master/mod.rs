@@ -271,8 +271,11 @@ struct Drive {
     nmt: Option<NmtState>,
     /// NMT operational reached since the set-up.
     nmt_operational: bool,
-    /// The previous cycle's sample was missing: one late sample may come in this cycle.
-    late_allowed: bool,
+    /// Cycles in a row whose sample was missing: as many late samples may come
+    /// in this cycle besides its own.
+    late: u32,
+    /// Samples received in the current cycle.
+    samples: u32,
     stop: StopPath,
     /// The SDO fallback has already asked this drive to enter pre-operational.
     tried_pre_operational: bool,
@@ -380,7 +383,8 @@ impl Master {
                 rpdo,
                 nmt: None,
                 nmt_operational: false,
-                late_allowed: false,
+                late: 0,
+                samples: 0,
                 stop: StopPath::None,
                 tried_pre_operational: false,
             })
@@ -684,11 +688,11 @@ impl Master {
         let cycle = self.cycle;
         let cycling = self.phase.is_cycling() && cycle > 0;
         let d = &mut self.drives[i];
-        if cycling && d.feedback.cycle == cycle {
-            if d.late_allowed {
-                // The previous cycle's sample, late: this one is the current cycle's.
-                d.late_allowed = false;
-            } else {
+        if cycling {
+            // One sample per SYNC: besides this cycle's, only those of the cycles
+            // before it that were counted missing may still come in, late.
+            d.samples += 1;
+            if d.samples > 1 + d.late {
                 let drive = d.units.node;
                 self.events.push_back(DriveEvent::Implausible { drive, kind: ImplausibleKind::TwoSamplesInACycle });
                 return;
@@ -985,7 +989,9 @@ impl DriveSet for Master {
         let mut fallback = 0u8;
         for (i, d) in self.drives.iter_mut().enumerate() {
             let missing = d.feedback.cycle != cycle;
-            d.late_allowed = missing;
+            // Late samples still due: the missing ones, less those that came now.
+            d.late = (d.late + 1).saturating_sub(d.samples);
+            d.samples = 0;
             if missing {
                 report.missing |= 1 << i;
             }
