@@ -223,4 +223,9 @@ pub trait DriveSet {
     /// Frames that were addressed to these drives but did not decode (counted,
     /// ignored).
     fn bad_frames(&self) -> u64;
+    /// Frames on ids this protocol does not use (another node's traffic on a
+    /// shared bus): counted and ridden through.
+    fn unrelated_frames(&self) -> u64 {
+        0
+    }
 }

@@ -1,10 +1,18 @@
 //! Bus transports: the only code here that touches sockets.
 //!
 //! [`memory::MemoryBus`] has real CAN broadcast semantics in one process;
-//! [`socketcan::SocketCanBus`] talks to a Linux SocketCAN interface (vcan or can0).
+//! [`socketcan::SocketCanBus`] talks to a Linux SocketCAN interface (vcan or can0),
+//! or to a peer on a socket pair. What a controller reports about the bus itself
+//! (error passive, bus-off) arrives as [`Incoming::BusError`] and is decoded by
+//! [`errors`] into protocol-neutral [`BusFault`]s.
 
+pub mod can_frame;
+pub mod errors;
 pub mod memory;
 pub mod socketcan;
+pub mod wait;
+
+pub use errors::{BusFault, BusFaultKind};
 
 use crate::time::Duration;
 use crate::Frame;
@@ -15,7 +23,8 @@ pub enum Incoming {
     /// A data frame.
     Frame(Frame),
     /// A bus error reported by the controller (SocketCAN error frame): the error
-    /// class bits of the CAN id and the 8 detail bytes.
+    /// class bits of the CAN id and the 8 detail bytes; [`errors::faults`] decodes
+    /// them.
     BusError {
         /// `CAN_ERR_*` class bits.
         class: u32,
@@ -45,8 +54,8 @@ pub enum BusError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// All other ends of an in-memory bus are gone.
-    #[error("in-memory bus closed")]
+    /// All other ends of the bus are gone (an in-memory bus, a socket pair).
+    #[error("bus closed: no other end is left")]
     Closed,
 }
 
@@ -59,7 +68,8 @@ pub struct BusStats {
     pub received: u64,
     /// Error frames received.
     pub bus_errors: u64,
-    /// Frames received that the project cannot represent (FD), dropped.
+    /// Frames received that the project cannot represent (CAN FD, a DLC above 8),
+    /// dropped.
     pub ignored: u64,
 }
 

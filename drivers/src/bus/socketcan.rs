@@ -1,10 +1,16 @@
 //! SocketCAN transport (Linux): vcan for tests, can0 on the arm.
+//!
+//! Frames cross the socket as `struct can_frame` ([`can_frame`]); a receive reads
+//! without blocking and, when nothing is queued, sleeps in `ppoll` until a frame
+//! comes or the timeout passes ([`wait`]), so a sub-millisecond reply wait costs no
+//! CPU. The same transport runs on one end of a socket pair ([`SocketCanBus::pair`]),
+//! which carries the same 16-byte records, where the kernel has no CAN.
 
-use super::{Bus, BusError, BusStats, IdFilter, Incoming};
-use crate::frame::CanId;
+use super::{can_frame, wait, Bus, BusError, BusStats, IdFilter, Incoming};
 use crate::time::Duration;
 use crate::Frame;
-use socketcan::{CanFilter, CanFrame, CanSocket, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions, StandardId};
+use socketcan::{CanFilter, CanSocket, Socket, SocketOptions};
+use std::os::fd::{AsFd, AsRawFd, FromRawFd, OwnedFd};
 
 /// A raw CAN socket bound to one interface, with kernel filters and error frames on.
 pub struct SocketCanBus {
@@ -30,6 +36,44 @@ impl SocketCanBus {
         sock.set_error_filter_accept_all().map_err(open_err("enable error frames"))?;
         sock.set_recv_own_msgs(receive_own).map_err(open_err("set receive-own"))?;
         Ok(SocketCanBus { sock, iface: iface.to_string(), stats: BusStats::default() })
+    }
+
+    /// A bus on an open socket `fd` that carries `struct can_frame` records: a
+    /// CAN_RAW socket set up elsewhere, or one end of a socket pair. `name` is what
+    /// messages call it.
+    pub fn from_fd(fd: OwnedFd, name: &str) -> SocketCanBus {
+        SocketCanBus { sock: CanSocket::from(fd), iface: name.to_string(), stats: BusStats::default() }
+    }
+
+    /// Two buses joined back to back by a `SOCK_SEQPACKET` socket pair: what one
+    /// sends, the other receives, one `struct can_frame` per record, through the
+    /// same send, `ppoll` and read as a CAN interface. Two nodes on a cable, for
+    /// tests and benchmarks on a host without CAN; no kernel filters, no echo, and
+    /// no error frames except those a test writes ([`can_frame::encode_error`]).
+    pub fn pair() -> Result<(SocketCanBus, SocketCanBus), BusError> {
+        let mut fds = [0; 2];
+        // SAFETY: socketpair writes two new fds into the array on success.
+        let r =
+            unsafe { libc::socketpair(libc::AF_UNIX, libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC, 0, fds.as_mut_ptr()) };
+        if r != 0 {
+            let source = std::io::Error::last_os_error();
+            return Err(BusError::Open { iface: "socket pair".into(), what: "socketpair", source });
+        }
+        // SAFETY: both fds are new and owned by nothing else.
+        let (a, b) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+        Ok((SocketCanBus::from_fd(a, "pair:0"), SocketCanBus::from_fd(b, "pair:1")))
+    }
+
+    /// Write raw bytes to the socket as they are (an error frame from
+    /// [`can_frame::encode_error`], say): for a socket pair's test peer.
+    pub fn send_raw(&mut self, bytes: &[u8]) -> Result<(), BusError> {
+        // SAFETY: bytes.len() valid bytes to an fd this bus owns.
+        let n = unsafe { libc::send(self.fd(), bytes.as_ptr().cast(), bytes.len(), libc::MSG_NOSIGNAL) };
+        if n == bytes.len() as isize {
+            Ok(())
+        } else {
+            Err(self.io(std::io::Error::last_os_error()))
+        }
     }
 
     /// The interface name.
@@ -65,100 +109,194 @@ pub fn check_interface(iface: &str) -> Result<(), String> {
     }
 }
 
-/// Our frame as the socketcan crate's: the transport edge.
-pub fn to_socketcan(f: &Frame) -> Option<CanFrame> {
-    let id: Id = match f.can_id() {
-        CanId::Standard(i) => StandardId::new(i)?.into(),
-        CanId::Extended(i) => ExtendedId::new(i)?.into(),
-    };
-    if f.is_remote() {
-        CanFrame::new_remote(id, f.len())
-    } else {
-        CanFrame::new(id, f.data())
-    }
-}
-
-/// The socketcan crate's frame id as ours.
-fn can_id(id: Id) -> CanId {
-    match id {
-        Id::Standard(i) => CanId::Standard(i.as_raw()),
-        Id::Extended(i) => CanId::Extended(i.as_raw()),
-    }
-}
-
 impl Bus for SocketCanBus {
     fn send(&mut self, f: &Frame) -> Result<(), BusError> {
-        // Frame guarantees a valid id and at most 8 bytes, so this always converts.
-        let Some(frame) = to_socketcan(f) else {
-            return Err(self.io(std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("{f}"))));
-        };
+        let bytes = can_frame::encode(f);
         // ENOBUFS means the TX queue is momentarily full: retry briefly.
         let mut tries = 0;
         loop {
-            match self.sock.write_frame(&frame) {
-                Ok(()) => {
-                    self.stats.sent += 1;
-                    return Ok(());
-                }
-                Err(e) if e.raw_os_error() == Some(105) && tries < 100 => {
+            // SAFETY: 16 valid bytes to an fd this bus owns; MSG_NOSIGNAL: a peer
+            // that is gone is an error here, not a SIGPIPE.
+            let n = unsafe { libc::send(self.fd(), bytes.as_ptr().cast(), bytes.len(), libc::MSG_NOSIGNAL) };
+            if n == bytes.len() as isize {
+                self.stats.sent += 1;
+                return Ok(());
+            }
+            let e = if n < 0 {
+                std::io::Error::last_os_error()
+            } else {
+                std::io::Error::new(std::io::ErrorKind::WriteZero, format!("short write of {f}: {n} of 16 bytes"))
+            };
+            match e.raw_os_error() {
+                Some(libc::ENOBUFS) | Some(libc::EAGAIN) if tries < 100 => {
                     tries += 1;
                     std::thread::sleep(std::time::Duration::from_micros(50));
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(self.io(e)),
+                Some(libc::EINTR) => {}
+                Some(libc::EPIPE) => return Err(BusError::Closed),
+                _ => return Err(self.io(e)),
             }
         }
     }
 
+    /// A frame already queued is returned at once; otherwise the thread sleeps in
+    /// `ppoll` (nanosecond timeout, [`wait::readable`]) until one comes or
+    /// `timeout` has passed. A zero timeout never sleeps: one non-blocking read.
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Incoming>, BusError> {
+        let deadline = std::time::Instant::now() + std::time::Duration::from(timeout);
         loop {
-            let r = if timeout.is_zero() {
-                self.sock.set_nonblocking(true).map_err(|e| self.io(e))?;
-                let r = self.sock.read_frame();
-                self.sock.set_nonblocking(false).map_err(|e| self.io(e))?;
-                r
-            } else {
-                self.sock.read_frame_timeout(timeout.into())
-            };
-            let frame = match r {
-                Ok(f) => f,
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
-                    return Ok(None)
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                Err(e) => return Err(self.io(e)),
-            };
-            match frame {
-                CanFrame::Data(d) => {
-                    let f = match can_id(d.id()) {
-                        CanId::Standard(i) => Frame::new(i, d.data()),
-                        CanId::Extended(i) => Frame::new_extended(i, d.data()),
-                    };
-                    if let Ok(f) = f {
-                        self.stats.received += 1;
-                        return Ok(Some(Incoming::Frame(f)));
-                    }
-                    self.stats.ignored += 1;
-                }
-                CanFrame::Error(e) => {
-                    self.stats.bus_errors += 1;
-                    let mut detail = [0u8; 8];
-                    let n = e.data().len().min(8);
-                    detail[..n].copy_from_slice(&e.data()[..n]);
-                    return Ok(Some(Incoming::BusError { class: e.error_bits(), detail }));
-                }
-                CanFrame::Remote(r) => match Frame::remote(can_id(r.id()), r.dlc() as u8) {
-                    Ok(f) => {
-                        self.stats.received += 1;
-                        return Ok(Some(Incoming::Frame(f)));
-                    }
-                    Err(_) => self.stats.ignored += 1,
-                },
+            match self.read_one()? {
+                Some(Read::Got(x)) => return Ok(Some(x)),
+                // Not a classical frame: counted, and the wait goes on.
+                Some(Read::Ignored) => continue,
+                None => {}
+            }
+            let now = std::time::Instant::now();
+            if timeout.is_zero() || now >= deadline {
+                return Ok(None);
+            }
+            let ready = wait::readable(self.sock.as_fd(), Duration::from(deadline - now)).map_err(|e| self.io(e))?;
+            if !ready {
+                return Ok(None);
             }
         }
     }
 
     fn stats(&self) -> BusStats {
         self.stats
+    }
+}
+
+/// What one non-blocking read gave.
+enum Read {
+    Got(Incoming),
+    Ignored,
+}
+
+impl SocketCanBus {
+    fn fd(&self) -> std::os::fd::RawFd {
+        self.sock.as_raw_fd()
+    }
+
+    /// One non-blocking read (`MSG_DONTWAIT`: the socket itself stays blocking);
+    /// None when nothing is queued.
+    fn read_one(&mut self) -> Result<Option<Read>, BusError> {
+        // Room for a CAN FD frame (72 bytes), so that one is read whole and
+        // ignored rather than cut to look like a classical frame.
+        let mut buf = [0u8; 72];
+        loop {
+            // SAFETY: reads at most buf.len() bytes into buf, from an fd this bus owns.
+            let n = unsafe { libc::recv(self.fd(), buf.as_mut_ptr().cast(), buf.len(), libc::MSG_DONTWAIT) };
+            if n < 0 {
+                let e = std::io::Error::last_os_error();
+                match e.kind() {
+                    std::io::ErrorKind::WouldBlock => return Ok(None),
+                    std::io::ErrorKind::Interrupted => continue,
+                    _ => return Err(self.io(e)),
+                }
+            }
+            if n == 0 {
+                // Only a stream's or a socket pair's end that is gone reads 0 bytes.
+                return Err(BusError::Closed);
+            }
+            return Ok(Some(match can_frame::decode(&buf[..n as usize]) {
+                Some(x @ Incoming::Frame(_)) => {
+                    self.stats.received += 1;
+                    Read::Got(x)
+                }
+                Some(x @ Incoming::BusError { .. }) => {
+                    self.stats.bus_errors += 1;
+                    Read::Got(x)
+                }
+                None => {
+                    self.stats.ignored += 1;
+                    Read::Ignored
+                }
+            }));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::errors::{self, BusFault, CAN_ERR_BUSOFF, CAN_ERR_CRTL};
+
+    fn f(id: u16, data: &[u8]) -> Frame {
+        Frame::new(id, data).unwrap()
+    }
+
+    #[test]
+    fn a_pair_carries_frames_both_ways_in_order() {
+        let (mut a, mut b) = SocketCanBus::pair().unwrap();
+        for k in 0..100u8 {
+            a.send(&f(0x181, &[k, 1, 2, 3, 4, 5, 6, 7])).unwrap();
+        }
+        b.send(&Frame::new_extended(0x18FF_0001, &[9]).unwrap()).unwrap();
+        for k in 0..100u8 {
+            assert_eq!(
+                b.recv_timeout(Duration::from_millis(100)).unwrap(),
+                Some(Incoming::Frame(f(0x181, &[k, 1, 2, 3, 4, 5, 6, 7])))
+            );
+        }
+        assert_eq!(b.try_recv().unwrap(), None);
+        assert_eq!(
+            a.recv_timeout(Duration::ZERO).unwrap(),
+            Some(Incoming::Frame(Frame::new_extended(0x18FF_0001, &[9]).unwrap()))
+        );
+        assert_eq!((a.stats().sent, a.stats().received, b.stats().sent, b.stats().received), (100, 1, 1, 100));
+    }
+
+    /// The wait sleeps its whole timeout when nothing comes, also below 1 ms
+    /// (where a millisecond poll returned at once and the caller spun).
+    #[test]
+    fn a_sub_millisecond_wait_waits() {
+        let (mut a, _b) = SocketCanBus::pair().unwrap();
+        let t = std::time::Instant::now();
+        assert_eq!(a.recv_timeout(Duration::from_micros(300)).unwrap(), None);
+        assert!(t.elapsed() >= std::time::Duration::from_micros(300), "{:?}", t.elapsed());
+    }
+
+    #[test]
+    fn a_frame_sent_during_the_wait_ends_it() {
+        let (mut a, mut b) = SocketCanBus::pair().unwrap();
+        let peer = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+            b.send(&f(0x182, &[1])).unwrap();
+            b
+        });
+        assert_eq!(a.recv_timeout(Duration::from_millis(5000)).unwrap(), Some(Incoming::Frame(f(0x182, &[1]))));
+        drop(peer.join().unwrap());
+    }
+
+    #[test]
+    fn error_frames_and_what_is_not_a_frame() {
+        let (mut a, mut b) = SocketCanBus::pair().unwrap();
+        b.send_raw(&can_frame::encode_error(CAN_ERR_CRTL, &[0, 0x20, 0, 0, 0, 0, 130, 0])).unwrap();
+        b.send_raw(&[0u8; 72]).unwrap(); // a CAN FD record: ignored
+        b.send_raw(&[1, 2, 3]).unwrap(); // a short one: ignored
+        b.send_raw(&can_frame::encode_error(CAN_ERR_BUSOFF, &[0; 8])).unwrap();
+        b.send(&f(0x701, &[5])).unwrap();
+        let got: Vec<Incoming> = std::iter::from_fn(|| a.try_recv().unwrap()).collect();
+        assert_eq!(
+            got,
+            vec![
+                Incoming::BusError { class: CAN_ERR_CRTL, detail: [0, 0x20, 0, 0, 0, 0, 130, 0] },
+                Incoming::BusError { class: CAN_ERR_BUSOFF, detail: [0; 8] },
+                Incoming::Frame(f(0x701, &[5])),
+            ]
+        );
+        let s = a.stats();
+        assert_eq!((s.received, s.bus_errors, s.ignored), (1, 2, 2));
+        let Incoming::BusError { class, detail } = got[1] else { unreachable!() };
+        assert_eq!(errors::faults(class, &detail).collect::<Vec<_>>(), vec![BusFault::BusOff]);
+    }
+
+    #[test]
+    fn a_peer_that_is_gone_closes_the_bus() {
+        let (mut a, b) = SocketCanBus::pair().unwrap();
+        drop(b);
+        assert!(matches!(a.recv_timeout(Duration::from_millis(100)), Err(BusError::Closed)));
+        assert!(matches!(a.send(&f(0x80, &[])), Err(BusError::Closed)));
     }
 }
