@@ -5,6 +5,7 @@
 //! The emulated drives come in only through the `emulator` feature ([`emulated`]),
 //! which `gateway trial` uses; a gateway for real drives builds without it.
 
+pub mod bus_faults;
 pub mod config;
 pub mod control;
 #[cfg(feature = "emulator")]

@@ -17,6 +17,10 @@ pub struct RuntimeConfig {
     pub lock_memory: bool,
     /// Collect TPDOs until this far into the period, µs, then compute with what came.
     pub reply_deadline_us: u32,
+    /// How the control thread waits for the drives' replies: asleep in the kernel
+    /// (the default) or spinning on the socket.
+    #[serde(default)]
+    pub reply_wait: ReplyWait,
     /// Lockstep pacing: wait this long for a cycle's TPDOs before counting them
     /// missing, ms. Long enough that a loaded machine never misses a reply that was
     /// coming (stalls of 130 ms were seen in the emulated test VM), which would
@@ -29,6 +33,33 @@ pub struct RuntimeConfig {
     pub saturation_stop_cycles: u32,
     /// Slots in the ring between the control thread and the logger.
     pub ring_capacity: usize,
+}
+
+/// `[runtime] reply_wait`: how the control thread waits for the drives' replies
+/// between the SYNC and the reply deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReplyWait {
+    /// Sleep in the kernel until a frame comes (`ppoll` with a nanosecond
+    /// timeout): the CPU is free for others during the wait, and the wake-up on a
+    /// frame costs a scheduler wake-up (a few µs on PREEMPT_RT).
+    #[default]
+    Sleep,
+    /// Poll the socket without sleeping until the replies come or the deadline
+    /// passes: the lowest reaction time, at the cost of the whole wait in CPU. For
+    /// a control CPU that is isolated (`isolcpus`, `nohz_full`, `[runtime] cpu`)
+    /// and the gateway's alone.
+    Spin,
+}
+
+impl ReplyWait {
+    /// Its name in the config (`sleep`, `spin`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ReplyWait::Sleep => "sleep",
+            ReplyWait::Spin => "spin",
+        }
+    }
 }
 
 fn default_lockstep_reply_timeout_ms() -> u32 {

@@ -4,6 +4,7 @@
 use crate::config::Limits;
 use crate::log::StopReason;
 use arm::{ArmParams, Vec2};
+use drivers::bus::BusFault;
 use drivers::drive::{DriveEvent, DriveSet, Phase, PowerState};
 
 /// Watches each cycle and each drive event for a reason to stop, and saturates the
@@ -46,6 +47,15 @@ impl Supervisor {
             DriveEvent::Failed { .. } => Some(StopReason::Drives),
             _ => None,
         }
+    }
+
+    /// A fault the CAN controller reported that ends the trial, if it is one:
+    /// bus-off (the controller sends nothing until restarted, so no command
+    /// reaches the drives). Error warning and error passive are ridden through:
+    /// the node still sends and receives, and the reply check stops the trial if
+    /// the drives' samples stop coming.
+    pub fn check_bus_fault(&self, f: &BusFault) -> Option<StopReason> {
+        matches!(f, BusFault::BusOff).then_some(StopReason::BusOff)
     }
 
     /// The one missing-reply check, in every cycling phase: a drive whose latest

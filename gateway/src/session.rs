@@ -11,15 +11,16 @@
 //! waits for a ring slot so that its log is whole). The one allocation on the way
 //! to a stop is the copy of a failed set-up's message, once.
 
+use crate::bus_faults::BusFaultLog;
 use crate::config::Setup;
 use crate::control::{Controller, Measurement};
 use crate::log::{CanRecord, Event, EventRecord, GatewayEvent, LogItem, StopReason, TimingRecord};
 use crate::protocols;
 use crate::record::ControlRecord;
-use crate::rt::{now, thread_cpu_ns, CycleClock, Pacing, Wake};
+use crate::rt::{now, thread_cpu_ns, CycleClock, Pacing, ReplyWait, Wake};
 use crate::safety::Supervisor;
 use arm::Vec2;
-use drivers::bus::{Bus, Incoming};
+use drivers::bus::{errors, Bus, Incoming};
 use drivers::drive::{DriveEvent, DriveSet, Phase};
 use drivers::time::{Duration, Instant};
 use drivers::Frame;
@@ -71,11 +72,15 @@ pub struct Session<B: Bus, C: Controller> {
     stop_reason: Option<StopReason>,
     drive_error: Option<String>,
     stop_after: Option<u64>,
+    reply_wait: ReplyWait,
+    bus_faults: BusFaultLog,
 }
 
 /// What [`Session::read`] leaves for the rest of the cycle.
 struct Read {
     wait: Duration,
+    /// CPU time of the wait, ns.
+    wait_cpu: u64,
 }
 
 impl<B: Bus, C: Controller> Session<B, C> {
@@ -114,6 +119,8 @@ impl<B: Bus, C: Controller> Session<B, C> {
             stop_reason: None,
             drive_error: None,
             stop_after: None,
+            reply_wait: setup.runtime.reply_wait,
+            bus_faults: BusFaultLog::new(),
         })
     }
 
@@ -177,9 +184,31 @@ impl<B: Bus, C: Controller> Session<B, C> {
                 self.drives.handle_frame(&f, now());
                 Ok(true)
             }
-            Ok(Some(Incoming::BusError { .. })) => Ok(true),
+            Ok(Some(Incoming::BusError { class, detail })) => {
+                self.bus_fault(class, detail);
+                Ok(true)
+            }
             Ok(None) => Ok(false),
             Err(_) => Err(StopReason::Bus),
+        }
+    }
+
+    /// One error frame from the CAN controller: each fault in it counted, logged
+    /// when [`BusFaultLog`] says so (the first of its kind in a second), and
+    /// judged by the supervisor (bus-off ends the trial; warning and error passive
+    /// are ridden through).
+    fn bus_fault(&mut self, class: u32, detail: [u8; 8]) {
+        let at = now();
+        for fault in errors::faults(class, &detail) {
+            let kind = fault.kind();
+            if let Some(l) = self.bus_faults.note(&fault, at) {
+                let t = self.t();
+                let event = GatewayEvent::BusFault { kind, class, detail, count: l.count, unlogged: l.unlogged };
+                self.push(LogItem::Event(EventRecord { t, event: Event::Gateway(event) }));
+            }
+            if let Some(r) = self.sup.check_bus_fault(&fault) {
+                self.begin_stop(r);
+            }
         }
     }
 
@@ -240,12 +269,19 @@ impl<B: Bus, C: Controller> Session<B, C> {
         self.flush()?;
         let deadline = self.clock.reply_deadline(wake, self.stop_reason.is_none() && all_answering);
         let start = now();
+        let cpu0 = thread_cpu_ns();
         while !self.drives.replies_complete() {
             let t = now();
             if t >= deadline {
                 break;
             }
-            match self.receive((deadline - t).min(RECV_SLICE)) {
+            // `[runtime] reply_wait`: asleep in the bus until a frame or the
+            // deadline, or one look at the bus per pass.
+            let slice = match self.reply_wait {
+                ReplyWait::Sleep => (deadline - t).min(RECV_SLICE),
+                ReplyWait::Spin => Duration::ZERO,
+            };
+            match self.receive(slice) {
                 Ok(true) => {}
                 Ok(false) => {
                     self.drives.handle_timeout(now());
@@ -263,9 +299,10 @@ impl<B: Bus, C: Controller> Session<B, C> {
         // Frames that came with the replies (EMCY, heartbeats) are read too.
         while let Ok(true) = self.receive(Duration::ZERO) {}
         let wait = now() - start;
+        let wait_cpu = thread_cpu_ns().saturating_sub(cpu0);
         self.drives.handle_timeout(now());
         self.events();
-        Ok(Read { wait })
+        Ok(Read { wait, wait_cpu })
     }
 
     /// Update: the supervisor's reply check, then, while running, the posture
@@ -337,6 +374,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
         };
         self.events();
         let done = now();
+        let bus = self.bus.stats();
         let timing = TimingRecord {
             cycle: self.drives.cycle(),
             t: self.t(),
@@ -344,9 +382,16 @@ impl<B: Bus, C: Controller> Session<B, C> {
             work_us: (done - wake.at).as_micros_f64(),
             work_cpu_us: thread_cpu_ns().saturating_sub(cpu0) as f64 * 1e-3,
             reply_wait_us: read.wait.as_micros_f64(),
+            reply_wait_cpu_us: read.wait_cpu as f64 * 1e-3,
             missing: report.missing,
             overruns: wake.overruns,
             ring_drops: self.drops,
+            frames_sent: bus.sent,
+            frames_received: bus.received,
+            bus_errors: bus.bus_errors,
+            frames_ignored: bus.ignored,
+            bad_frames: self.drives.bad_frames(),
+            unrelated_frames: self.drives.unrelated_frames(),
         };
         self.push(LogItem::Timing(timing));
         sent

@@ -1,19 +1,25 @@
 //! The session's own decisions, against the in-process emulated drives: a bus that
-//! fails ends the trial at once, naming the bus, and nothing queued goes out late.
+//! fails ends the trial at once, naming the bus, and nothing queued goes out late;
+//! the CAN controller's faults (error frames) are counted and logged, a storm of
+//! them rate-limited, bus-off ends in the safe stop, warning and error passive are
+//! ridden through.
 
 #![cfg(feature = "emulator")]
 
-use drivers::bus::{Bus, BusError, BusStats, Incoming};
+use drivers::bus::errors::{crtl, CAN_ERR_BUSERROR, CAN_ERR_BUSOFF, CAN_ERR_CNT, CAN_ERR_CRTL, CAN_ERR_PROT};
+use drivers::bus::socketcan::SocketCanBus;
+use drivers::bus::{Bus, BusError, BusFaultKind, BusStats, Incoming};
 use drivers::time::Duration;
 use drivers::Frame;
 use gateway::control::dahl::DahlLoop;
 use gateway::control::FromSetup;
 use gateway::emulated::EmulatedSetup;
-use gateway::log::StopReason;
-use gateway::rt::Pacing;
-use gateway::session::Session;
+use gateway::log::{Event, GatewayEvent, LogItem, StopReason, TimingRecord};
+use gateway::rt::{Pacing, ReplyWait};
+use gateway::session::{Outcome, Session};
 use sim_drive::direct::DirectBus;
 use std::sync::atomic::{AtomicBool, AtomicU64};
+use std::sync::Arc;
 
 /// The emulated drives behind a cable that is cut after `ok` frames sent.
 struct Cut {
@@ -54,4 +60,198 @@ fn a_bus_that_fails_mid_trial_ends_it_naming_the_bus() {
     // for the length of the stop budget.
     assert_eq!(s.bus().refused, 1, "{outcome:?}");
     assert!(!outcome.stopped_cleanly, "the drives could not be told to stop");
+}
+
+/// An error frame: its class bits and detail bytes.
+type ErrorFrame = (u32, [u8; 8]);
+
+/// The emulated drives behind a CAN controller that reports error frames: before
+/// each receive, `inject` is asked (with the frames sent so far) whether the
+/// controller has one to hand over first.
+struct Noisy<F: FnMut(u64) -> Option<ErrorFrame>> {
+    inner: DirectBus,
+    inject: F,
+    injected: u64,
+}
+
+impl<F: FnMut(u64) -> Option<ErrorFrame>> Bus for Noisy<F> {
+    fn send(&mut self, f: &Frame) -> Result<(), BusError> {
+        self.inner.send(f)
+    }
+    fn recv_timeout(&mut self, t: Duration) -> Result<Option<Incoming>, BusError> {
+        if let Some((class, detail)) = (self.inject)(self.inner.stats().sent) {
+            self.injected += 1;
+            return Ok(Some(Incoming::BusError { class, detail }));
+        }
+        self.inner.recv_timeout(t)
+    }
+    fn stats(&self) -> BusStats {
+        BusStats { bus_errors: self.injected, ..self.inner.stats() }
+    }
+}
+
+/// What a trial over `bus` logged: its events (the gateway's) and timing records.
+struct Logged {
+    outcome: Outcome,
+    events: Vec<GatewayEvent>,
+    timing: Vec<TimingRecord>,
+    injected: u64,
+    sent: u64,
+}
+
+fn run_noisy(seconds: f64, inject: impl FnMut(u64) -> Option<ErrorFrame>) -> Logged {
+    let e = EmulatedSetup::embedded_default();
+    let (producer, mut consumer) = rtrb::RingBuffer::new(1 << 20);
+    let bus = Noisy { inner: DirectBus::new(e.emulator_config()), inject, injected: 0 };
+    let s = Session::new(&e.setup, DahlLoop::from_setup(&e.setup), Pacing::Lockstep, seconds, bus, producer).unwrap();
+    let (outcome, s) = s.run(&AtomicBool::new(false), &AtomicU64::new(0));
+    let (mut events, mut timing) = (Vec::new(), Vec::new());
+    while let Ok(item) = consumer.pop() {
+        match item {
+            LogItem::Event(r) => {
+                if let Event::Gateway(g) = r.event {
+                    events.push(g);
+                }
+            }
+            LogItem::Timing(t) => timing.push(t),
+            _ => {}
+        }
+    }
+    Logged { outcome, events, timing, injected: s.bus().injected, sent: s.bus().stats().sent }
+}
+
+fn bus_faults(events: &[GatewayEvent]) -> Vec<(BusFaultKind, u64, u64)> {
+    events
+        .iter()
+        .filter_map(|e| match *e {
+            GatewayEvent::BusFault { kind, count, unlogged, .. } => Some((kind, count, unlogged)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn bus_off_ends_in_the_safe_stop_naming_it() {
+    // Set-up takes a few dozen frames; the controller goes bus-off a thousand
+    // frames into the run.
+    let mut once = true;
+    let l = run_noisy(10.0, |sent| (sent >= 1000 && std::mem::take(&mut once)).then_some((CAN_ERR_BUSOFF, [0; 8])));
+    assert_eq!(l.outcome.reason, StopReason::BusOff, "{:?}", l.outcome);
+    assert!(l.outcome.control_cycles > 0 && l.outcome.control_cycles < 400, "{:?}", l.outcome);
+    // The fault is logged, then the stop it caused.
+    let at = l.events.iter().position(|e| matches!(e, GatewayEvent::BusFault { kind: BusFaultKind::BusOff, .. }));
+    let stop = l.events.iter().position(|e| *e == GatewayEvent::SafeStop { reason: StopReason::BusOff });
+    assert!(at.is_some() && stop.is_some() && at < stop, "{:?}", l.events);
+    assert_eq!(bus_faults(&l.events), vec![(BusFaultKind::BusOff, 1, 0)]);
+    assert_eq!(l.injected, 1);
+    let last = l.timing.last().unwrap();
+    assert_eq!(last.bus_errors, 1);
+}
+
+#[test]
+fn warning_and_error_passive_are_ridden_through_and_logged() {
+    // TX warning, then TX error passive, then back to error active, as a driver
+    // reports them (CAN_ERR_CRTL | CAN_ERR_CNT, the counters in data[6..7]).
+    let mut plan = vec![
+        (600, (CAN_ERR_CRTL | CAN_ERR_CNT, [0, crtl::TX_WARNING, 0, 0, 0, 0, 96, 0])),
+        (800, (CAN_ERR_CRTL | CAN_ERR_CNT, [0, crtl::TX_PASSIVE, 0, 0, 0, 0, 128, 0])),
+        (1000, (CAN_ERR_CRTL | CAN_ERR_CNT, [0, crtl::ACTIVE, 0, 0, 0, 0, 90, 0])),
+    ];
+    plan.reverse();
+    let l = run_noisy(1.0, |sent| match plan.last() {
+        Some((at, _)) if sent >= *at => plan.pop().map(|(_, f)| f),
+        _ => None,
+    });
+    assert_eq!(l.outcome.reason, StopReason::Completed, "{:?}", l.outcome);
+    assert_eq!(l.outcome.control_cycles, 1000);
+    assert_eq!(
+        bus_faults(&l.events),
+        vec![(BusFaultKind::Crtl, 1, 0), (BusFaultKind::Crtl, 2, 0), (BusFaultKind::Crtl, 3, 0)],
+        "each state change logged"
+    );
+    let details: Vec<u8> = l
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            GatewayEvent::BusFault { detail, .. } => Some(detail[1]),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(details, vec![crtl::TX_WARNING, crtl::TX_PASSIVE, crtl::ACTIVE]);
+    assert_eq!(l.timing.last().unwrap().bus_errors, 3);
+}
+
+#[test]
+fn a_storm_of_bus_errors_is_counted_but_not_logged_frame_by_frame() {
+    // Every receive after the first 500 frames sent hands over a protocol
+    // violation (PROT | BUSERROR) first: thousands of error frames.
+    let t = std::time::Instant::now();
+    let mut every_other = false;
+    let l = run_noisy(2.0, |sent| {
+        every_other = !every_other;
+        (sent >= 500 && every_other).then_some((CAN_ERR_PROT | CAN_ERR_BUSERROR, [0, 0, 0x04, 0x08, 0, 0, 0, 0]))
+    });
+    let wall = t.elapsed().as_secs_f64();
+    assert_eq!(l.outcome.reason, StopReason::Completed, "{:?}", l.outcome);
+    assert!(l.injected > 2000, "only {} error frames", l.injected);
+    // Each frame is two faults (prot, bus_error); each kind is logged at most once
+    // a second of the trial's wall time.
+    let logged = bus_faults(&l.events);
+    for kind in [BusFaultKind::Prot, BusFaultKind::BusError] {
+        let of: Vec<_> = logged.iter().filter(|f| f.0 == kind).collect();
+        assert!(!of.is_empty() && of.len() as f64 <= wall + 1.0, "{kind:?}: {} logged in {wall:.2} s", of.len());
+        // What was logged, with what it left out, adds up to every fault up to
+        // the last logged one.
+        let last = of.last().unwrap();
+        assert_eq!(of.iter().map(|f| 1 + f.2).sum::<u64>(), last.1, "{kind:?}");
+    }
+    // The counters in /timing: the bus's own, cumulative; the last one holds all.
+    let last = l.timing.last().unwrap();
+    assert_eq!(last.bus_errors, l.injected);
+    assert_eq!(last.frames_sent, l.sent);
+    assert!(l.timing.windows(2).all(|w| w[0].bus_errors <= w[1].bus_errors && w[0].frames_sent < w[1].frames_sent));
+    assert!(last.frames_received > 0 && last.bad_frames == 0 && last.frames_ignored == 0);
+}
+
+/// Per control cycle: the angles and the torques sent.
+type Trajectory = Vec<([f64; 2], [f64; 2])>;
+
+/// The `/control` angles and torques of a 1 s lockstep trial, over `bus`.
+fn trajectory<B: Bus>(e: &EmulatedSetup, bus: B) -> (StopReason, Trajectory) {
+    let (producer, mut consumer) = rtrb::RingBuffer::new(1 << 20);
+    let s = Session::new(&e.setup, DahlLoop::from_setup(&e.setup), Pacing::Lockstep, 1.0, bus, producer).unwrap();
+    let (outcome, _) = s.run(&AtomicBool::new(false), &AtomicU64::new(0));
+    let mut out = Vec::new();
+    while let Ok(item) = consumer.pop() {
+        if let LogItem::Control(c) = item {
+            out.push((c.q, c.tau));
+        }
+    }
+    (outcome.reason, out)
+}
+
+/// Both reply waits, over a socket pair (the SocketCAN transport's send, `ppoll`
+/// and read) to the emulated drives in their own thread, run the trial exactly as
+/// in-process: the mode changes how the thread waits, never what it computes.
+#[test]
+fn both_reply_waits_over_a_socket_pair_give_the_in_process_trajectory() {
+    let e = EmulatedSetup::embedded_default();
+    let (reason, want) = trajectory(&e, DirectBus::new(e.emulator_config()));
+    assert_eq!((reason, want.len()), (StopReason::Completed, 1000));
+    for mode in [ReplyWait::Sleep, ReplyWait::Spin] {
+        let mut e = EmulatedSetup::embedded_default();
+        e.setup.runtime.reply_wait = mode;
+        let (gateway_end, mut drives_end) = SocketCanBus::pair().unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let (cfg, s2) = (e.emulator_config(), stop.clone());
+        let drives = std::thread::spawn(move || {
+            let mut emu = sim_drive::Emulator::new(cfg);
+            sim_drive::run::serve(&mut emu, &mut drives_end, &s2, |_| {}).expect("socket pair")
+        });
+        let (reason, got) = trajectory(&e, gateway_end);
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        drives.join().unwrap();
+        assert_eq!(reason, StopReason::Completed, "{mode:?}");
+        assert!(got == want, "{mode:?}: the trajectory differs from in-process");
+    }
 }

@@ -2,6 +2,7 @@
 //! record type defined once with its JSON schema derived from it.
 
 use crate::record::ControlRecord;
+use drivers::bus::{BusFault, BusFaultKind};
 use drivers::drive::{DriveEvent, FaultDetail, PowerState};
 use drivers::{CanId, Frame};
 use schemars::JsonSchema;
@@ -18,11 +19,18 @@ pub struct TimingRecord {
     pub wake_latency_us: f64,
     /// Time from waking to the commands sent, µs (wall clock: includes preemption).
     pub work_us: f64,
-    /// CPU time the control thread spent in the cycle, µs.
+    /// CPU time the control thread spent in the whole cycle, µs: from waking to
+    /// the commands sent, the reply wait included (the sleep to the cycle's start
+    /// is not).
     #[serde(default)]
     pub work_cpu_us: f64,
     /// Time spent waiting for the drives' samples, µs.
     pub reply_wait_us: f64,
+    /// CPU time the control thread spent in that wait, µs (part of `work_cpu_us`):
+    /// near zero when it sleeps (`[runtime] reply_wait = "sleep"`), about
+    /// `reply_wait_us` when it spins.
+    #[serde(default)]
+    pub reply_wait_cpu_us: f64,
     /// Drives whose sample did not come in time this cycle (bit i = drive i).
     #[serde(default)]
     pub missing: u8,
@@ -30,6 +38,24 @@ pub struct TimingRecord {
     pub overruns: u64,
     /// Log items the ring could not take so far.
     pub ring_drops: u64,
+    /// Frames the gateway sent so far (the bus's count, all phases).
+    #[serde(default)]
+    pub frames_sent: u64,
+    /// Data frames received so far.
+    #[serde(default)]
+    pub frames_received: u64,
+    /// Error frames the CAN controller reported so far (each one, logged or not).
+    #[serde(default)]
+    pub bus_errors: u64,
+    /// Frames received that are not classical CAN (CAN FD, a DLC above 8), dropped.
+    #[serde(default)]
+    pub frames_ignored: u64,
+    /// Frames on the drives' own ids that did not decode so far (ignored).
+    #[serde(default)]
+    pub bad_frames: u64,
+    /// Frames on ids the drive protocol does not use so far (ridden through).
+    #[serde(default)]
+    pub unrelated_frames: u64,
 }
 
 /// `/can`: one frame on the bus, either way.
@@ -148,6 +174,9 @@ pub enum StopReason {
     Drives,
     /// The bus itself failed (socket error, emulator gone).
     Bus,
+    /// The CAN controller went bus-off (ISO 11898-1 fault confinement): it sends
+    /// nothing, commands included, until it is restarted.
+    BusOff,
 }
 
 impl StopReason {
@@ -180,6 +209,7 @@ impl std::fmt::Display for StopReason {
             StopReason::Singular => write!(f, "Jacobian singular: no torque can be computed"),
             StopReason::Drives => write!(f, "drive set-up or enable failed"),
             StopReason::Bus => write!(f, "CAN bus failed"),
+            StopReason::BusOff => write!(f, "CAN controller bus-off: no frame goes out until it restarts"),
         }
     }
 }
@@ -193,6 +223,33 @@ pub enum GatewayEvent {
         /// Why.
         reason: StopReason,
     },
+    /// The CAN controller reported a fault (a SocketCAN error frame). Each one is
+    /// counted; per kind, the first in a second is logged, with the count of those
+    /// not logged since the previous one of its kind, so that a storm of bus
+    /// errors cannot flood the log.
+    BusFault {
+        /// The error class (`linux/can/error.h`).
+        kind: BusFaultKind,
+        /// The frame's class bits (`CAN_ERR_*`; more than `kind` when one frame
+        /// reported several).
+        class: u32,
+        /// The frame's 8 detail bytes.
+        detail: [u8; 8],
+        /// Faults of this kind so far, this one included.
+        count: u64,
+        /// Faults of this kind since the previous one logged, not logged.
+        unlogged: u64,
+    },
+}
+
+impl GatewayEvent {
+    /// What a bus-fault event reports, decoded (None for other events).
+    pub fn bus_fault(&self) -> Option<BusFault> {
+        match *self {
+            GatewayEvent::BusFault { kind, detail, .. } => Some(BusFault::of(kind, &detail)),
+            _ => None,
+        }
+    }
 }
 
 /// `/events`: state changes, faults, the safe stop.
@@ -253,6 +310,14 @@ mod tests {
             Event::Drive(DriveEvent::Fault { drive: 2, detail: FaultDetail::Emcy { code: 0xFF00, register: 1 } }),
             Event::Drive(DriveEvent::Failed { drive: Some(1), message: "node 1: no boot-up".into() }),
             Event::Gateway(GatewayEvent::SafeStop { reason: StopReason::MissingReplies { drive: 1, cycles: 5 } }),
+            Event::Gateway(GatewayEvent::SafeStop { reason: StopReason::BusOff }),
+            Event::Gateway(GatewayEvent::BusFault {
+                kind: BusFaultKind::Crtl,
+                class: 0x204,
+                detail: [0, 0x20, 0, 0, 0, 0, 128, 0],
+                count: 3,
+                unlogged: 1,
+            }),
         ];
         for (k, e) in events.into_iter().enumerate() {
             let r = EventRecord { t: k as f64, event: e };
@@ -265,6 +330,32 @@ mod tests {
             serde_json::to_string(&stop).unwrap(),
             r#"{"t":1.5,"event":"safe_stop","reason":{"reason":"signal"}}"#
         );
+    }
+
+    /// The bus-fault event's JSON, field by field; and a `/timing` record of a log
+    /// from before the frame counters reads with them at zero.
+    #[test]
+    fn bus_fault_events_and_old_timing_records() {
+        let e = EventRecord {
+            t: 2.0,
+            event: Event::Gateway(GatewayEvent::BusFault {
+                kind: BusFaultKind::BusOff,
+                class: 0x40,
+                detail: [0; 8],
+                count: 1,
+                unlogged: 0,
+            }),
+        };
+        assert_eq!(
+            serde_json::to_string(&e).unwrap(),
+            r#"{"t":2.0,"event":"bus_fault","kind":"bus_off","class":64,"detail":[0,0,0,0,0,0,0,0],"count":1,"unlogged":0}"#
+        );
+        let Event::Gateway(g) = e.event else { unreachable!() };
+        assert_eq!(g.bus_fault(), Some(BusFault::BusOff));
+        assert_eq!(StopReason::BusOff.name(), "bus_off");
+        let old = r#"{"cycle":7,"t":0.007,"wake_latency_us":20.0,"work_us":5.0,"work_cpu_us":4.0,"reply_wait_us":300.0,"overruns":0,"ring_drops":0}"#;
+        let r: TimingRecord = serde_json::from_str(old).unwrap();
+        assert_eq!((r.cycle, r.reply_wait_cpu_us, r.frames_sent, r.bus_errors, r.unrelated_frames), (7, 0.0, 0, 0, 0));
     }
 
     #[test]
