@@ -246,7 +246,12 @@ fn both_reply_waits_over_a_socket_pair_give_the_in_process_trajectory() {
         let (cfg, s2) = (e.emulator_config(), stop.clone());
         let drives = std::thread::spawn(move || {
             let mut emu = sim_drive::Emulator::new(cfg);
-            sim_drive::run::serve(&mut emu, &mut drives_end, &s2, |_| {}).expect("socket pair")
+            // The gateway's end closes when its trial ends, maybe while the drives
+            // still answer its last frames.
+            match sim_drive::run::serve(&mut emu, &mut drives_end, &s2, |_| {}) {
+                Ok(_) | Err(BusError::Closed) => {}
+                Err(e) => panic!("drives' end: {e}"),
+            }
         });
         let (reason, got) = trajectory(&e, gateway_end);
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
