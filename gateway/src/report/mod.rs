@@ -11,7 +11,7 @@ use crate::metrics::improvement_percent;
 use figures::{draw_all, Trace};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-pub use summary::{summarize, Basis, TrialSummary};
+pub use summary::{summarize, Basis, Counted, FrameCounters, TrialSummary};
 
 /// What a report run produced.
 #[derive(Debug, Clone)]
@@ -149,6 +149,34 @@ fn secs(x: Option<f64>) -> String {
     x.map_or("never".into(), |v| format!("{v:.3} s"))
 }
 
+/// The frame counters as one line: each total, and when a counter of trouble
+/// first rose.
+fn counters_line(t: &TrialSummary) -> String {
+    let Some(c) = &t.frame_counters else {
+        return "frame counters: not in this log (written before /timing carried them)".into();
+    };
+    let since = |x: &summary::Counted| match x.first_at {
+        Some(at) if x.total > 0 => format!("{} (first at {at:.3} s)", x.total),
+        _ => x.total.to_string(),
+    };
+    let kinds = if t.bus_faults.is_empty() {
+        String::new()
+    } else {
+        let k: Vec<String> = t.bus_faults.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        format!(" [{}]", k.join(", "))
+    };
+    format!(
+        "frame counters (the bus's): {} sent, {} received, {} error frames{kinds}, {} not classical CAN; \
+         the drives': {} on their ids that did not decode, {} on ids they do not use",
+        c.sent.total,
+        c.received.total,
+        since(&c.bus_errors),
+        since(&c.ignored),
+        since(&c.bad_frames),
+        since(&c.unrelated_frames)
+    )
+}
+
 fn markdown(trials: &[TrialSummary], notes: &[String]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Trial report\n");
@@ -233,6 +261,7 @@ fn markdown(trials: &[TrialSummary], notes: &[String]) -> String {
             _ => "load not computed (the logged bit rate is not verified)".into(),
         };
         let _ = writeln!(s, "- CAN: {} frames sent, {} received; {load}", b.tx_frames, b.rx_frames);
+        let _ = writeln!(s, "- {}", counters_line(t));
         if t.faults.is_empty() {
             let _ = writeln!(s, "- faults: none");
         } else {

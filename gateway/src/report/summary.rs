@@ -4,7 +4,7 @@
 
 use crate::control::Contour;
 use crate::log::{CanRecord, EventRecord, LogState, TimingRecord, TrialLog};
-use crate::log::{Event, LoggedControl};
+use crate::log::{Event, GatewayEvent, LoggedControl};
 use crate::metrics::contouring;
 use arm::Vec2;
 use drivers::drive::{DriveEvent, PowerState};
@@ -61,6 +61,66 @@ pub struct BusFigures {
     pub mean_load_percent: Option<f64>,
     /// Busiest control period, % of its bits.
     pub peak_period_load_percent: Option<f64>,
+}
+
+/// One cumulative counter of `/timing`: its last value, and the trial time of the
+/// first record in which it was above zero.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Counted {
+    /// The last value logged.
+    pub total: u64,
+    /// When it first was above zero, s (None: never).
+    pub first_at: Option<f64>,
+}
+
+/// The bus's and the drive protocol's frame counters, from `/timing`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct FrameCounters {
+    /// Frames the gateway sent.
+    pub sent: Counted,
+    /// Data frames received.
+    pub received: Counted,
+    /// Error frames the CAN controller reported.
+    pub bus_errors: Counted,
+    /// Frames received that are not classical CAN (dropped).
+    pub ignored: Counted,
+    /// Frames on the drives' ids that did not decode.
+    pub bad_frames: Counted,
+    /// Frames on ids the drive protocol does not use.
+    pub unrelated_frames: Counted,
+}
+
+/// The frame counters of `timing`; None for a log from before them (every new
+/// `/timing` record follows a SYNC sent, so its `frames_sent` is above zero).
+pub fn frame_counters(timing: &[TimingRecord]) -> Option<FrameCounters> {
+    if !timing.iter().any(|t| t.frames_sent > 0) {
+        return None;
+    }
+    let counted = |f: fn(&TimingRecord) -> u64| Counted {
+        total: timing.iter().map(f).max().unwrap_or(0),
+        first_at: timing.iter().find(|t| f(t) > 0).map(|t| t.t),
+    };
+    Some(FrameCounters {
+        sent: counted(|t| t.frames_sent),
+        received: counted(|t| t.frames_received),
+        bus_errors: counted(|t| t.bus_errors),
+        ignored: counted(|t| t.frames_ignored),
+        bad_frames: counted(|t| t.bad_frames),
+        unrelated_frames: counted(|t| t.unrelated_frames),
+    })
+}
+
+/// Faults per kind the CAN controller reported, up to the last one logged of each
+/// kind (the logged events carry the running count).
+pub fn bus_fault_counts(events: &[EventRecord]) -> BTreeMap<String, u64> {
+    let mut m = BTreeMap::new();
+    for e in events {
+        if let Event::Gateway(GatewayEvent::BusFault { kind, count, .. }) = e.event {
+            let c = m.entry(kind.name().to_string()).or_insert(0);
+            *c = count.max(*c);
+        }
+    }
+    m
 }
 
 /// What the summary takes from the config the trial ran with: only from a log
@@ -132,9 +192,14 @@ pub struct TrialSummary {
     pub ring_drops: u64,
     /// Bus traffic.
     pub bus: BusFigures,
+    /// The frame counters (None: the log is from before they were logged).
+    pub frame_counters: Option<FrameCounters>,
+    /// The CAN controller's faults per kind (`bus_off`, `crtl`, …).
+    pub bus_faults: BTreeMap<String, u64>,
     /// The safe stop's reason, when the log names one.
     pub stop_reason: Option<String>,
-    /// EMCY, heartbeat losses and drive faults, as "t s: what".
+    /// EMCY, heartbeat losses, drive faults and the CAN controller's faults, as
+    /// "t s: what".
     pub faults: Vec<String>,
     /// Messages that did not parse.
     pub bad_messages: u64,
@@ -245,6 +310,14 @@ fn event_text(e: &EventRecord) -> Option<String> {
         }
         Event::Drive(DriveEvent::LeftOperational { drive }) => format!("drive {drive} restarted or left operational"),
         Event::Drive(DriveEvent::Failed { message, .. }) => format!("set-up failed: {message}"),
+        Event::Gateway(g @ GatewayEvent::BusFault { count, unlogged, .. }) => {
+            let fault = g.bus_fault()?;
+            match *unlogged {
+                0 if *count == 1 => format!("{fault}"),
+                0 => format!("{fault} ({count} of its kind so far)"),
+                n => format!("{fault} ({count} of its kind so far, {n} of them not logged)"),
+            }
+        }
         _ => return None,
     };
     Some(format!("{:.3} s: {what}", e.t))
@@ -299,6 +372,8 @@ pub fn summarize(
         missed_replies: [0, 1].map(|i| log.timing.iter().filter(|t| t.missing & (1 << i) != 0).count() as u64),
         ring_drops: log.timing.iter().map(|t| t.ring_drops).max().unwrap_or(0),
         bus: bus_figures(&log.can, basis.map(|b| b.bitrate), period),
+        frame_counters: frame_counters(&log.timing),
+        bus_faults: bus_fault_counts(&log.events),
         stop_reason,
         faults: log.events.iter().filter_map(event_text).collect(),
         bad_messages: log.bad_messages,
@@ -367,6 +442,57 @@ mod tests {
         let gapped: Vec<LoggedControl> = r.iter().enumerate().filter(|(k, _)| *k != 4).map(|(_, x)| *x).collect();
         assert_eq!(field_errors(&gapped, 0.0, 1e-3, &field).len(), field_errors(&r, 0.0, 1e-3, &field).len() - 2);
         assert!((period_of(&gapped).unwrap() - 1e-3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn frame_counters_with_when_each_began() {
+        let rec = |t: f64, sent: u64, bus_errors: u64| TimingRecord {
+            t,
+            frames_sent: sent,
+            frames_received: sent * 2,
+            bus_errors,
+            ..Default::default()
+        };
+        let timing = [rec(0.001, 5, 0), rec(0.002, 10, 0), rec(0.003, 15, 2), rec(0.004, 20, 7)];
+        let c = frame_counters(&timing).unwrap();
+        assert_eq!(c.sent, Counted { total: 20, first_at: Some(0.001) });
+        assert_eq!(c.received, Counted { total: 40, first_at: Some(0.001) });
+        assert_eq!(c.bus_errors, Counted { total: 7, first_at: Some(0.003) });
+        assert_eq!(c.bad_frames, Counted { total: 0, first_at: None });
+        // A log from before the counters: no figures rather than zeros.
+        let old = [TimingRecord { t: 0.001, ..Default::default() }];
+        assert_eq!(frame_counters(&old), None);
+        assert_eq!(frame_counters(&[]), None);
+    }
+
+    #[test]
+    fn bus_faults_in_the_fault_list_and_per_kind() {
+        use drivers::bus::BusFaultKind;
+        let ev = |t: f64, kind, class, detail, count, unlogged| EventRecord {
+            t,
+            event: Event::Gateway(GatewayEvent::BusFault { kind, class, detail, count, unlogged }),
+        };
+        let events = [
+            ev(0.5, BusFaultKind::BusError, 0x88, [0, 0, 0x04, 0x08, 0, 0, 0, 0], 1, 0),
+            ev(0.5, BusFaultKind::Prot, 0x88, [0, 0, 0x04, 0x08, 0, 0, 0, 0], 1, 0),
+            ev(1.5, BusFaultKind::BusError, 0x88, [0; 8], 4000, 3998),
+            ev(2.0, BusFaultKind::BusOff, 0x40, [0; 8], 1, 0),
+        ];
+        let text: Vec<String> = events.iter().filter_map(event_text).collect();
+        assert_eq!(
+            text,
+            vec![
+                "0.500 s: CAN bus error",
+                "0.500 s: CAN protocol violation: stuff error, at CRC sequence",
+                "1.500 s: CAN bus error (4000 of its kind so far, 3998 of them not logged)",
+                "2.000 s: CAN controller bus-off",
+            ]
+        );
+        let counts = bus_fault_counts(&events);
+        assert_eq!(
+            counts.into_iter().collect::<Vec<_>>(),
+            vec![("bus_error".to_string(), 4000), ("bus_off".to_string(), 1), ("prot".to_string(), 1)]
+        );
     }
 
     #[test]
