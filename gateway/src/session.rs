@@ -10,6 +10,14 @@
 //! and in real time nothing waits on the logger (lockstep, which has no deadline,
 //! waits for a ring slot so that its log is whole). The one allocation on the way
 //! to a stop is the copy of a failed set-up's message, once.
+//!
+//! The reply wait sleeps in the bus (`[runtime] reply_wait = "sleep"`: SocketCAN
+//! waits in `ppoll` with a nanosecond timeout) or spins on it (`"spin"`: a zero
+//! timeout each pass). Error frames from the CAN controller are decoded into
+//! [`drivers::bus::BusFault`]s, each counted, logged through
+//! [`crate::bus_faults::BusFaultLog`] (rate-limited) and judged by the supervisor
+//! (bus-off stops). Every `/timing` record carries the bus's and the drive
+//! protocol's frame counters so far.
 
 use crate::bus_faults::BusFaultLog;
 use crate::config::Setup;

@@ -133,7 +133,8 @@ impl Bus for SocketCanBus {
                     std::thread::sleep(std::time::Duration::from_micros(50));
                 }
                 Some(libc::EINTR) => {}
-                Some(libc::EPIPE) => return Err(BusError::Closed),
+                // The peer of a socket pair is gone (CAN_RAW sockets have no peer).
+                Some(libc::EPIPE) | Some(libc::ECONNRESET) => return Err(BusError::Closed),
                 _ => return Err(self.io(e)),
             }
         }
@@ -192,6 +193,8 @@ impl SocketCanBus {
                 match e.kind() {
                     std::io::ErrorKind::WouldBlock => return Ok(None),
                     std::io::ErrorKind::Interrupted => continue,
+                    // A socket pair's peer closed with frames it had not read.
+                    std::io::ErrorKind::ConnectionReset => return Err(BusError::Closed),
                     _ => return Err(self.io(e)),
                 }
             }
@@ -295,6 +298,12 @@ mod tests {
     #[test]
     fn a_peer_that_is_gone_closes_the_bus() {
         let (mut a, b) = SocketCanBus::pair().unwrap();
+        drop(b);
+        assert!(matches!(a.recv_timeout(Duration::from_millis(100)), Err(BusError::Closed)));
+        assert!(matches!(a.send(&f(0x80, &[])), Err(BusError::Closed)));
+        // A peer that leaves frames unread behind it (ECONNRESET) is gone too.
+        let (mut a, b) = SocketCanBus::pair().unwrap();
+        a.send(&f(0x80, &[])).unwrap();
         drop(b);
         assert!(matches!(a.recv_timeout(Duration::from_millis(100)), Err(BusError::Closed)));
         assert!(matches!(a.send(&f(0x80, &[])), Err(BusError::Closed)));

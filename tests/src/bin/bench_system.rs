@@ -2,22 +2,29 @@
 //! (against the in-process emulated drives) beside a bare `clock_nanosleep` loop and
 //! `cyclictest` at the same period and priority, interleaved in rounds so that the
 //! machine's mood is shared; CAN bus load of the frame set in use; simulated seconds
-//! per wall second of trials; MCAP bytes and logger CPU per trial second.
+//! per wall second of trials; MCAP bytes and logger CPU per trial second; the
+//! control thread's CPU per cycle with the reply wait asleep and spinning, side by
+//! side, over the SocketCAN transport (a socket pair here) to drives that answer
+//! 300 µs after each SYNC.
 //!
 //!     cargo run --release -p system-tests --bin bench_system -- [--seconds S] [--rounds R]
+//!         [--reply-seconds S] [--reply-wait-only]
 //!     tests/with-vcan -- target/release/bench_system --vcan-only   (the vcan row)
 //!
 //! Figures are medians over the rounds, with the spread (min–max) of the rounds'
 //! own figures beside them.
 
-use drivers::bus::socketcan::check_interface;
+use drivers::bus::socketcan::{check_interface, SocketCanBus};
+use drivers::bus::{Bus, BusError, BusStats, Incoming};
 use drivers::master::plan::{RPDO1_MAP, TPDO1_MAP};
+use drivers::Frame;
+use gateway::config::Setup;
 use gateway::config::DEFAULT_TOML;
 use gateway::control::dahl::DahlLoop;
 use gateway::control::{ControllerKind, FromSetup};
 use gateway::emulated::EmulatedSetup;
-use gateway::log::LogItem;
-use gateway::rt::{apply, Pacer, Pacing, RuntimeConfig};
+use gateway::log::{LogItem, TimingRecord};
+use gateway::rt::{apply, Pacer, Pacing, ReplyWait, RuntimeConfig};
 use gateway::run::{run_trial, Drives, TrialSpec};
 use gateway::session::Session;
 use sim_drive::direct::DirectBus;
@@ -130,12 +137,10 @@ fn cyclictest(priority: u8, cycles: usize) -> Option<Vec<f64>> {
     (!v.is_empty()).then_some(v)
 }
 
-/// The gateway's loop, real-time paced, against the in-process emulated drives, for
-/// `seconds`: (wake-up latency, cycle work) per control cycle, µs.
-fn gateway_loop(e: &EmulatedSetup, seconds: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<String>) {
-    let setup = &e.setup;
+/// The gateway's loop, real-time paced on its own thread with the set-up's
+/// runtime settings, over `bus`, for `seconds` of control: every `/timing` record.
+fn timed_loop<B: Bus + Send + 'static>(setup: &Setup, bus: B, seconds: f64) -> (Vec<TimingRecord>, Vec<String>) {
     let (producer, mut consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
-    let bus = DirectBus::new(e.emulator_config());
     let session =
         Session::new(setup, DahlLoop::from_setup(setup), Pacing::Realtime, seconds, bus, producer).expect("session");
     let stop = Arc::new(AtomicBool::new(false));
@@ -148,24 +153,128 @@ fn gateway_loop(e: &EmulatedSetup, seconds: f64) -> (Vec<f64>, Vec<f64>, Vec<f64
         let (outcome, _) = session.run(&s2, &progress);
         (outcome, warnings)
     });
-    let (mut late, mut work, mut cpu) = (Vec::new(), Vec::new(), Vec::new());
-    let mut drain = |late: &mut Vec<f64>, work: &mut Vec<f64>, cpu: &mut Vec<f64>| {
+    let mut timing = Vec::new();
+    let mut drain = |timing: &mut Vec<TimingRecord>| {
         while let Ok(item) = consumer.pop() {
             if let LogItem::Timing(t) = item {
-                late.push(t.wake_latency_us);
-                work.push(t.work_us);
-                cpu.push(t.work_cpu_us);
+                timing.push(t);
             }
         }
     };
     while !control.is_finished() {
-        drain(&mut late, &mut work, &mut cpu);
+        drain(&mut timing);
         std::thread::sleep(Duration::from_millis(5));
     }
     let (outcome, warnings) = control.join().expect("control thread");
-    drain(&mut late, &mut work, &mut cpu);
+    drain(&mut timing);
     assert_eq!(outcome.ring_drops, 0, "the bench's own drain fell behind");
+    assert_eq!(outcome.reason, gateway::log::StopReason::Completed, "the bench's trial did not complete");
+    (timing, warnings)
+}
+
+/// The gateway's loop, real-time paced, against the in-process emulated drives, for
+/// `seconds`: (wake-up latency, cycle work wall, cycle work CPU) per cycle, µs.
+fn gateway_loop(e: &EmulatedSetup, seconds: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<String>) {
+    let (timing, warnings) = timed_loop(&e.setup, DirectBus::new(e.emulator_config()), seconds);
+    let late = timing.iter().map(|t| t.wake_latency_us).collect();
+    let work = timing.iter().map(|t| t.work_us).collect();
+    let cpu = timing.iter().map(|t| t.work_cpu_us).collect();
     (late, work, cpu, warnings)
+}
+
+/// The drives' end of the cable: their TPDOs (0x181..=0x1FF) go out `delay` after
+/// the SYNC they answer, as a real drive's come after its sampling and
+/// processing time, so that the gateway has a reply wait to spend.
+struct Answering {
+    inner: SocketCanBus,
+    delay: drivers::time::Duration,
+    sync_at: Option<drivers::time::Instant>,
+}
+
+impl Bus for Answering {
+    fn send(&mut self, f: &Frame) -> Result<(), BusError> {
+        if let (Some(at), 0x181..=0x1FF) = (self.sync_at, f.id()) {
+            gateway::rt::sleep_until(at + self.delay);
+        }
+        self.inner.send(f)
+    }
+    fn recv_timeout(&mut self, t: drivers::time::Duration) -> Result<Option<Incoming>, BusError> {
+        let r = self.inner.recv_timeout(t)?;
+        if matches!(r, Some(Incoming::Frame(f)) if f.id() == 0x80) {
+            self.sync_at = Some(gateway::rt::now());
+        }
+        Ok(r)
+    }
+    fn stats(&self) -> BusStats {
+        self.inner.stats()
+    }
+}
+
+/// Per cycle of one reply-wait run: (cycle CPU, of it the wait's CPU, the wait's
+/// wall time), µs.
+type WaitSamples = (Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// The loop over a socket pair (SocketCAN's send, ppoll and read) to the emulated
+/// drives on their own thread, which answer each SYNC after `delay_us`, with the
+/// reply wait in `mode`: the running cycles' CPU figures.
+fn reply_wait_loop(e: &EmulatedSetup, mode: ReplyWait, delay_us: u64, seconds: f64) -> WaitSamples {
+    let mut setup = e.setup.clone();
+    setup.runtime.reply_wait = mode;
+    let (gateway_end, drives_end) = SocketCanBus::pair().expect("socket pair");
+    let stop = Arc::new(AtomicBool::new(false));
+    let (cfg, s2) = (e.emulator_config(), stop.clone());
+    // The drives answer at the next priority down, so that their reply time is the
+    // delay and not the scheduler's.
+    let peer_rt = RuntimeConfig { priority: setup.runtime.priority.saturating_sub(1), cpu: None, ..setup.runtime };
+    let drives = std::thread::spawn(move || {
+        let _ = apply(&peer_rt);
+        let mut emu = sim_drive::Emulator::new(cfg);
+        let mut bus =
+            Answering { inner: drives_end, delay: drivers::time::Duration::from_micros(delay_us), sync_at: None };
+        match sim_drive::run::serve(&mut emu, &mut bus, &s2, |_| {}) {
+            Ok(_) | Err(BusError::Closed) => {}
+            Err(e) => panic!("drives' end of the socket pair: {e}"),
+        }
+    });
+    let (timing, _) = timed_loop(&setup, gateway_end, seconds);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    drives.join().expect("drives thread");
+    // The running cycles: every drive answered (the enable sequence and the stop
+    // have waits of their own).
+    let run: Vec<&TimingRecord> = timing.iter().filter(|t| t.missing == 0 && t.reply_wait_us > 0.0).collect();
+    (
+        run.iter().map(|t| t.work_cpu_us).collect(),
+        run.iter().map(|t| t.reply_wait_cpu_us).collect(),
+        run.iter().map(|t| t.reply_wait_us).collect(),
+    )
+}
+
+/// Rounds of both reply waits, interleaved, and their table.
+fn reply_wait_rows(e: &EmulatedSetup, rounds: usize, seconds: f64) {
+    const DELAY_US: u64 = 300;
+    let modes = [ReplyWait::Sleep, ReplyWait::Spin];
+    let mut med: [Vec<[f64; 3]>; 2] = [Vec::new(), Vec::new()];
+    for round in 0..rounds {
+        for (m, mode) in modes.iter().enumerate() {
+            eprintln!("round {}/{rounds}: reply wait {}, {seconds} s", round + 1, mode.name());
+            let (cpu, wait_cpu, wait) = reply_wait_loop(e, *mode, DELAY_US, seconds);
+            med[m].push([dist(cpu).median, dist(wait_cpu).median, dist(wait).median]);
+        }
+    }
+    println!(
+        "\nreply wait, over the SocketCAN transport (a socket pair) to drives answering {DELAY_US} µs after each SYNC;\n  \
+         control thread per running cycle, µs: median over {rounds} rounds of {seconds} s (min–max of the rounds)"
+    );
+    println!("  {:<10} {:>22} {:>22} {:>22}", "mode", "cycle CPU", "of it the wait's CPU", "wait, wall");
+    for (m, mode) in modes.iter().enumerate() {
+        let col = |k: usize| cell(med[m].iter().map(|r| r[k]).collect());
+        println!("  {:<10} {:>22} {:>22} {:>22}", mode.name(), col(0), col(1), col(2));
+    }
+    let cycle = |m: usize| summary(med[m].iter().map(|r| r[0]).collect()).0;
+    println!(
+        "  ratio spin / sleep, cycle CPU: {:.1} (spin is how the wait ran before ppoll: poll(2) takes whole ms, so 0)",
+        cycle(1) / cycle(0)
+    );
 }
 
 fn spec(e: &EmulatedSetup, drives: Drives, seconds: f64, name: &str) -> TrialSpec {
@@ -210,10 +319,16 @@ fn main() {
     let seconds = value("--seconds", 20.0);
     let rounds = value("--rounds", 3.0) as usize;
     let vcan_only = args.iter().any(|a| a == "--vcan-only");
+    let reply_wait_only = args.iter().any(|a| a == "--reply-wait-only");
+    let reply_seconds = value("--reply-seconds", 5.0);
     let emulated = EmulatedSetup::embedded_default();
     let setup = &emulated.setup;
     let period_us = setup.period * 1e6;
     println!("bench_system: {} (2 cores here: see BENCHMARKS.md)", chrono_free_date());
+    if reply_wait_only {
+        reply_wait_rows(&emulated, rounds, reply_seconds);
+        return;
+    }
 
     if !vcan_only {
         // 1. Timing: rounds of bare loop, cyclictest, gateway loop.
@@ -282,6 +397,7 @@ fn main() {
             share(|d| d.max)
         );
         println!("  (wall time includes the host taking the CPU away mid-cycle; CPU time does not)");
+        reply_wait_rows(&emulated, rounds, reply_seconds);
         println!();
         histogram("bare loop wake-up latency", &bare_all);
         if !ct_all.is_empty() {
