@@ -313,7 +313,8 @@ pub trait DriveSet {
     /// Frames that were addressed to these drives but did not decode (counted,
     /// ignored).
     fn bad_frames(&self) -> u64;
-    /// Frames on ids these drives do not use (ridden through, counted).
+    /// Frames on ids this protocol does not use (another node's traffic on a
+    /// shared bus): counted and ridden through.
     fn unrelated_frames(&self) -> u64 {
         0
     }
