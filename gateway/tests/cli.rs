@@ -33,7 +33,7 @@ fn a_dozen_bad_configs_each_get_a_clear_message() {
         ("reply_deadline_us = 600", "reply_deadline_us = 1500", "runtime.reply_deadline_us"),
         ("radius = 0.085", "radius = 0.085\nspeed = 3", "unknown field `speed`"),
         ("counts_per_rev = 655360 ", "counts_per_rev = 65536 ", "differs from plant.counts_per_rev[1]"),
-        ("zero_offset_counts = 0 ", "zero_offset_counts = 0\nprofile = \"drives/none.eds\" ", "drives[0].profile"),
+        ("profile = \"generic\" ", "profile = \"drives/none.eds\" ", "drives[0].profile"),
         ("node_id = 127 ", "node_id = 2 ", "bus.node_id"),
     ];
     for (from, to, want) in cases {

@@ -431,8 +431,34 @@ mod tests {
         assert!(e.contains("plant.friction.sigma0[0]") && e.contains("RK4") && e.contains("plant.substeps to"), "{e}");
         let s: RawSetup = toml::from_str(&text).unwrap();
         let drives: Vec<JointUnits> =
-            s.drives.iter().map(|t| toml::Value::Table(t.get_ref().clone()).try_into().unwrap()).collect();
+            s.drives
+                .iter()
+                .map(|t| {
+                    let mut t = t.get_ref().clone();
+                    t.remove("profile");
+                    toml::Value::Table(t).try_into().unwrap()
+                })
+                .collect();
         assert!(s.sections.problems(s.period, &drives, 350).iter().all(|(f, _)| f != "plant.friction.sigma0[1]"));
+    }
+
+    /// The shipped config with drive `i`'s `profile` line set to `value`.
+    fn with_profile(i: usize, value: &str) -> String {
+        let mut k = 0;
+        CICESE
+            .split_inclusive('\n')
+            .map(|l| {
+                if !l.starts_with("profile = ") {
+                    return l.to_string();
+                }
+                k += 1;
+                if k - 1 == i {
+                    format!("profile = \"{value}\"\n")
+                } else {
+                    l.to_string()
+                }
+            })
+            .collect()
     }
 
     fn temp_dir(name: &str) -> PathBuf {
@@ -446,7 +472,7 @@ mod tests {
         let s = SimSetup::parse(CICESE, "config/cicese-arm.toml").unwrap();
         assert_eq!(s.profiles, vec![profile::generic(), profile::generic()]);
         assert_eq!(s.sections.sim, SimSection::default(), "the shipped config turns on no vendor option");
-        let named = with("node = 1 ", "profile = \"generic\"\nnode = 1 ");
+        let named = with_profile(0, "generic");
         assert_eq!(SimSetup::parse(&named, "t.toml").unwrap().profiles[0], profile::generic());
     }
 
@@ -455,7 +481,7 @@ mod tests {
         let dir = temp_dir("path");
         let sheet = profile::GENERIC_EDS.replace("VendorName=sim_drive", "VendorName=Other");
         std::fs::write(dir.join("drives/other.eds"), &sheet).unwrap();
-        let text = with("node = 2 ", "profile = \"drives/other.eds\"\nnode = 2 ");
+        let text = with_profile(1, "drives/other.eds");
         let path = dir.join("set-up.toml");
         std::fs::write(&path, &text).unwrap();
         let s = SimSetup::load(&path).unwrap();
@@ -470,23 +496,23 @@ mod tests {
     fn a_bad_profile_names_the_file_and_field() {
         let dir = temp_dir("bad");
         let path = dir.join("set-up.toml").display().to_string();
-        let e = SimSetup::parse(&with("node = 2 ", "profile = \"drives/none.eds\"\nnode = 2 "), &path).unwrap_err();
+        let e = SimSetup::parse(&with_profile(1, "drives/none.eds"), &path).unwrap_err();
         assert!(e.starts_with(&format!("{path}: drives[1].profile: ")) && e.contains("none.eds"), "{e}");
         // A sheet that reads but lacks what a CST drive needs.
         let no_cw = profile::GENERIC_EDS.replace("[6040]", "[2040]");
         std::fs::write(dir.join("drives/no-cw.eds"), no_cw).unwrap();
-        let e = SimSetup::parse(&with("node = 1 ", "profile = \"drives/no-cw.eds\"\nnode = 1 "), &path).unwrap_err();
+        let e = SimSetup::parse(&with_profile(0, "drives/no-cw.eds"), &path).unwrap_err();
         assert!(e.contains("drives[0].profile: ") && e.contains("0x6040"), "{e}");
         // A line of the sheet that does not read.
         let broken = profile::GENERIC_EDS.replace("AccessType=rww", "AccessType=sometimes");
         std::fs::write(dir.join("drives/broken.eds"), broken).unwrap();
-        let e = SimSetup::parse(&with("node = 1 ", "profile = \"drives/broken.eds\"\nnode = 1 "), &path).unwrap_err();
+        let e = SimSetup::parse(&with_profile(0, "drives/broken.eds"), &path).unwrap_err();
         assert!(e.contains("drives[0].profile: ") && e.contains("broken.eds:") && e.contains("sometimes"), "{e}");
-        let e = SimSetup::parse(&with("node = 1 ", "profile = 7\nnode = 1 "), &path).unwrap_err();
+        let e = SimSetup::parse(&CICESE.replacen("profile = \"generic\"", "profile = 7", 1), &path).unwrap_err();
         assert!(e.contains("drives[0].profile: 7: expected \"generic\""), "{e}");
         // Unknown keys of a drive are still refused, with the table's line.
         let e = SimSetup::parse(&with("node = 1 ", "nod = 1\nnode = 1 "), "t.toml").unwrap_err();
-        assert!(e.starts_with("t.toml:67: drives[0]: ") && e.contains("nod"), "{e}");
+        assert!(e.starts_with("t.toml:72: drives[0]: ") && e.contains("nod"), "{e}");
         let _ = std::fs::remove_dir_all(dir);
     }
 }
