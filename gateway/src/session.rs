@@ -271,6 +271,13 @@ impl<B: Bus, C: Controller> Session<B, C> {
     /// answered or the reply deadline passed. `Err` when the cycle could not even
     /// start: the bus is gone, and nothing more can be done over it.
     fn read(&mut self, wake: Instant) -> Result<Read, StopReason> {
+        // What is already waiting (a reply that came after the previous cycle's
+        // deadline, a heartbeat) is read before the SYNC goes out, so that a late
+        // reply counts for the cycle it answers. Read after the SYNC, it would pass
+        // for this cycle's reply, and from then on every reply would be taken one
+        // period late, each cycle on the previous cycle's sample, none counted
+        // missing.
+        while let Ok(true) = self.receive(Duration::ZERO) {}
         let n = self.drives.joints();
         let all_answering = (0..n).all(|j| self.drives.feedback(j).age == 0);
         self.drives.begin_cycle(now());

@@ -260,3 +260,76 @@ fn both_reply_waits_over_a_socket_pair_give_the_in_process_trajectory() {
         assert!(got == want, "{mode:?}: the trajectory differs from in-process");
     }
 }
+
+/// The emulated drives, answering every SYNC after `from` frames sent only once
+/// the gateway has sent its commands for that cycle: each reply comes after the
+/// cycle's deadline, and is waiting when the next cycle starts.
+struct Tardy {
+    inner: DirectBus,
+    from: u64,
+    holding: bool,
+    held: std::collections::VecDeque<Frame>,
+    visible: std::collections::VecDeque<Frame>,
+}
+
+impl Bus for Tardy {
+    fn send(&mut self, f: &Frame) -> Result<(), BusError> {
+        let late = self.inner.stats().sent >= self.from;
+        self.inner.send(f)?;
+        if late && f.id() == 0x80 {
+            self.holding = true;
+        } else if self.holding && (0x201..=0x27F).contains(&f.id()) {
+            self.holding = false;
+            self.visible.extend(self.held.drain(..));
+        }
+        Ok(())
+    }
+    fn recv_timeout(&mut self, _: Duration) -> Result<Option<Incoming>, BusError> {
+        while let Some(Incoming::Frame(f)) = self.inner.recv_timeout(Duration::ZERO)? {
+            if self.holding && (0x181..=0x1FF).contains(&f.id()) {
+                self.held.push_back(f);
+            } else {
+                self.visible.push_back(f);
+            }
+        }
+        Ok(self.visible.pop_front().map(Incoming::Frame))
+    }
+    fn stats(&self) -> BusStats {
+        self.inner.stats()
+    }
+}
+
+/// Drives whose replies all come after the deadline, each in time for the next
+/// cycle, are counted missing every cycle: a reply read before the next SYNC counts
+/// for the cycle it answers. (Taken after the SYNC, it would pass for that cycle's
+/// reply, and the loop would run for good on samples one period old with no reply
+/// ever counted missing.) One period late is under `missing_reply_cycles`, so the
+/// trial rides through, as on any delay under it.
+#[test]
+fn replies_that_always_come_late_are_counted_missing_every_cycle() {
+    let mut e = EmulatedSetup::embedded_default();
+    // Lockstep would wait this long for each late reply.
+    e.setup.runtime.lockstep_reply_timeout_ms = 1;
+    let (producer, mut consumer) = rtrb::RingBuffer::new(1 << 20);
+    let bus = Tardy {
+        inner: DirectBus::new(e.emulator_config()),
+        from: 1000,
+        holding: false,
+        held: Default::default(),
+        visible: Default::default(),
+    };
+    let s = Session::new(&e.setup, DahlLoop::from_setup(&e.setup), Pacing::Lockstep, 1.0, bus, producer).unwrap();
+    let (outcome, _) = s.run(&AtomicBool::new(false), &AtomicU64::new(0));
+    assert_eq!(outcome.reason, StopReason::Completed, "{outcome:?}");
+    let mut missing = Vec::new();
+    while let Ok(item) = consumer.pop() {
+        if let LogItem::Timing(t) = item {
+            missing.push(t.missing);
+        }
+    }
+    // Every cycle from the first late one on, to the safe stop, counts both drives
+    // missing.
+    let first = missing.iter().position(|m| *m != 0).expect("no late cycle");
+    let late = &missing[first..first + 300];
+    assert!(late.iter().all(|m| *m == 0b11), "{late:?}");
+}

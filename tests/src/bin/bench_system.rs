@@ -217,15 +217,24 @@ type WaitSamples = (Vec<f64>, Vec<f64>, Vec<f64>);
 /// The loop over a socket pair (SocketCAN's send, ppoll and read) to the emulated
 /// drives on their own thread, which answer each SYNC after `delay_us`, with the
 /// reply wait in `mode`: the running cycles' CPU figures.
-fn reply_wait_loop(e: &EmulatedSetup, mode: ReplyWait, delay_us: u64, seconds: f64) -> WaitSamples {
-    let mut setup = e.setup.clone();
+fn reply_wait_loop(e: &EmulatedSetup, mode: ReplyWait, delay_us: u64, seconds: f64) -> (WaitSamples, usize) {
+    let mut e = e.clone();
+    let setup = &mut e.setup;
     setup.runtime.reply_wait = mode;
+    // Two machines on a cable: the gateway on one CPU, the drives on the other.
+    setup.runtime.cpu = Some(1);
+    // This host stalls a thread for up to 0.1 s now and then (see BENCHMARKS.md):
+    // a drive on its own thread then misses cycles, which must not end the run.
+    setup.bus.missing_reply_cycles = 1000;
+    setup.bus.heartbeat_timeout_ms = 5000;
+    e.sim.sim.rpdo_timeout_ms = 0;
+    let setup = &e.setup;
     let (gateway_end, drives_end) = SocketCanBus::pair().expect("socket pair");
     let stop = Arc::new(AtomicBool::new(false));
     let (cfg, s2) = (e.emulator_config(), stop.clone());
     // The drives answer at the next priority down, so that their reply time is the
     // delay and not the scheduler's.
-    let peer_rt = RuntimeConfig { priority: setup.runtime.priority.saturating_sub(1), cpu: None, ..setup.runtime };
+    let peer_rt = RuntimeConfig { priority: setup.runtime.priority.saturating_sub(1), cpu: Some(0), ..setup.runtime };
     let drives = std::thread::spawn(move || {
         let _ = apply(&peer_rt);
         let mut emu = sim_drive::Emulator::new(cfg);
@@ -236,17 +245,19 @@ fn reply_wait_loop(e: &EmulatedSetup, mode: ReplyWait, delay_us: u64, seconds: f
             Err(e) => panic!("drives' end of the socket pair: {e}"),
         }
     });
-    let (timing, _) = timed_loop(&setup, gateway_end, seconds);
+    let (timing, _) = timed_loop(setup, gateway_end, seconds);
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     drives.join().expect("drives thread");
     // The running cycles: every drive answered (the enable sequence and the stop
     // have waits of their own).
     let run: Vec<&TimingRecord> = timing.iter().filter(|t| t.missing == 0 && t.reply_wait_us > 0.0).collect();
-    (
+    let missed = timing.iter().filter(|t| t.missing != 0).count();
+    let samples = (
         run.iter().map(|t| t.work_cpu_us).collect(),
         run.iter().map(|t| t.reply_wait_cpu_us).collect(),
         run.iter().map(|t| t.reply_wait_us).collect(),
-    )
+    );
+    (samples, missed)
 }
 
 /// Rounds of both reply waits, interleaved, and their table.
@@ -254,10 +265,12 @@ fn reply_wait_rows(e: &EmulatedSetup, rounds: usize, seconds: f64) {
     const DELAY_US: u64 = 300;
     let modes = [ReplyWait::Sleep, ReplyWait::Spin];
     let mut med: [Vec<[f64; 3]>; 2] = [Vec::new(), Vec::new()];
+    let mut missed = [0usize; 2];
     for round in 0..rounds {
         for (m, mode) in modes.iter().enumerate() {
             eprintln!("round {}/{rounds}: reply wait {}, {seconds} s", round + 1, mode.name());
-            let (cpu, wait_cpu, wait) = reply_wait_loop(e, *mode, DELAY_US, seconds);
+            let ((cpu, wait_cpu, wait), miss) = reply_wait_loop(e, *mode, DELAY_US, seconds);
+            missed[m] += miss;
             med[m].push([dist(cpu).median, dist(wait_cpu).median, dist(wait).median]);
         }
     }
@@ -265,11 +278,15 @@ fn reply_wait_rows(e: &EmulatedSetup, rounds: usize, seconds: f64) {
         "\nreply wait, over the SocketCAN transport (a socket pair) to drives answering {DELAY_US} µs after each SYNC;\n  \
          control thread per running cycle, µs: median over {rounds} rounds of {seconds} s (min–max of the rounds)"
     );
-    println!("  {:<10} {:>22} {:>22} {:>22}", "mode", "cycle CPU", "of it the wait's CPU", "wait, wall");
+    println!(
+        "  {:<10} {:>22} {:>22} {:>22} {:>16}",
+        "mode", "cycle CPU", "of it the wait's CPU", "wait, wall", "cycles missed"
+    );
     for (m, mode) in modes.iter().enumerate() {
         let col = |k: usize| cell(med[m].iter().map(|r| r[k]).collect());
-        println!("  {:<10} {:>22} {:>22} {:>22}", mode.name(), col(0), col(1), col(2));
+        println!("  {:<10} {:>22} {:>22} {:>22} {:>16}", mode.name(), col(0), col(1), col(2), missed[m]);
     }
+    println!("  (cycles missed: a reply late past the deadline, left out of the figures: host stalls here)");
     let cycle = |m: usize| summary(med[m].iter().map(|r| r[0]).collect()).0;
     println!(
         "  ratio spin / sleep, cycle CPU: {:.1} (spin is how the wait ran before ppoll: poll(2) takes whole ms, so 0)",
