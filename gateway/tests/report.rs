@@ -78,6 +78,16 @@ fn numbers_agree_with_the_raw_control_records() {
         assert!(close(t["torque"][0]["rms"].as_f64().unwrap(), tau_rms));
         assert_eq!(t["torque"][1]["saturated_cycles"].as_u64(), Some(sat2));
         assert_eq!(t["steady_from"].as_f64(), Some(1.5));
+        // The bus's own counters, from the last /timing record, against the /can
+        // records counted here; nothing went wrong on a clean emulated bus.
+        let tx = log.can.iter().filter(|r| r.tx).count() as u64;
+        let fc = &t["frame_counters"];
+        assert_eq!(fc["sent"]["total"].as_u64(), Some(tx));
+        assert_eq!(fc["received"]["total"].as_u64(), Some(log.can.len() as u64 - tx));
+        assert_eq!(fc["sent"]["first_at"].as_f64(), log.timing.first().map(|r| r.t));
+        for bad in ["bus_errors", "ignored", "bad_frames", "unrelated_frames"] {
+            assert_eq!((fc[bad]["total"].as_u64(), fc[bad]["first_at"].as_f64()), (Some(0), None), "{bad}");
+        }
         // In-process drives answer every SYNC.
         assert_eq!(t["missed_replies"], serde_json::json!([0, 0]));
         assert_eq!(t["bus"]["tx_frames"].as_u64(), Some(log.can.iter().filter(|f| f.tx).count() as u64));
