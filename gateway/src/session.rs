@@ -254,9 +254,10 @@ impl<B: Bus, C: Controller> Session<B, C> {
     /// must start.
     pub fn bring_up(&mut self, stop: &AtomicBool) -> Result<(), StopReason> {
         // What the socket holds from before the drives' reset (a boot-up of their
-        // own power-on, say) is not an answer to it.
+        // own power-on, say) is not an answer to it: logged, not handled.
         for _ in 0..STALE_FRAMES_MAX {
             match self.bus.try_recv() {
+                Ok(Some(Incoming::Frame(f))) => self.log_frame(&f, false),
                 Ok(Some(_)) => {}
                 _ => break,
             }

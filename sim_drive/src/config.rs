@@ -430,15 +430,15 @@ mod tests {
         let e = SimSetup::parse(&text, "t.toml").unwrap_err();
         assert!(e.contains("plant.friction.sigma0[0]") && e.contains("RK4") && e.contains("plant.substeps to"), "{e}");
         let s: RawSetup = toml::from_str(&text).unwrap();
-        let drives: Vec<JointUnits> =
-            s.drives
-                .iter()
-                .map(|t| {
-                    let mut t = t.get_ref().clone();
-                    t.remove("profile");
-                    toml::Value::Table(t).try_into().unwrap()
-                })
-                .collect();
+        let drives: Vec<JointUnits> = s
+            .drives
+            .iter()
+            .map(|t| {
+                let mut t = t.get_ref().clone();
+                t.remove("profile");
+                toml::Value::Table(t).try_into().unwrap()
+            })
+            .collect();
         assert!(s.sections.problems(s.period, &drives, 350).iter().all(|(f, _)| f != "plant.friction.sigma0[1]"));
     }
 

@@ -227,7 +227,7 @@ fn reply_wait_loop(e: &EmulatedSetup, mode: ReplyWait, delay_us: u64, seconds: f
     // a drive on its own thread then misses cycles, which must not end the run.
     setup.bus.missing_reply_cycles = 1000;
     setup.bus.heartbeat_timeout_ms = 5000;
-    e.sim.sim.rpdo_timeout_ms = 0;
+    setup.bus.gateway_heartbeat_timeout_ms = 5000;
     let setup = &e.setup;
     let (gateway_end, drives_end) = SocketCanBus::pair().expect("socket pair");
     let stop = Arc::new(AtomicBool::new(false));
