@@ -4,6 +4,7 @@
 
 use drivers::bus::socketcan::SocketCanBus;
 use drivers::bus::{Bus, Incoming};
+use drivers::Frame;
 use gateway::log::read_log;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -243,7 +244,28 @@ fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
             assert!(!(f.id() == 0x081 || f.id() == 0x082) || f.data()[..2] != [0x50, 0x82], "no vendor watchdog EMCY");
         }
     }
+    // Each drive's own word on it, read as any tool would (SDO serves in
+    // pre-operational, where 0x1029 = 0 has put them): no longer operation enabled.
+    let mut states = Vec::new();
+    for node in [1u16, 2] {
+        listener.send(&Frame::new(0x600 + node, &[0x40, 0x41, 0x60, 0x00, 0, 0, 0, 0]).unwrap()).unwrap();
+        let until = Instant::now() + Duration::from_secs(1);
+        while Instant::now() < until {
+            if let Ok(Some(Incoming::Frame(f))) = listener.recv_timeout(drivers::time::Duration::from_millis(20)) {
+                if f.id() == 0x580 + node && f.data()[..4] == [0x4B, 0x41, 0x60, 0x00] {
+                    states.push((node, u16::from_le_bytes([f.data()[4], f.data()[5]])));
+                    break;
+                }
+            }
+        }
+    }
     let _ = Command::new("pkill").args(["-TERM", "-f", dir.join("dahl.sim.toml").to_str().unwrap()]).status();
+    assert_eq!(states.len(), 2, "both drives answer the statusword read: {states:?}");
+    for (node, sw) in &states {
+        let st = drivers::cia402::State::from_statusword(*sw);
+        println!("drive {node}: statusword 0x{sw:04X} ({st:?}) after the gateway's death");
+        assert_ne!(st, Some(drivers::cia402::State::OperationEnabled), "drive {node} still enabled");
+    }
     let mut ids: Vec<u16> = emcy.iter().map(|e| e.0).collect();
     ids.sort();
     assert_eq!(ids, vec![0x081, 0x082], "both drives signal EMCY 0x8130 (heartbeat consumer)");
