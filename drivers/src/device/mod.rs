@@ -421,13 +421,9 @@ impl CstDevice {
             return;
         }
         let (mapping, sources) = (self.od.rpdo[k].mapping, self.od.rpdo[k].sources);
-        let mut i = 0;
         let mut controlword = false;
         let od = &mut self.od;
-        let r = mapping.unpack(f, |_, v| {
-            controlword |= od.receive(sources[i], v);
-            i += 1;
-        });
+        let r = mapping.unpack(f, |k, v| controlword |= od.receive(sources[k], v));
         if r.is_err() {
             self.bad(f.id());
             self.emergency(emcy::PDO_LENGTH, ERR_COMMUNICATION);
@@ -495,12 +491,7 @@ impl CstDevice {
             {
                 continue;
             }
-            let mut i = 0;
-            self.out.push_back(p.mapping.pack(p.id(), |_| {
-                let v = od.source_value(p.sources[i]);
-                i += 1;
-                v
-            }));
+            self.out.push_back(p.mapping.pack(p.id(), |k| od.source_value(p.sources[k])));
         }
     }
 

@@ -218,10 +218,10 @@ impl DriveObjects {
 
     /// The raw value of a mapped source, for TPDO packing.
     #[inline]
-    pub fn source_value(&self, s: Source) -> u32 {
+    pub fn source_value(&self, s: Source) -> u64 {
         match s {
-            Source::Slot(i) => self.dict.entry(i).raw() as u32,
-            Source::Live(l) => self.live(l),
+            Source::Slot(i) => self.dict.entry(i).raw(),
+            Source::Live(l) => self.live(l) as u64,
         }
     }
 
@@ -242,12 +242,11 @@ impl DriveObjects {
     /// Store an RPDO's value for `s`. Returns true when it was the controlword.
     /// A mode the drive does not support is ignored (an SDO write of it aborts).
     #[inline]
-    pub fn receive(&mut self, s: Source, raw: u32) -> bool {
+    pub fn receive(&mut self, s: Source, raw: u64) -> bool {
         match s {
             Source::Slot(i) => {
-                let e = self.dict.entry(i);
-                if e.check_limits(raw as u64).is_ok() {
-                    self.dict.set(i, Value::Num(raw as u64));
+                if self.dict.entry(i).check_limits(raw).is_ok() {
+                    self.dict.set(i, Value::Num(raw));
                 }
             }
             Source::Live(Live::Controlword) => {

@@ -6,10 +6,66 @@
 
 use super::abort;
 use super::dictionary::Dictionary;
-use crate::canopen::pdo::{MapEntry, PdoComm, PdoMapping};
+use crate::canopen::pdo::{MapEntry, PdoComm};
 use crate::canopen::sdo::AbortCode;
+use crate::canopen::DecodeError;
 use crate::eds::EdsError;
 use crate::time::Instant;
+use crate::Frame;
+
+/// A committed mapping: up to eight byte-aligned entries of 8..=64 bits, 64 bits
+/// in all (CiA 301 §7.5.2.36; a 64-bit entry such as a vendor's UNSIGNED64 fills
+/// the frame).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Mapping {
+    entries: [MapEntry; 8],
+    count: u8,
+}
+
+impl Mapping {
+    /// The mapped entries.
+    pub fn entries(&self) -> &[MapEntry] {
+        &self.entries[..self.count as usize]
+    }
+
+    /// Bytes of one PDO with this mapping.
+    pub fn byte_len(&self) -> usize {
+        self.entries().iter().map(|e| e.bits as usize / 8).sum()
+    }
+
+    /// The frame with entry `k`'s value `get(k)` (raw, little-endian, cut to the
+    /// entry's width) in its place, under `id`.
+    #[inline]
+    pub fn pack(&self, id: u16, mut get: impl FnMut(usize) -> u64) -> Frame {
+        let mut data = [0u8; 8];
+        let mut pos = 0;
+        for (k, e) in self.entries().iter().enumerate() {
+            let n = e.bits as usize / 8;
+            data[pos..pos + n].copy_from_slice(&get(k).to_le_bytes()[..n]);
+            pos += n;
+        }
+        Frame::from_parts(id, pos as u8, data)
+    }
+
+    /// Each entry's raw value into `set(k, value)`; a PDO whose length is not the
+    /// mapped length sets nothing (CiA 301: EMCY 0x8210 for the owner to send).
+    #[inline]
+    pub fn unpack(&self, f: &Frame, mut set: impl FnMut(usize, u64)) -> Result<(), DecodeError> {
+        if f.len() != self.byte_len() {
+            return Err(DecodeError::Dlc { id: f.id(), got: f.len(), expected: "the mapped length" });
+        }
+        let d = f.data();
+        let mut pos = 0;
+        for (k, e) in self.entries().iter().enumerate() {
+            let n = e.bits as usize / 8;
+            let mut b = [0u8; 8];
+            b[..n].copy_from_slice(&d[pos..pos + n]);
+            set(k, u64::from_le_bytes(b));
+            pos += n;
+        }
+        Ok(())
+    }
+}
 
 /// The process values the device keeps as typed fields rather than in its
 /// dictionary: they are read or written every cycle, and each has behaviour.
@@ -111,7 +167,7 @@ pub struct Pdo {
     /// Most entries the mapping takes.
     pub max_entries: u8,
     /// The committed mapping (sub 0 and the entries it counts).
-    pub mapping: PdoMapping,
+    pub mapping: Mapping,
     /// Where each committed entry's value lives.
     pub sources: [Source; 8],
     /// When the RPDO last arrived while monitored (deadline monitoring).
@@ -158,7 +214,7 @@ impl Pdo {
             transmission: dict.get(comm, 2).unwrap_or(1) as u8,
             event_timer_ms: dict.get(comm, 5).unwrap_or(0) as u16,
             max_entries,
-            mapping: PdoMapping::default(),
+            mapping: Mapping::default(),
             sources: [Source::Slot(0); 8],
             last_rx: None,
         };
@@ -187,7 +243,7 @@ impl Pdo {
             entries[k] = e;
             sources[k] = s;
         }
-        self.mapping = PdoMapping::new(&entries[..count as usize])?;
+        self.mapping = Mapping { entries, count };
         self.sources = sources;
         Ok(())
     }
@@ -203,12 +259,7 @@ impl Pdo {
             Direction::Receive => entry.access.writable(),
             Direction::Transmit => entry.access.readable(),
         };
-        if !entry.pdo_mappable
-            || !carried
-            || entry.data_type.bits() != Some(e.bits)
-            || !e.bits.is_multiple_of(8)
-            || e.bits > 32
-        {
+        if !entry.pdo_mappable || !carried || entry.data_type.bits() != Some(e.bits) || !e.bits.is_multiple_of(8) {
             return Err(AbortCode::NOT_MAPPABLE);
         }
         Ok((e, Live::of(e.index, e.sub).map_or(Source::Slot(slot), Source::Live)))

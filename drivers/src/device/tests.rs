@@ -598,3 +598,20 @@ fn sheets_the_device_cannot_serve_are_named() {
     let e = DriveObjects::from_eds(&Eds::parse(&dcf, "x.dcf").unwrap(), 1, &identity(), 1).unwrap_err();
     assert!(e.message.contains("node 2"), "{e}");
 }
+
+/// An Elmo-like vendor object: UNSIGNED64, PDO-mappable, one entry filling an
+/// RPDO; bit 30 of the COB-ID (no RTR) is the standard's, and accepted.
+#[test]
+fn a_64_bit_entry_fills_a_pdo() {
+    let sheet =
+        format!("{}[2012]\nDataType=0x001B\nAccessType=rww\nDefaultValue=0\nPDOMapping=1\n", profile::GENERIC_EDS);
+    let mut d = device_of(&Eds::parse(&sheet, "elmo-like.eds").unwrap(), DeviceConfig::default());
+    assert_eq!(write(&mut d, 0x1601, 0, &[0]), ok(0x1601, 0));
+    assert_eq!(write_u32(&mut d, 0x1601, 1, 0x2012_0040), ok(0x1601, 1));
+    assert_eq!(write(&mut d, 0x1601, 0, &[1]), ok(0x1601, 0));
+    assert_eq!(write_u32(&mut d, 0x1401, 1, 0x4000_0301), ok(0x1401, 1));
+    d.handle_frame(&nmt::encode(NmtCommand::Start, NODE), Instant::ZERO);
+    d.handle_frame(&Frame::parse("301#0102030405060708").unwrap(), Instant::ZERO);
+    assert_eq!(d.objects().value(0x2012, 0), Some(0x0807_0605_0403_0201));
+    assert_eq!(upload(&mut d, 0x2012, 0).unwrap(), vec![1, 2, 3, 4, 5, 6, 7, 8]);
+}
