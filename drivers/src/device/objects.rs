@@ -38,13 +38,13 @@ pub const MODE_CST: i8 = 10;
 
 /// What an SDO write changed that the device must act on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Written {
+pub(crate) struct Written {
     /// 0x6040: the power state machine must see the controlword.
-    pub controlword: bool,
+    pub(crate) controlword: bool,
     /// 0x1017: the producer heartbeat time.
-    pub heartbeat: bool,
+    pub(crate) heartbeat: bool,
     /// 0x1016 sub n: a consumer heartbeat entry (its sub-index).
-    pub consumer: Option<u8>,
+    pub(crate) consumer: Option<u8>,
 }
 
 /// Everything the drive exposes over SDO and PDO.
@@ -76,7 +76,7 @@ pub struct DriveObjects {
     /// 0x6077 torque actual value, per-mille of rated.
     pub torque_actual: i16,
     /// What the last SDO write changed (taken by the device).
-    pub written: Written,
+    pub(crate) written: Written,
 }
 
 impl DriveObjects {
