@@ -305,3 +305,30 @@ fn an_epos4_like_drive_is_set_up_without_0x1006_and_runs() {
     let notes: Vec<String> = plans[0].as_ref().unwrap().notes.iter().map(|n| n.to_string()).collect();
     assert!(notes.iter().any(|n| n == "0x1006 absent: SYNC period not written"), "{notes:?}");
 }
+
+/// Each SDO answered 20 ms late and the drives' heartbeat off until 0x1017 is
+/// written: the set-up still finishes, and the drives enable.
+#[test]
+fn a_slow_set_up_still_boots_and_enables() {
+    let profile = Profile::generic();
+    let devices = units()
+        .iter()
+        .map(|u| {
+            let id = Identity { vendor_id: 1, product_code: 2, revision: 3, serial: 0, name: "d".into() };
+            let od = DriveObjects::from_eds(profile.eds(), u.node, &id, u.rated_torque_mnm).unwrap();
+            CstDevice::new(od, DeviceConfig { sdo_reply_delay: Duration::from_millis(20), ..DeviceConfig::default() })
+        })
+        .collect();
+    let clock = Clock::virtual_time(PERIOD);
+    let cfg = BusConfig { sdo_timeout_ms: 100, ..bus_config() };
+    let master = Master::new(cfg, &units(), PERIOD, clock.now());
+    let mut r = Rig::direct(master, CstDevices::new(devices), clock).with_tap();
+    r.bring_up().unwrap_or_else(|e| panic!("{e:?}: {:?}", r.events()));
+    let took = r.now();
+    for _ in 0..20 {
+        r.cycle(&[0.0, 0.0]).unwrap();
+    }
+    assert_eq!(r.drives().phase(), Phase::Running, "{:?}", r.events());
+    let steps = r.drives().plan(0).len() as u64;
+    assert!(took.as_nanos() >= steps * 20_000_000, "{steps} steps at 20 ms each took only {took:?}");
+}

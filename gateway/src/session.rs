@@ -312,6 +312,12 @@ impl<B: Bus, C: Controller> Session<B, C> {
                 Ok(true) => {}
                 Ok(false) => {
                     self.drives.handle_timeout(now());
+                    // What the timers queued (the gateway's heartbeat) goes out now,
+                    // not after a long wait: the drives watch it on their own clock.
+                    if let Err(r) = self.flush() {
+                        self.begin_stop(r);
+                        break;
+                    }
                     self.events();
                     if self.stop_reason.is_some() {
                         break;

@@ -201,7 +201,9 @@ fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
     }
     let mut listener = SocketCanBus::open(&iface, &[], false).unwrap();
     let mut child = Command::new(workspace_bin("gateway"))
-        .args(["trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--seconds", "60"])
+        // Paced on the wall clock, as on hardware: the emulated drives then read
+        // each frame as it comes, and their reaction is timed by the frames.
+        .args(["trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--seconds", "60", "--realtime"])
         .args(["--out", dir.to_str().unwrap(), "--iface", &iface])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -227,6 +229,7 @@ fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
             }
         }
     }
+    assert!(child.try_wait().unwrap().is_none(), "the trial ended before the kill");
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     // From now on: the gateway's last heartbeat, then each drive's EMCY 0x8130.
