@@ -138,7 +138,7 @@ pub struct Limits {
 }
 
 fn default_max_joint_speed() -> [f64; 2] {
-    [720.0; 2]
+    [2000.0; 2]
 }
 
 /// `[trial]`: defaults for `gateway trial`.

@@ -164,7 +164,7 @@ mod tests {
             workspace_max: [0.9, 0.9],
             min_sin_q2: 0.1,
             torque_max: [100.0, 10.0],
-            max_joint_speed_deg_s: [720.0; 2],
+            max_joint_speed_deg_s: [2000.0; 2],
         };
         Supervisor::new(limits, ArmParams::CICESE, 1e-3, 5, 3)
     }

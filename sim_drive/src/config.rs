@@ -512,7 +512,8 @@ mod tests {
         assert!(e.contains("drives[0].profile: 7: expected \"generic\""), "{e}");
         // Unknown keys of a drive are still refused, with the table's line.
         let e = SimSetup::parse(&with("node = 1 ", "nod = 1\nnode = 1 "), "t.toml").unwrap_err();
-        assert!(e.starts_with("t.toml:72: drives[0]: ") && e.contains("nod"), "{e}");
+        let line = CICESE.lines().position(|l| l.starts_with("[[drives]]")).unwrap() + 1;
+        assert!(e.starts_with(&format!("t.toml:{line}: drives[0]: ")) && e.contains("nod"), "{e}");
         let _ = std::fs::remove_dir_all(dir);
     }
 }

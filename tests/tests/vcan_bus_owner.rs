@@ -205,11 +205,15 @@ fn a_foreign_sdo_read_is_ridden_through() {
 fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
     let iface = vcan_ifaces(1)[0].clone();
     let (a, b) = (tmpdir("quiet"), tmpdir("noisy"));
-    let seconds = 40;
+    let seconds = 90;
     let out_a = finish(trial(&iface, &a, seconds));
-    let mut bus = SocketCanBus::open(&iface, &[], false).unwrap();
+    // One socket sees the trial start; the sender hears nothing (a kernel filter
+    // on an id nobody uses), so it spends its time sending.
+    let mut watch = SocketCanBus::open(&iface, &[drivers::bus::IdFilter::exact(0x201)], false).unwrap();
+    let mut bus = SocketCanBus::open(&iface, &[drivers::bus::IdFilter::exact(0x7FE)], false).unwrap();
     let mut noisy = trial(&iface, &b, seconds);
-    wait_running(&mut bus);
+    wait_running(&mut watch);
+    drop(watch);
     let mut rng = 0x2545_F491_4F6C_DD1Du64;
     let mut next = || {
         rng ^= rng << 13;
@@ -239,8 +243,6 @@ fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
         if let Some(wait) = due.checked_sub(start.elapsed()) {
             std::thread::sleep(wait);
         }
-        // Drain what the listener hears, so its own queue never blocks the sends.
-        while let Ok(Some(_)) = bus.try_recv() {}
     }
     assert!(noisy.try_wait().unwrap().is_none(), "the trial ended before the 100,000 frames were sent: lengthen it");
     let out_b = finish(noisy);

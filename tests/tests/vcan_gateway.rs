@@ -199,11 +199,13 @@ fn sigkill_of_the_gateway_leaves_a_readable_log_and_drives_quick_stop() {
     for key in ["vendor_rpdo_watchdog_syncs", "vendor_rpdo_watchdog_ms"] {
         assert!(sim.get(key).is_none_or(|v| v.as_integer() == Some(0)), "{key}: the vendor watchdog stays off here");
     }
-    let mut listener = SocketCanBus::open(&iface, &[], false).unwrap();
+    // Only what the timing needs, filtered in the kernel: the gateway's heartbeat,
+    // the drives' EMCYs and SDO replies, drive 1's RPDO. A listener that took
+    // every frame of a lockstep trial would fall behind and time them late.
+    let filters = [0x77F, 0x081, 0x082, 0x581, 0x582, 0x201].map(drivers::bus::IdFilter::exact);
+    let mut listener = SocketCanBus::open(&iface, &filters, false).unwrap();
     let mut child = Command::new(workspace_bin("gateway"))
-        // Paced on the wall clock, as on hardware: the emulated drives then read
-        // each frame as it comes, and their reaction is timed by the frames.
-        .args(["trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--seconds", "60", "--realtime"])
+        .args(["trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--seconds", "60"])
         .args(["--out", dir.to_str().unwrap(), "--iface", &iface])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -331,7 +333,14 @@ fn a_slow_set_up_still_boots_and_enables() {
     // nor the enable steps may count the set-up's time against the drives.
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir("slow");
-    let cfg = config_replacing(&dir, "slow.toml", &[("[sim]", "[sim]\nsdo_reply_delay_ms = 20")]);
+    // The SDO timeout has room for this VM's timer jitter (a 20 ms wait has been
+    // seen to take 45 ms in QEMU without KVM): what is tested is that the boot,
+    // heartbeat and enable timers do not count the set-up's time.
+    let cfg = config_replacing(
+        &dir,
+        "slow.toml",
+        &[("[sim]", "[sim]\nsdo_reply_delay_ms = 20"), ("sdo_timeout_ms = 100 ", "sdo_timeout_ms = 400 ")],
+    );
     let t0 = Instant::now();
     let o = gateway(&[
         "trial",

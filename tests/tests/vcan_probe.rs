@@ -97,7 +97,8 @@ fn probe_finds_both_drives_and_a_stranger_and_names_what_a_drive_lacks() {
         assert_eq!(d["device_type"].as_u64(), Some(0x0002_0192), "{d}");
         assert!(d["name"].as_str().is_some_and(|s| !s.is_empty()), "{d}");
         assert!(d["modes"].as_array().unwrap().iter().any(|m| m == "cst"), "{d}");
-        assert!(d["nmt_state"].is_string(), "{d}");
+        // No master has set their heartbeat (0x1017 = 0 at power-on): state unknown.
+        assert!(d["nmt_state"].is_null(), "{d}");
     }
     assert_eq!(node(5)["device_type"].as_u64(), Some(0x191), "the stranger: {}", node(5));
     assert_eq!(node(5)["nmt_state"].as_str(), Some("operational"));
