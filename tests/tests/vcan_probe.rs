@@ -115,7 +115,7 @@ fn probe_finds_both_drives_and_a_stranger_and_names_what_a_drive_lacks() {
         assert_ne!(f.id(), 0x000, "NMT sent: {f}");
         if (0x601..=0x67F).contains(&f.id()) {
             let ccs = f.data()[0] >> 5;
-            assert!(matches!(ccs, 2 | 3 | 4), "not an upload: {f}");
+            assert!((2..=4).contains(&ccs), "not an upload or abort: {f}");
         }
     }
     println!("{text}");
