@@ -81,7 +81,8 @@ fn run() -> Result<(), String> {
         libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
         libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
     }
-    let mut bus = SocketCanBus::open(&iface, &[], false).map_err(|e| e.to_string())?;
+    let nodes: Vec<u8> = setup.drives.iter().map(|d| d.node).collect();
+    let mut bus = SocketCanBus::open(&iface, &sim_drive::run::acceptance(&nodes), false).map_err(|e| e.to_string())?;
     let mut emu = Emulator::try_new(cfg).map_err(|e| e.to_string())?;
     let mut truth_out = match &truth {
         Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| format!("{p}: {e}"))?)),

@@ -60,3 +60,35 @@ pub fn serve_logged(
         emu.handle_timeout(now());
     }
 }
+
+/// What the drives' CAN controllers accept, as a real drive's hardware filter
+/// does: NMT, SYNC, every heartbeat (they consume a master's), and each drive's
+/// own receive PDOs and SDO requests. Traffic on every other id never reaches
+/// the emulator, so another node's flood cannot slow it down.
+pub fn acceptance(nodes: &[u8]) -> Vec<drivers::bus::IdFilter> {
+    use drivers::bus::IdFilter;
+    use drivers::canopen::cob;
+    let mut f =
+        vec![IdFilter::exact(cob::NMT), IdFilter::exact(cob::SYNC), IdFilter { id: cob::HEARTBEAT, mask: 0x780 }];
+    for &n in nodes {
+        f.extend(cob::RPDO.iter().chain([&cob::SDO_RX]).map(|base| IdFilter::exact(base + n as u16)));
+    }
+    f
+}
+
+#[cfg(test)]
+mod acceptance_tests {
+    use super::acceptance;
+
+    #[test]
+    fn the_drives_hear_their_own_ids_and_the_network_ones_only() {
+        let f = acceptance(&[1, 2]);
+        let hears = |id: u16| f.iter().any(|x| x.accepts(id));
+        for id in [0x000, 0x080, 0x201, 0x302, 0x401, 0x502, 0x601, 0x602, 0x77F, 0x701, 0x705] {
+            assert!(hears(id), "0x{id:03X}");
+        }
+        for id in [0x081, 0x181, 0x281, 0x581, 0x603, 0x203, 0x67F, 0x100, 0x17F] {
+            assert!(!hears(id), "0x{id:03X}");
+        }
+    }
+}

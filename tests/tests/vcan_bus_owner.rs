@@ -197,15 +197,15 @@ fn a_foreign_sdo_read_is_ridden_through() {
     );
 }
 
-/// 100,000 random frames on ids no drive or the gateway uses, at 10,000 a second
-/// (more than a 1 Mbit/s bus carries beside the trial's own frames), leave a
+/// 100,000 random frames on ids no drive or the gateway uses, at 5,000 a second
+/// (about what a 1 Mbit/s bus has room for beside the trial's own frames), leave a
 /// lockstep trial's trajectory exactly as it is without them.
 #[test]
 #[ignore = "vcan: run through tests/with-vcan (see README)"]
 fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
     let iface = vcan_ifaces(1)[0].clone();
     let (a, b) = (tmpdir("quiet"), tmpdir("noisy"));
-    let seconds = 90;
+    let seconds = 60;
     let out_a = finish(trial(&iface, &a, seconds));
     // One socket sees the trial start; the sender hears nothing (a kernel filter
     // on an id nobody uses), so it spends its time sending.
@@ -237,19 +237,31 @@ fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
         };
         if bus.send(&f).is_ok() {
             sent += 1;
+        } else {
+            std::thread::sleep(Duration::from_micros(100));
         }
-        // Paced: frame k goes out at k / 10,000 s.
-        let due = Duration::from_micros(sent as u64 * 100);
-        if let Some(wait) = due.checked_sub(start.elapsed()) {
-            std::thread::sleep(wait);
+        // Paced by the hundred: frame k goes out by k / 5,000 s, not earlier.
+        if sent.is_multiple_of(100) {
+            let due = Duration::from_micros(sent as u64 * 200);
+            if let Some(wait) = due.checked_sub(start.elapsed()) {
+                std::thread::sleep(wait);
+            }
         }
     }
-    assert!(noisy.try_wait().unwrap().is_none(), "the trial ended before the 100,000 frames were sent: lengthen it");
+    let took = start.elapsed();
+    let still_running = noisy.try_wait().unwrap().is_none();
     let out_b = finish(noisy);
     let (la, lb) = (read_log(&a.join("dahl.mcap")).unwrap(), read_log(&b.join("dahl.mcap")).unwrap());
     assert_eq!(la.stop_reason(), Some(StopReason::Completed), "{out_a}");
     assert_eq!(lb.stop_reason(), Some(StopReason::Completed), "{out_b}");
+    assert!(still_running, "the trial ended before the 100,000 frames were sent ({took:?}): lengthen it\n{out_b}");
     assert_eq!(la.control.len(), lb.control.len());
+    if let Some((x, _)) = la.control.iter().zip(&lb.control).find(|(x, y)| (x.q, x.tau) != (y.q, y.tau)) {
+        let c = x.cycle;
+        let near =
+            |l: &TrialLog| l.timing.iter().filter(|t| t.cycle + 5 > c && t.cycle < c + 3).copied().collect::<Vec<_>>();
+        println!("first difference at cycle {c}\nquiet timing {:?}\nnoisy timing {:?}", near(&la), near(&lb));
+    }
     for (x, y) in la.control.iter().zip(&lb.control) {
         assert_eq!((x.q, x.tau), (y.q, y.tau), "cycle {}", x.cycle);
     }

@@ -19,6 +19,9 @@ pub struct SocketCanBus {
     stats: BusStats,
 }
 
+/// Receive queue asked for, bytes (the kernel counts about 1 kB per CAN frame).
+const RECV_BUFFER_BYTES: libc::c_int = 4 << 20;
+
 impl SocketCanBus {
     /// Open `iface` with kernel acceptance `filters` (empty = all frames) and error
     /// frames enabled; `receive_own` asks the kernel to echo this socket's own frames.
@@ -35,6 +38,27 @@ impl SocketCanBus {
         }
         sock.set_error_filter_accept_all().map_err(open_err("enable error frames"))?;
         sock.set_recv_own_msgs(receive_own).map_err(open_err("set receive-own"))?;
+        // Room for a burst of other nodes' traffic while the loop computes: the
+        // default queue holds a few hundred frames, tens of ms of a busy bus, and a
+        // frame it drops may be a drive's sample. SO_RCVBUFFORCE passes
+        // net.core.rmem_max where the process may (CAP_NET_ADMIN); else SO_RCVBUF,
+        // capped by the kernel. Best effort: the socket works either way.
+        let size: libc::c_int = RECV_BUFFER_BYTES;
+        for opt in [libc::SO_RCVBUFFORCE, libc::SO_RCVBUF] {
+            // SAFETY: a valid socket fd, and a c_int option value of its size.
+            let r = unsafe {
+                libc::setsockopt(
+                    sock.as_raw_fd(),
+                    libc::SOL_SOCKET,
+                    opt,
+                    (&size as *const libc::c_int).cast(),
+                    std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+                )
+            };
+            if r == 0 {
+                break;
+            }
+        }
         Ok(SocketCanBus { sock, iface: iface.to_string(), stats: BusStats::default() })
     }
 
