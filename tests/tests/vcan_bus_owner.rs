@@ -10,6 +10,7 @@ use drivers::bus::{Bus, Incoming};
 use drivers::drive::{DriveEvent, ForeignKind};
 use drivers::Frame;
 use gateway::log::{read_log, Event, GatewayEvent, StopReason, TrialLog};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -33,18 +34,41 @@ fn trial(iface: &str, dir: &Path, seconds: u32) -> Child {
         .unwrap()
 }
 
-/// Wait until the gateway's RPDOs carry a non-zero torque (the trial is running).
-fn wait_running(bus: &mut SocketCanBus) {
-    let until = Instant::now() + Duration::from_secs(30);
+/// Wait until the trial has run `RUNNING_CYCLES` cycles with drive 1 enabled
+/// (its RPDOs carry enable operation): the frames below come mid-trial, not at
+/// its first cycle. A trial that ends first is reported with its output.
+fn wait_running(bus: &mut SocketCanBus, child: &mut Child) {
+    let until = Instant::now() + Duration::from_secs(60);
+    let mut enabled = 0;
     while Instant::now() < until {
         if let Ok(Some(Incoming::Frame(f))) = bus.recv_timeout(drivers::time::Duration::from_millis(50)) {
-            if f.id() == 0x201 && f.data().len() == 4 && f.data()[2..4] != [0, 0] && f.data()[0] == 0x0F {
-                return;
+            if f.id() == 0x201 && f.data().len() == 4 && f.data()[0] == 0x0F {
+                enabled += 1;
+                if enabled == RUNNING_CYCLES {
+                    return;
+                }
             }
         }
+        if let Ok(Some(status)) = child.try_wait() {
+            let mut out = String::new();
+            for pipe in [
+                child.stdout.take().map(|p| Box::new(p) as Box<dyn std::io::Read>),
+                child.stderr.take().map(|p| Box::new(p) as Box<dyn std::io::Read>),
+            ]
+            .into_iter()
+            .flatten()
+            {
+                let mut p = pipe;
+                let _ = p.read_to_string(&mut out);
+            }
+            panic!("the trial ended ({status}) after {enabled} enabled cycles, before the test's frames:\n{out}");
+        }
     }
-    panic!("the trial did not start running within 30 s");
+    panic!("the trial did not run {RUNNING_CYCLES} enabled cycles within 60 s ({enabled} seen)");
 }
+
+/// Enabled cycles a trial runs before a test sends its frames.
+const RUNNING_CYCLES: u32 = 500;
 
 fn send(bus: &mut SocketCanBus, id: u16, data: &[u8]) {
     bus.send(&Frame::new(id, data).unwrap()).unwrap();
@@ -94,8 +118,8 @@ fn foreign_case(name: &str, kind: ForeignKind, frames: &[(u16, &[u8])]) {
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir(name);
     let mut bus = SocketCanBus::open(&iface, &[], false).unwrap();
-    let child = trial(&iface, &dir, 60);
-    wait_running(&mut bus);
+    let mut child = trial(&iface, &dir, 60);
+    wait_running(&mut bus, &mut child);
     for (id, data) in frames {
         send(&mut bus, *id, data);
     }
@@ -147,8 +171,8 @@ fn a_spoofed_tpdo_stops_the_trial() {
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir("tpdo");
     let mut bus = SocketCanBus::open(&iface, &[], false).unwrap();
-    let child = trial(&iface, &dir, 60);
-    wait_running(&mut bus);
+    let mut child = trial(&iface, &dir, 60);
+    wait_running(&mut bus, &mut child);
     send(&mut bus, 0x181, &d);
     let out = finish(child);
     let log = read_log(&dir.join("dahl.mcap")).expect("log readable");
@@ -181,8 +205,8 @@ fn a_foreign_sdo_read_is_ridden_through() {
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir("sdo-read");
     let mut bus = SocketCanBus::open(&iface, &[], false).unwrap();
-    let child = trial(&iface, &dir, 3);
-    wait_running(&mut bus);
+    let mut child = trial(&iface, &dir, 3);
+    wait_running(&mut bus, &mut child);
     // Upload 0x6041 from node 2.
     send(&mut bus, 0x602, &[0x40, 0x41, 0x60, 0x00, 0, 0, 0, 0]);
     let out = finish(child);
@@ -212,7 +236,7 @@ fn random_unrelated_traffic_leaves_the_trajectory_unchanged() {
     let mut watch = SocketCanBus::open(&iface, &[drivers::bus::IdFilter::exact(0x201)], false).unwrap();
     let mut bus = SocketCanBus::open(&iface, &[drivers::bus::IdFilter::exact(0x7FE)], false).unwrap();
     let mut noisy = trial(&iface, &b, seconds);
-    wait_running(&mut watch);
+    wait_running(&mut watch, &mut noisy);
     drop(watch);
     let mut rng = 0x2545_F491_4F6C_DD1Du64;
     let mut next = || {
