@@ -120,6 +120,14 @@ pub enum DriveEvent {
         /// The protocol's state word.
         raw: u32,
     },
+    /// A drive's temperature, when its protocol reports one (MIT-mode replies of
+    /// CubeMars drives): sent when the whole degree changes.
+    Temperature {
+        /// Drive id.
+        drive: u8,
+        /// °C.
+        celsius: i16,
+    },
     /// A drive reported a fault.
     Fault {
         /// Drive id.
@@ -257,6 +265,10 @@ pub struct JointFeedback {
     /// Cycles since this sample arrived: 0 = in the current cycle. Before the
     /// first sample, the number of cycles run.
     pub age: u64,
+    /// When the sample arrived, on the owner's clock: a protocol whose drives send
+    /// on their own timers (ODrive) is not aligned with the cycle, and the owner
+    /// logs how old the sample it ran on was.
+    pub received: Instant,
     /// False until a first sample has arrived.
     pub valid: bool,
 }

@@ -195,6 +195,8 @@ pub struct DriveFeedback {
     pub tau_actual: f64,
     /// The cycle this was received in (0 = never).
     pub cycle: u64,
+    /// When it was received.
+    pub at: Instant,
 }
 
 /// A CiA 402 state in the protocol-neutral terms of [`PowerState`].
@@ -545,7 +547,7 @@ impl Master {
                 return;
             }
             if id == cob::TPDO[0] + node as u16 {
-                self.on_tpdo(i, f);
+                self.on_tpdo(i, f, now);
                 return;
             }
         }
@@ -684,7 +686,7 @@ impl Master {
         self.next_sdo(i, now);
     }
 
-    fn on_tpdo(&mut self, i: usize, f: &Frame) {
+    fn on_tpdo(&mut self, i: usize, f: &Frame, now: Instant) {
         let cycle = self.cycle;
         let cycling = self.phase.is_cycling() && cycle > 0;
         let d = &mut self.drives[i];
@@ -713,6 +715,7 @@ impl Master {
         fb.q = d.units.counts_to_rad(fb.position);
         fb.tau_actual = d.units.permille_to_torque(fb.torque_actual);
         fb.cycle = cycle;
+        fb.at = now;
         d.feedback = fb;
         self.on_statusword(i, fb.statusword);
     }
@@ -971,6 +974,7 @@ impl DriveSet for Master {
             qd: None,
             tau: fb.tau_actual,
             age: self.cycle.saturating_sub(fb.cycle),
+            received: fb.at,
             valid: fb.cycle > 0,
         }
     }
