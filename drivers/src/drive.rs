@@ -220,6 +220,12 @@ pub enum ForeignKind {
     Heartbeat,
     /// A sample on a transmit PDO the set-up switched off.
     Tpdo,
+    /// A command to one of the drives in a protocol without PDOs (an ODrive
+    /// `Set_*` message, an MIT-mode command or special frame).
+    Command,
+    /// A reply or sample on a drive's id that it did not owe (an MIT-mode reply
+    /// with no command outstanding).
+    Reply,
 }
 
 impl ForeignKind {
