@@ -20,6 +20,9 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// The CiA 402 protocol's name in `[bus] protocol`.
+pub const CIA402: &str = "cia402";
+
 /// The whole set-up.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -69,38 +72,53 @@ pub struct Setup {
     pub faults: Option<toml::Value>,
 }
 
-/// One `[[drives]]` table: how the joint maps onto its drive
-/// ([`JointUnits`]), and the drive's profile: `"generic"` (the default, the
-/// built-in CiA 402 CST dictionary) or an EDS/DCF file.
+/// One `[[drives]]` table: the drive's id on the bus (`node`, which every
+/// protocol has) and the rest of the table as written, which the set-up's protocol
+/// reads as its own drive type: CiA 402 [`JointUnits`] plus `profile` (`"generic"`,
+/// the default built-in CST dictionary, or an EDS/DCF file), an ODrive axis
+/// ([`drivers::odrive::OdriveAxis`]), an MIT-mode motor ([`drivers::mit::MitDrive`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DriveSpec {
-    /// The joint's units.
+    /// The drive's id on the bus (CANopen node id, ODrive node id, MIT motor id).
+    #[serde(skip)]
+    pub node: u8,
+    /// The table, `profile` taken out.
     #[serde(flatten)]
-    pub units: JointUnits,
-    /// The profile as written.
+    pub table: toml::Table,
+    /// The CiA 402 profile as written.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub profile: Option<String>,
+    /// The joint's CiA 402 units, read from the table when the protocol is
+    /// `cia402` (see [`Setup::read`]).
+    #[serde(skip)]
+    pub units: Option<JointUnits>,
 }
 
 impl<'de> Deserialize<'de> for DriveSpec {
-    /// The units' own fields, strictly (unknown keys refused), plus `profile`.
+    /// A table with an integer `node`; the protocol reads the rest.
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<DriveSpec, D::Error> {
         use serde::de::Error;
-        let mut t = toml::Table::deserialize(d)?;
-        let profile = match t.remove("profile") {
+        let mut table = toml::Table::deserialize(d)?;
+        let profile = match table.remove("profile") {
             None => None,
             Some(toml::Value::String(p)) => Some(p),
             Some(v) => return Err(D::Error::custom(format!("profile: expected a string, found {}", v.type_str()))),
         };
-        let units = JointUnits::deserialize(toml::Value::Table(t)).map_err(|e| D::Error::custom(e.message()))?;
-        Ok(DriveSpec { units, profile })
+        let node = match table.get("node") {
+            None => return Err(D::Error::custom("missing field `node`")),
+            Some(toml::Value::Integer(n)) => {
+                u8::try_from(*n).map_err(|_| D::Error::custom(format!("node: {n} is not a bus id (0..=255)")))?
+            }
+            Some(v) => return Err(D::Error::custom(format!("node: expected an integer, found {}", v.type_str()))),
+        };
+        Ok(DriveSpec { node, table, profile, units: None })
     }
 }
 
-impl std::ops::Deref for DriveSpec {
-    type Target = JointUnits;
-    fn deref(&self) -> &JointUnits {
-        &self.units
+impl DriveSpec {
+    /// The table as this protocol's drive type `T` (unknown keys refused by `T`).
+    pub fn read<T: DeserializeOwned>(&self) -> Result<T, String> {
+        toml::Value::Table(self.table.clone()).try_into().map_err(|e: toml::de::Error| e.message().trim().to_string())
     }
 }
 
@@ -231,11 +249,35 @@ impl Setup {
     }
 
     /// Parse TOML text and read the drives' profiles, without judging the values.
+    /// CiA 402 drives' tables are read as [`JointUnits`] here (the other protocols
+    /// read theirs in their `problems` and `build`).
     pub fn read(text: &str, origin: &str) -> Result<Setup, ConfigError> {
         let mut setup: Setup = parse_toml(text, origin)?;
-        let problems = setup.load_profiles(origin);
+        let mut problems = setup.read_drive_units();
+        if problems.is_empty() {
+            problems = setup.load_profiles(origin);
+        }
         located(text, origin, problems)?;
         Ok(setup)
+    }
+
+    /// CiA 402: each `[[drives]]` table as [`JointUnits`]; any other protocol's
+    /// drives have no `profile`.
+    fn read_drive_units(&mut self) -> Vec<Problem> {
+        let mut out = Vec::new();
+        let cia = self.bus.protocol == CIA402;
+        for (i, d) in self.drives.iter_mut().enumerate() {
+            if cia {
+                match d.read::<JointUnits>() {
+                    Ok(u) => d.units = Some(u),
+                    Err(message) => out.push(Problem { field: format!("drives[{i}]"), line: None, message }),
+                }
+            } else if d.profile.is_some() {
+                let message = format!("only CiA 402 drives have a profile, not {} ones", self.bus.protocol);
+                out.push(Problem { field: format!("drives[{i}].profile"), line: None, message });
+            }
+        }
+        out
     }
 
     /// Read each drive's profile; every one that does not read is a problem of
@@ -296,9 +338,10 @@ impl Setup {
         (0..self.drives.len()).map(|i| self.profile(i)).collect()
     }
 
-    /// The joints' units, joint order.
+    /// The joints' CiA 402 units, joint order (empty unless the protocol is
+    /// `cia402`).
     pub fn units(&self) -> Vec<JointUnits> {
-        self.drives.iter().map(|d| d.units).collect()
+        self.drives.iter().filter_map(|d| d.units).collect()
     }
 
     /// The velocity-field controllers' configuration of this set-up.
@@ -472,18 +515,25 @@ impl Setup {
         }
     }
 
-    /// The drives: two, distinct node ids, each drive's own fields, encoder and
-    /// torque units in range, and `limits.torque_max` within what 0x6071 can carry.
+    /// The drives: two, with distinct ids.
     fn drive_problems(&self, bad: &mut impl FnMut(String, String)) {
         if self.drives.len() != 2 {
             bad("drives".into(), format!("the arm has two joints: list two [[drives]], found {}", self.drives.len()));
         }
         for (i, d) in self.drives.iter().enumerate() {
-            for (field, why) in d.problems() {
-                bad(format!("drives[{i}].{field}"), why);
-            }
             if self.drives[..i].iter().any(|e| e.node == d.node) {
                 bad(format!("drives[{i}].node"), format!("node id {} is used twice", d.node));
+            }
+        }
+    }
+
+    /// CiA 402 drives' units: each field, encoder and torque units in range, and
+    /// `limits.torque_max` within what 0x6071 can carry.
+    fn cia_drive_problems(&self, bad: &mut impl FnMut(String, String)) {
+        for (i, d) in self.drives.iter().enumerate() {
+            let Some(d) = d.units else { continue };
+            for (field, why) in d.problems() {
+                bad(format!("drives[{i}].{field}"), why);
             }
             let (lo, hi) = COUNTS_PER_REV;
             let why = "a count per degree at least; 0x6064 is 32-bit, so a turn and an offset must fit";
@@ -572,6 +622,7 @@ impl Setup {
 
     /// The CANopen master's own settings, each against its range.
     fn canopen_value_problems(&self, bad: &mut impl FnMut(String, String)) {
+        self.cia_drive_problems(bad);
         let b = &self.bus;
         for (name, v, hi, why) in [
             (

@@ -11,6 +11,8 @@ use crate::safety::saturate;
 use arm::range::sig;
 use arm::Vec2;
 use sim_drive::config::SimSections;
+use sim_drive::emulator::DriveModels;
+use sim_drive::front::cia402::CiaDrives;
 use sim_drive::{EmulatorConfig, Pacing, Plant, PlantConfig};
 
 /// A set-up with its emulated plant, faults and emulator settings.
@@ -168,16 +170,25 @@ impl EmulatedSetup {
         EmulatorConfig {
             arm: s.arm,
             plant: self.sim.plant,
-            drives: [s.drives[0].units, s.drives[1].units],
+            drives: self.drive_models(),
             period: s.period,
             pacing: Pacing::Lockstep,
+            faults: self.sim.faults.clone(),
+            seed: self.sim.sim.seed,
+        }
+    }
+
+    /// The emulated drives of the set-up's protocol.
+    fn drive_models(&self) -> DriveModels {
+        let s = &self.setup;
+        let u = s.units();
+        DriveModels::Cia402(CiaDrives {
+            units: [u[0], u[1]],
             profiles: [s.profile(0).eds().clone(), s.profile(1).eds().clone()],
             vendor_rpdo_watchdog_syncs: self.sim.sim.vendor_rpdo_watchdog_syncs,
             vendor_rpdo_watchdog_ms: self.sim.sim.vendor_rpdo_watchdog_ms,
             sdo_reply_delay_ms: self.sim.sim.sdo_reply_delay_ms,
-            faults: self.sim.faults.clone(),
-            seed: self.sim.sim.seed,
-        }
+        })
     }
 }
 

@@ -506,13 +506,23 @@ fn check_config(a: CheckConfigArgs) -> Result<(), String> {
     let (m, crit) = setup.stability_margin();
     println!("{}: ok ({})", a.file.display(), setup.name);
     println!("  inner-loop ratio T·(λmax(M⁻¹Kv) + Λ) = {m:.3} (stable below {crit:.3})");
+    let units = setup.units();
     for (i, d) in setup.drives.iter().enumerate() {
+        let how = match units.get(i) {
+            Some(u) => format!("{} counts/rev, 1 ‰ = {:.4} N·m", u.counts_per_rev, u.rated_torque_mnm as f64 * 1e-6),
+            None => d
+                .table
+                .iter()
+                .filter(|(k, _)| *k != "node")
+                .map(|(k, v)| format!("{k} = {v}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+        };
         println!(
-            "  joint {}: node {}, {} counts/rev, 1 ‰ = {:.4} N·m, limit ±{} N·m",
+            "  joint {}: {} node {}, {how}, limit ±{} N·m",
             i + 1,
+            setup.bus.protocol,
             d.node,
-            d.counts_per_rev,
-            d.rated_torque_mnm as f64 * 1e-6,
             setup.limits.torque_max[i]
         );
     }

@@ -88,6 +88,8 @@ pub struct Session<B: Bus, C: Controller> {
 
 /// What [`Session::read`] leaves for the rest of the cycle.
 struct Read {
+    /// When the read ended: the controller runs on the samples as they were then.
+    at: Instant,
     wait: Duration,
     /// CPU time of the wait, ns.
     wait_cpu: u64,
@@ -333,9 +335,10 @@ impl<B: Bus, C: Controller> Session<B, C> {
         while let Ok(true) = self.receive(Duration::ZERO) {}
         let wait = now() - start;
         let wait_cpu = thread_cpu_ns().saturating_sub(cpu0);
-        self.drives.handle_timeout(now());
+        let at = now();
+        self.drives.handle_timeout(at);
         self.events();
-        Ok(Read { wait, wait_cpu })
+        Ok(Read { at, wait, wait_cpu })
     }
 
     /// Update: the supervisor's reply check, then, while running, the posture
@@ -424,6 +427,14 @@ impl<B: Bus, C: Controller> Session<B, C> {
             reply_wait_us: read.wait.as_micros_f64(),
             reply_wait_cpu_us: read.wait_cpu as f64 * 1e-3,
             missing: report.missing,
+            sample_age_us: [0, 1].map(|j| {
+                let fb = self.drives.feedback(j);
+                if fb.valid && read.at >= fb.received {
+                    (read.at - fb.received).as_micros_f64()
+                } else {
+                    0.0
+                }
+            }),
             overruns: wake.overruns,
             ring_drops: self.drops,
             frames_sent: bus.sent,

@@ -53,7 +53,7 @@ fn digest(inner: ControllerKind) -> (usize, u64) {
     for c in &log.control {
         // The logged torque is the one on the bus: whole per-mille of rated torque.
         for j in 0..2 {
-            let u = &setup.drives[j];
+            let u = &setup.units()[j];
             assert_eq!(c.tau[j], u.permille_to_torque(u.torque_to_permille(c.tau_cmd[j]).0), "cycle {}", c.cycle);
         }
     }

@@ -6,7 +6,9 @@
 //! (`deny_unknown_fields`); [`SimSections::problems`] lists every value that
 //! cannot work, by dotted field path, for the caller to locate in the file.
 
+use crate::emulator::DriveModels;
 use crate::faults::FaultSpec;
+use crate::front::cia402::CiaDrives;
 use crate::plant::PlantConfig;
 use arm::range::{above, sig, within};
 use arm::ArmParams;
@@ -213,11 +215,24 @@ fn counts_mismatch(drive: u32, plant: u32, i: usize) -> Option<String> {
     })
 }
 
-/// The part of `[bus]` the emulator checks against.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+/// The part of `[bus]` the emulator reads: which protocol its drives speak, and
+/// the gateway's heartbeat supervision to check against.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct BusTimes {
-    /// The gateway's heartbeat consumer time, ms.
+    /// `[bus] protocol`: the drives' protocol (`cia402` when not given).
+    #[serde(default = "cia402")]
+    pub protocol: String,
+    /// The gateway's heartbeat consumer time, ms (CiA 402).
+    #[serde(default = "heartbeat_timeout_ms")]
     pub heartbeat_timeout_ms: u16,
+}
+
+fn cia402() -> String {
+    "cia402".into()
+}
+
+fn heartbeat_timeout_ms() -> u16 {
+    drivers::master::defaults::heartbeat_timeout_ms()
 }
 
 /// Which data sheet a drive serves: `[[drives]] profile`.
@@ -260,6 +275,8 @@ struct RawSetup {
     arm: ArmParams,
     drives: Vec<toml::Spanned<toml::Table>>,
     bus: BusTimes,
+    #[serde(default, rename = "protocol")]
+    protocol_settings: std::collections::BTreeMap<String, toml::Value>,
     #[serde(flatten)]
     sections: SimSections,
 }
@@ -271,10 +288,14 @@ pub struct SimSetup {
     pub period: f64,
     /// The arm.
     pub arm: ArmParams,
-    /// The two drives.
+    /// The two drives' CiA 402 units (empty for another protocol).
     pub drives: Vec<JointUnits>,
-    /// Each drive's data sheet (`[[drives]] profile`), read.
+    /// Each CiA 402 drive's data sheet (`[[drives]] profile`), read.
     pub profiles: Vec<Eds>,
+    /// The drives' ids on the bus, joint order.
+    pub nodes: Vec<u8>,
+    /// The drives as the emulator builds them.
+    pub models: DriveModels,
     /// The gateway's heartbeat supervision, for the watchdog check.
     pub bus: BusTimes,
     /// The emulator's own sections.
@@ -327,30 +348,59 @@ impl SimSetup {
             return Err(format!("{origin}: drives: the emulator has two drives, the file lists {}", raw.drives.len()));
         }
         let dir = Path::new(origin).parent().unwrap_or(Path::new("."));
-        let mut drives = Vec::new();
-        let mut sources = Vec::new();
-        for (i, table) in raw.drives.iter().enumerate() {
-            let (d, source) = drive_of(table, i, text, origin, dir)?;
-            if let Some((field, why)) = d.problems().into_iter().next() {
-                return Err(format!("{origin}: drives[{i}].{field}: {why}"));
+        let (models, drives, profiles) = match raw.bus.protocol.as_str() {
+            "cia402" => {
+                let (drives, profiles) = cia_drives(&raw, text, origin, dir)?;
+                let models = DriveModels::Cia402(CiaDrives {
+                    units: [drives[0], drives[1]],
+                    profiles: [profiles[0].clone(), profiles[1].clone()],
+                    vendor_rpdo_watchdog_syncs: raw.sections.sim.vendor_rpdo_watchdog_syncs,
+                    vendor_rpdo_watchdog_ms: raw.sections.sim.vendor_rpdo_watchdog_ms,
+                    sdo_reply_delay_ms: raw.sections.sim.sdo_reply_delay_ms,
+                });
+                (models, drives, profiles)
             }
-            drives.push(d);
-            sources.push(source);
-        }
-        if drives[0].node == drives[1].node {
-            return Err(format!("{origin}: drives: both drives have node id {}", drives[0].node));
-        }
-        if let Some((field, why)) =
-            raw.sections.problems(raw.period, &drives, raw.bus.heartbeat_timeout_ms).into_iter().next()
-        {
-            return Err(format!("{origin}: {field}: {why}"));
-        }
-        let mut profiles = Vec::new();
-        for (i, (source, d)) in sources.iter().zip(&drives).enumerate() {
-            profiles.push(source.load(d.node).map_err(|e| format!("{origin}: drives[{i}].profile: {e}"))?);
-        }
-        Ok(SimSetup { period: raw.period, arm: raw.arm, drives, profiles, bus: raw.bus, sections: raw.sections })
+            other => return Err(format!("{origin}: bus.protocol: the emulator has no `{other}` drives")),
+        };
+        let nodes = models.nodes();
+        Ok(SimSetup {
+            period: raw.period,
+            arm: raw.arm,
+            drives,
+            profiles,
+            nodes,
+            models,
+            bus: raw.bus,
+            sections: raw.sections,
+        })
     }
+}
+
+/// CiA 402 drives: each table's units and profile, checked.
+fn cia_drives(raw: &RawSetup, text: &str, origin: &str, dir: &Path) -> Result<(Vec<JointUnits>, Vec<Eds>), String> {
+    let mut drives = Vec::new();
+    let mut sources = Vec::new();
+    for (i, table) in raw.drives.iter().enumerate() {
+        let (d, source) = drive_of(table, i, text, origin, dir)?;
+        if let Some((field, why)) = d.problems().into_iter().next() {
+            return Err(format!("{origin}: drives[{i}].{field}: {why}"));
+        }
+        drives.push(d);
+        sources.push(source);
+    }
+    if drives[0].node == drives[1].node {
+        return Err(format!("{origin}: drives: both drives have node id {}", drives[0].node));
+    }
+    if let Some((field, why)) =
+        raw.sections.problems(raw.period, &drives, raw.bus.heartbeat_timeout_ms).into_iter().next()
+    {
+        return Err(format!("{origin}: {field}: {why}"));
+    }
+    let mut profiles = Vec::new();
+    for (i, (source, d)) in sources.iter().zip(&drives).enumerate() {
+        profiles.push(source.load(d.node).map_err(|e| format!("{origin}: drives[{i}].profile: {e}"))?);
+    }
+    Ok((drives, profiles))
 }
 
 /// Each `[[drives]]` table's profile in a set-up file's `text`, read (the

@@ -9,6 +9,7 @@ pub mod config;
 pub mod direct;
 pub mod emulator;
 pub mod faults;
+pub mod front;
 pub mod plant;
 pub mod run;
 

@@ -81,7 +81,7 @@ fn run() -> Result<(), String> {
         libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
         libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
     }
-    let nodes: Vec<u8> = setup.drives.iter().map(|d| d.node).collect();
+    let nodes = setup.nodes.clone();
     let mut bus = SocketCanBus::open(&iface, &sim_drive::run::acceptance(&nodes), false).map_err(|e| e.to_string())?;
     let mut emu = Emulator::try_new(cfg).map_err(|e| e.to_string())?;
     let mut truth_out = match &truth {
@@ -95,9 +95,7 @@ fn run() -> Result<(), String> {
         }
     };
     let summary = sim_drive::run::serve_logged(&mut emu, &mut bus, &STOP, truth_line, |node, e, t| {
-        if let drivers::device::DeviceEvent::CommunicationLost { cause, action } = e {
-            eprintln!("sim_drive: {:.3} s: node {node}: connection lost ({cause:?}): {action:?}", t.as_secs_f64());
-        }
+        eprintln!("sim_drive: {:.3} s: node {node}: {e}", t.as_secs_f64());
     })
     .map_err(|e| e.to_string())?;
     if let Some(mut w) = truth_out {

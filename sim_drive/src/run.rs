@@ -1,8 +1,8 @@
 //! Serving the emulator on a bus: the I/O edge around the sans-IO [`Emulator`].
 
+use crate::emulator::EmulatorEvent;
 use crate::emulator::{Emulator, Summary, TruthRecord};
 use drivers::bus::{Bus, BusError, Incoming};
-use drivers::device::DeviceEvent;
 use drivers::time::{Duration, Instant};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -31,7 +31,7 @@ pub fn serve_logged(
     bus: &mut dyn Bus,
     stop: &AtomicBool,
     mut truth: impl FnMut(&TruthRecord),
-    mut event: impl FnMut(u8, &DeviceEvent, Duration),
+    mut event: impl FnMut(u8, &EmulatorEvent, Duration),
 ) -> Result<Summary, BusError> {
     let start = std::time::Instant::now();
     let now = || Instant::ZERO + Duration::from(start.elapsed());

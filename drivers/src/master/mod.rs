@@ -89,7 +89,7 @@ pub struct BusConfig {
 }
 
 /// The CANopen master's defaults: those of the shipped set-ups.
-mod defaults {
+pub mod defaults {
     pub fn sdo_timeout_ms() -> u64 {
         100
     }

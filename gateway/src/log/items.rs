@@ -34,6 +34,12 @@ pub struct TimingRecord {
     /// Drives whose sample did not come in time this cycle (bit i = drive i).
     #[serde(default)]
     pub missing: u8,
+    /// How old each joint's sample was when the controller ran on it, µs (from
+    /// its arrival to the end of the read). Drives that send on their own timers
+    /// (ODrive's encoder estimates) are not aligned with the cycle: the gateway
+    /// runs on the newest sample, and this is how stale it was.
+    #[serde(default)]
+    pub sample_age_us: [f64; 2],
     /// Periods missed so far (overruns, skipped rather than caught up).
     pub overruns: u64,
     /// Log items the ring could not take so far.
