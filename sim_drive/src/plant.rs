@@ -106,6 +106,14 @@ impl Plant {
         self.pending[i] = 0.0;
     }
 
+    /// Joint `i`'s torque changes now, not at a SYNC: a drive that applies each
+    /// command as it arrives (ODrive, MIT mode). Clipped to the motor's peak.
+    pub fn set_torque_now(&mut self, i: usize, tau: f64) {
+        let t = if tau.is_finite() { tau.clamp(-self.torque_limit[i], self.torque_limit[i]) } else { 0.0 };
+        self.active[i] = t;
+        self.pending[i] = t;
+    }
+
     /// Drop any commanded torque (drive disabled or quick stop): nothing acts after
     /// the next SYNC.
     pub fn release(&mut self) {

@@ -3,6 +3,8 @@
 //! plant, the fault schedule and the truth log are shared ([`Core`]).
 
 pub mod cia402;
+pub mod mit;
+pub mod odrive;
 
 use crate::emulator::{EmulatorEvent, Pacing, Summary, TruthRecord};
 use crate::faults::{FaultKind, FaultSpec, SplitMix};
@@ -105,6 +107,12 @@ impl Core {
         } else {
             live
         }
+    }
+
+    /// Start a new cycle without stepping (the drives that advance the plant as
+    /// commands arrive count their rounds with it).
+    pub fn begin_cycle(&mut self) {
+        self.summary.syncs += 1;
     }
 
     /// The time since the last step, by the pacing: one period in lockstep, the

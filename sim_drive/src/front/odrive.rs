@@ -1,0 +1,238 @@
+//! Two ODrive axes (CANSimple, firmware 0.6, `drivers::odrive::device`): each
+//! applies a torque command the moment it arrives, and sends its encoder
+//! estimates on its own timer, not at a cycle start.
+//!
+//! Lockstep: the emulator's clock is the gateway's commands. A round of
+//! Set_Input_Torque (one per axis) is one period: the plant advances at the first
+//! command of each round, and each axis's estimate timer runs on that clock (every
+//! `encoder_msg_rate_ms` of it), so a trial is the same on any machine.
+//! Real time: the plant follows the wall clock, advanced to each command's
+//! arrival, and each axis sends its estimate when its own timer says, whatever the
+//! gateway's cycle: the samples are not aligned with it. Heartbeats and the
+//! watchdog run on the wall clock in both.
+
+use super::{Core, FrameClass};
+use crate::emulator::{EmulatorEvent, Pacing};
+use crate::FaultKind;
+use drivers::odrive::device::{AxisDevice, AxisDeviceConfig, AxisEvent, Input};
+use drivers::odrive::{OdriveAxis, OdriveSettings};
+use drivers::time::{Duration, Instant};
+use drivers::Frame;
+use std::f64::consts::TAU;
+
+/// The axis error a `fault` injects: DRV_FAULT (the gate driver reported a fault).
+pub const INJECTED_ERROR: u32 = 0x20;
+
+/// The ODrive axes of an emulator, as the set-up describes them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OdriveDrives {
+    /// `[protocol.odrive]` (the endpoint ids the emulated firmware serves).
+    pub settings: OdriveSettings,
+    /// The axes, joint order.
+    pub axes: [OdriveAxis; 2],
+}
+
+/// The two axes.
+pub struct OdriveFront {
+    devices: [AxisDevice; 2],
+    axes: [OdriveAxis; 2],
+    /// The axis was commanded in the current round.
+    commanded: [bool; 2],
+    started: bool,
+    /// Lockstep: time since each axis's last estimate on the emulator's clock, s.
+    since_estimate: [f64; 2],
+    /// Real time: when the plant was last advanced, and each axis's next estimate.
+    advanced: Option<Instant>,
+    next_estimate: [Option<Instant>; 2],
+}
+
+impl OdriveFront {
+    /// Two axes at power-on (first heartbeats queued), estimates at the plant's
+    /// initial state.
+    pub fn new(d: &OdriveDrives, core: &mut Core) -> OdriveFront {
+        let now = Instant::ZERO;
+        let devices =
+            [0, 1].map(|i| AxisDevice::new(AxisDeviceConfig { node: d.axes[i].node, endpoints: d.settings.endpoints }, now));
+        let mut f = OdriveFront {
+            devices,
+            axes: d.axes,
+            commanded: [false; 2],
+            started: false,
+            since_estimate: [f64::INFINITY; 2],
+            advanced: None,
+            next_estimate: [None; 2],
+        };
+        for i in 0..2 {
+            f.set_estimates(core, i);
+        }
+        f
+    }
+
+    /// Axis `i`'s node id.
+    pub fn node(&self, i: usize) -> u8 {
+        self.devices[i].node()
+    }
+
+    /// Axis `i`.
+    pub fn device(&self, i: usize) -> &AxisDevice {
+        &self.devices[i]
+    }
+
+    /// The plant's state (through the faults) as axis `i`'s estimates: motor
+    /// turns and turns/s, f32 as the firmware keeps them.
+    fn set_estimates(&mut self, core: &mut Core, i: usize) {
+        let a = &self.axes[i];
+        let q = core.reported_q(i, a.node);
+        let qd = core.plant.state().qd[i];
+        let pos = a.zero_offset_turns + a.direction as f64 * q / TAU;
+        let vel = a.direction as f64 * qd / TAU;
+        self.devices[i].set_estimates(pos as f32, vel as f32);
+    }
+
+    /// Each axis's torque on the plant, from now: the joint's share of what the
+    /// axis applies (0 unless in closed loop).
+    fn apply_torques(&mut self, core: &mut Core) {
+        for i in 0..2 {
+            let tau = self.axes[i].direction as f64 * self.devices[i].torque_nm() as f64;
+            core.plant.set_torque_now(i, tau);
+        }
+    }
+
+    /// Real time: the plant to `now`, with the torques that acted until now.
+    fn advance_to(&mut self, core: &mut Core, now: Instant) {
+        if let Some(last) = self.advanced {
+            core.plant.advance(now.saturating_since(last).as_secs_f64().min(0.1));
+        }
+        self.advanced = Some(now);
+    }
+
+    /// A round of commands begins: in lockstep the plant advances one period and
+    /// the estimate timers with it; the faults due fire.
+    fn round(&mut self, core: &mut Core, now: Instant) {
+        let dt = core.step_dt(now);
+        let lockstep = core.pacing == Pacing::Lockstep;
+        if lockstep && self.started {
+            core.plant.advance(dt);
+        }
+        self.started = true;
+        let due: Vec<u8> = core.due_drive_faults().collect();
+        for node in due {
+            if let Some(d) = self.devices.iter_mut().find(|d| d.node() == node) {
+                d.inject_error(INJECTED_ERROR);
+            }
+        }
+        if lockstep {
+            for i in 0..2 {
+                self.since_estimate[i] += dt;
+                let Some(rate) = self.devices[i].encoder_rate() else { continue };
+                if self.since_estimate[i] >= rate.as_secs_f64() - 1e-9 {
+                    self.since_estimate[i] = 0.0;
+                    self.set_estimates(core, i);
+                    self.devices[i].send_estimates();
+                }
+            }
+        }
+        core.count_torque();
+        let counts = core.plant.encoder_counts();
+        core.record_truth(counts);
+        self.commanded = [false; 2];
+    }
+
+    /// Feed one frame: a command takes effect now.
+    pub fn handle_frame(&mut self, core: &mut Core, f: &Frame, now: Instant) {
+        let mut torque = [false; 2];
+        for (i, d) in self.devices.iter_mut().enumerate() {
+            if core.active(FaultKind::Silent, d.node()) {
+                continue; // a cut cable hears nothing either
+            }
+            torque[i] = matches!(d.handle_frame(f, now), Some(Input::Torque(_)));
+        }
+        if core.pacing == Pacing::Realtime {
+            self.advance_to(core, now);
+        }
+        for i in 0..2 {
+            if torque[i] {
+                if !self.started || self.commanded[i] {
+                    self.round(core, now);
+                }
+                self.commanded[i] = true;
+            }
+        }
+        self.apply_torques(core);
+        self.drain(core);
+    }
+
+    /// Heartbeats and watchdogs; in real time, the estimate timers.
+    pub fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
+        for d in &mut self.devices {
+            d.handle_timeout(now);
+        }
+        if core.pacing == Pacing::Realtime {
+            for i in 0..2 {
+                let Some(rate) = self.devices[i].encoder_rate() else { continue };
+                let due = *self.next_estimate[i].get_or_insert(now);
+                if due <= now {
+                    self.advance_to(core, now);
+                    self.set_estimates(core, i);
+                    self.devices[i].send_estimates();
+                    // Late by more than a period (the host was busy): the timer
+                    // restarts from now, as the firmware's does.
+                    let next = due + rate;
+                    self.next_estimate[i] = Some(if next <= now { now + rate } else { next });
+                }
+            }
+        }
+        self.apply_torques(core);
+        self.drain(core);
+    }
+
+    fn drain(&mut self, core: &mut Core) {
+        for i in 0..2 {
+            while let Some(e) = self.devices[i].poll_event() {
+                if matches!(e, AxisEvent::WatchdogExpired | AxisEvent::MasterSilent { .. }) {
+                    core.summary.comm_losses += 1;
+                }
+                core.push_event(self.devices[i].node(), EmulatorEvent::Odrive(e));
+            }
+        }
+    }
+
+    /// The next frame an axis sends, with its node and class.
+    pub fn poll_frame(&mut self) -> Option<(u8, FrameClass, Frame)> {
+        self.devices.iter_mut().find_map(|d| {
+            let node = d.node();
+            d.poll_frame().map(|f| {
+                let class = match f.id() & 0x1F {
+                    0x01 => FrameClass::Heartbeat,
+                    0x09 => FrameClass::Sample,
+                    _ => FrameClass::Other,
+                };
+                (node, class, f)
+            })
+        })
+    }
+
+    /// When an axis next needs `handle_timeout`.
+    pub fn next_deadline(&self, pacing: Pacing) -> Option<Instant> {
+        let timers = self.devices.iter().filter_map(|d| d.next_deadline());
+        let estimates: Vec<Instant> = match pacing {
+            Pacing::Realtime => (0..2)
+                .filter(|&i| self.devices[i].encoder_rate().is_some())
+                .map(|i| self.next_estimate[i].unwrap_or(Instant::ZERO))
+                .collect(),
+            Pacing::Lockstep => Vec::new(),
+        };
+        timers.chain(estimates).min()
+    }
+
+    /// Frames addressed to an axis that it found malformed.
+    pub fn bad_frames(&self) -> u64 {
+        self.devices.iter().map(|d| d.bad_frames()).sum()
+    }
+}
+
+/// Nothing waits on the wall clock in this front but its timers.
+pub const NO_DELAYED_REPLY: Option<Instant> = None;
+
+#[allow(dead_code)]
+fn _duration_is_used(_: Duration) {}
