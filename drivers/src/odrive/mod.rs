@@ -171,6 +171,10 @@ struct Axis {
     sample: Sample,
     /// The torque last sent, at the joint, N·m.
     sent_tau: f64,
+    /// The set-up has switched the drive's watchdog on: it must be fed from now.
+    watchdog_on: bool,
+    /// When the last frame to this axis was queued.
+    last_sent: Instant,
     stop: Stop,
 }
 
@@ -188,6 +192,8 @@ pub struct Odrive {
     ended: u64,
     boot_deadline: Instant,
     enable_deadline: Instant,
+    /// The time of the call being handled.
+    now: Instant,
     out: VecDeque<Frame>,
     events: VecDeque<DriveEvent>,
     bad_frames: u64,
@@ -240,6 +246,8 @@ impl Odrive {
                     enabled: false,
                     sample: Sample::default(),
                     sent_tau: 0.0,
+                    watchdog_on: false,
+                    last_sent: now,
                     stop: Stop::None,
                 })
                 .collect(),
@@ -249,6 +257,7 @@ impl Odrive {
             ended: 0,
             boot_deadline: now + Duration::from_millis(settings.boot_timeout_ms),
             enable_deadline: now,
+            now,
             out: VecDeque::with_capacity(16 + 8 * axes.len()),
             events: VecDeque::with_capacity(64),
             bad_frames: 0,
@@ -304,6 +313,19 @@ impl Odrive {
     fn send(&mut self, i: usize, m: Message) {
         let f = m.encode(self.node(i));
         self.out.push_back(f);
+        self.axes[i].last_sent = self.now;
+    }
+
+    /// How often an axis whose watchdog is on is fed while others are still being
+    /// set up (no cycles yet): a quarter of its timeout.
+    fn keepalive(&self) -> Duration {
+        Duration::from_micros(self.settings.watchdog_timeout_ms as u64 * 250)
+    }
+
+    /// The next keep-alive of axis `a`, while the set-up runs.
+    fn keepalive_due(&self, a: &Axis) -> Option<Instant> {
+        let setting_up = matches!(self.phase, Phase::Booting | Phase::Configuring);
+        (setting_up && a.watchdog_on).then(|| a.last_sent + self.keepalive())
     }
 
     fn read_state(&mut self, i: usize) {
@@ -465,6 +487,9 @@ impl Odrive {
     fn next_write(&mut self, i: usize, k: usize, now: Instant) {
         if let Some(w) = self.writes.get(k).copied() {
             self.send(i, Message::RxSdo(RxSdo { opcode: SdoOpcode::Write, endpoint: w.endpoint, value: w.value }));
+            if w.endpoint == self.settings.endpoints.enable_watchdog {
+                self.axes[i].watchdog_on = true;
+            }
             self.send(i, Message::RxSdo(RxSdo { opcode: SdoOpcode::Read, endpoint: w.endpoint, value: [0; 4] }));
             let deadline = now + Duration::from_millis(self.settings.sdo_timeout_ms);
             self.axes[i].setup = Setup::ReadBack { k, deadline };
@@ -494,6 +519,11 @@ impl Odrive {
             }
         }
         for i in 0..self.axes.len() {
+            if self.keepalive_due(&self.axes[i]).is_some_and(|t| now >= t) {
+                // An axis set up while another is not yet: its watchdog runs already,
+                // and no cycle feeds it. The axis is idle, so zero torque is a no-op.
+                self.send(i, Message::SetInputTorque(0.0));
+            }
             if let Setup::ReadBack { k, deadline } = self.axes[i].setup {
                 if now > deadline && matches!(self.phase, Phase::Booting | Phase::Configuring) {
                     let (node, w, ms) = (self.node(i), self.writes[k], self.settings.sdo_timeout_ms);
@@ -581,11 +611,13 @@ impl DriveSet for Odrive {
     /// Heartbeats, estimates and read-backs of the axes; anything else on their
     /// ids is another master's (or a malformed frame).
     fn handle_frame(&mut self, f: &Frame, now: Instant) {
+        self.now = now;
         self.on_frame(f, now);
     }
 
     /// Boot, read-back, heartbeat, enable and stop deadlines.
     fn handle_timeout(&mut self, now: Instant) {
+        self.now = now;
         self.check_timeouts(now);
     }
 
@@ -604,7 +636,7 @@ impl DriveSet for Odrive {
                 Stop::Requested { deadline } | Stop::Estopped { deadline } => Some(deadline + TICK),
                 _ => None,
             };
-            [setup, heartbeat, stop]
+            [setup, heartbeat, stop, self.keepalive_due(a)]
         });
         per_axis.chain([boot, enable]).flatten().min()
     }
@@ -619,6 +651,7 @@ impl DriveSet for Odrive {
 
     /// Set_Axis_State(8) to every axis; the enable timeout runs from now.
     fn enable(&mut self, now: Instant) {
+        self.now = now;
         if self.phase != Phase::Ready {
             return;
         }
@@ -661,6 +694,7 @@ impl DriveSet for Odrive {
     /// zero), the `current_state` reads of the enable and the stop, and the
     /// phase changes they lead to.
     fn end_cycle(&mut self, torques: &[f64], now: Instant) -> CycleReport {
+        self.now = now;
         let mut report = CycleReport::default();
         if !self.phase.is_cycling() {
             return report;
@@ -710,6 +744,7 @@ impl DriveSet for Odrive {
     /// `current_state` read each cycle until IDLE; Estop after `stop_timeout_ms`.
     /// Before the set-up is done, the same two commands go out unconfirmed.
     fn safe_stop(&mut self, now: Instant) {
+        self.now = now;
         match self.phase {
             Phase::Booting | Phase::Configuring => {
                 for i in 0..self.axes.len() {
