@@ -207,6 +207,8 @@ fn to_f32(tau: f64) -> (f32, bool) {
         (0.0, true)
     } else if tau.abs() > f32::MAX as f64 {
         (f32::MAX.copysign(tau as f32), true)
+    } else if tau == 0.0 {
+        (0.0, false) // not −0.0 (a reversed axis's zero): the same torque, plainer bytes
     } else {
         (tau as f32, false)
     }
@@ -438,8 +440,10 @@ impl Odrive {
             a.reported = Some((power, raw));
             self.events.push_back(DriveEvent::DriveState { drive, state: power, raw: raw as u32 });
         }
-        if self.phase == Phase::Enabling && raw == axis_state::CLOSED_LOOP_CONTROL {
-            a.enabled = true;
+        if self.phase == Phase::Enabling {
+            // An axis that left closed loop again (another master's idle request) is
+            // not enabled any more.
+            a.enabled = raw == axis_state::CLOSED_LOOP_CONTROL;
         }
         if raw == axis_state::IDLE && matches!(a.stop, Stop::Requested { .. } | Stop::Estopped { .. }) {
             a.stop = Stop::Confirmed;
