@@ -13,6 +13,7 @@ pub mod drive;
 pub mod eds;
 pub mod frame;
 pub mod master;
+pub mod mit;
 pub mod probe;
 pub mod profile;
 pub mod rig;
