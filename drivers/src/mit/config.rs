@@ -20,7 +20,7 @@ pub enum ReplyFormat {
 
 impl ReplyFormat {
     /// Data bytes of a reply.
-    pub const fn len(self) -> usize {
+    pub const fn bytes(self) -> usize {
         match self {
             ReplyFormat::Cubemars => 8,
             ReplyFormat::MiniCheetah => 6,
@@ -131,7 +131,10 @@ impl MitSettings {
         if self.boot_timeout_ms < self.probe_interval_ms {
             out.push((
                 path("boot_timeout_ms"),
-                format!("{} ms is shorter than one probe interval ({} ms)", self.boot_timeout_ms, self.probe_interval_ms),
+                format!(
+                    "{} ms is shorter than one probe interval ({} ms)",
+                    self.boot_timeout_ms, self.probe_interval_ms
+                ),
             ));
         }
         let stop = Duration::from_millis(self.stop_timeout_ms);
@@ -223,7 +226,10 @@ mod tests {
         let s: MitSettings = serde_json::from_str("{}").unwrap();
         assert_eq!(s, MitSettings::default());
         assert_eq!((s.master_id, s.reply, s.wire), (0, ReplyFormat::Cubemars, Wire::Packed));
-        assert_eq!((s.boot_timeout_ms, s.probe_interval_ms, s.stop_timeout_ms, s.drive_can_timeout_ms), (1000, 20, 50, 0));
+        assert_eq!(
+            (s.boot_timeout_ms, s.probe_interval_ms, s.stop_timeout_ms, s.drive_can_timeout_ms),
+            (1000, 20, 50, 0)
+        );
         assert_eq!(s.models.len(), 6);
         let s: MitSettings = serde_json::from_str(r#"{"reply": "mini_cheetah", "wire": "exact"}"#).unwrap();
         assert_eq!((s.reply, s.wire), (ReplyFormat::MiniCheetah, Wire::Exact));

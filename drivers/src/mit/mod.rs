@@ -36,8 +36,8 @@ pub mod packing;
 pub use config::{MitDrive, MitSettings, ReplyFormat, Wire};
 pub use packing::{Command, Field, ModelRanges, Reply, Special};
 
-use crate::drive::{CycleReport, DriveEvent, DriveSet, FaultDetail, ForeignKind, JointFeedback, Phase, PowerState};
 use crate::drive::StopStep;
+use crate::drive::{CycleReport, DriveEvent, DriveSet, FaultDetail, ForeignKind, JointFeedback, Phase, PowerState};
 use crate::time::{Duration, Instant};
 use crate::Frame;
 use packing::exact;
@@ -330,7 +330,7 @@ impl Mit {
                 self.unrelated_frames += 1;
                 return;
             };
-            if f.len() != self.settings.reply.len() {
+            if f.len() != self.settings.reply.bytes() {
                 self.bad_frames += 1;
                 return;
             }
@@ -420,12 +420,16 @@ impl Mit {
                     self.events.push_back(DriveEvent::DriveState { drive: node, state: PowerState::Enabled, raw: 1 });
                 }
             }
-            Some((Sent::Exit, sure)) => {
-                if sure {
-                    d.motor = false;
-                    if d.stop == Stop::Exit {
-                        d.stop = Stop::Confirmed;
-                        self.events.push_back(DriveEvent::TorqueOff { drive: node, raw: 0 });
+            // Only a reply that cannot be a late one to an earlier frame takes the
+            // torque off the gateway's account.
+            Some((Sent::Exit, true)) => {
+                d.motor = false;
+                if d.stop == Stop::Exit {
+                    d.stop = Stop::Confirmed;
+                    self.events.push_back(DriveEvent::TorqueOff { drive: node, raw: 0 });
+                    // The last confirmation ends the stop at once: nothing more goes out.
+                    if self.phase == Phase::Stopping {
+                        self.finish_stop();
                     }
                 }
             }

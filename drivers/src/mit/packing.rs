@@ -272,7 +272,8 @@ impl Reply {
         let p = r.to_uint(Field::P, self.p);
         let v = r.to_uint(Field::V, self.v);
         let t = r.to_uint(Field::T, self.t);
-        let mut b = [self.id, (p >> 8) as u8, p as u8, (v >> 4) as u8, ((v & 0xF) << 4) as u8 | (t >> 8) as u8, t as u8, 0, 0];
+        let mut b =
+            [self.id, (p >> 8) as u8, p as u8, (v >> 4) as u8, ((v & 0xF) << 4) as u8 | (t >> 8) as u8, t as u8, 0, 0];
         if self.temperature_c.is_none() && self.error.is_none() {
             return (b, 6);
         }
