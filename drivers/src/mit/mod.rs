@@ -659,3 +659,110 @@ impl DriveSet for Mit {
         self.unrelated_frames
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::device::{MitDevice, MitDeviceConfig};
+    use super::*;
+
+    const PERIOD: Duration = Duration::from_millis(1);
+
+    fn one() -> (Mit, MitDevice) {
+        let s = MitSettings::default();
+        let d = MitDrive { node: 3, model: "AK80-9".into(), direction: 1, zero_offset_rad: 0.0 };
+        let mit = Mit::new(&s, &[d], PERIOD, 0, Instant::ZERO).unwrap();
+        let dev = MitDevice::new(MitDeviceConfig {
+            node: 3,
+            master_id: 0,
+            ranges: s.models["AK80-9"],
+            reply: s.reply,
+            wire: s.wire,
+            can_timeout_ms: 0,
+        });
+        (mit, dev)
+    }
+
+    /// Frames from the set to the device, replies kept back (`deliver` false) or
+    /// handed over.
+    fn route(m: &mut Mit, d: &mut MitDevice, deliver: bool, held: &mut Vec<Frame>) {
+        while let Some(f) = m.poll_frame() {
+            if d.handle_frame(&f, Instant::ZERO).is_some() {
+                d.reply();
+            }
+        }
+        while let Some(f) = d.poll_frame() {
+            held.push(f);
+        }
+        if deliver {
+            for f in held.drain(..) {
+                m.handle_frame(&f, Instant::ZERO);
+            }
+        }
+    }
+
+    fn foreign_replies(m: &mut Mit) -> usize {
+        std::iter::from_fn(|| m.poll_event())
+            .filter(|e| matches!(e, DriveEvent::Foreign { kind: ForeignKind::Reply, .. }))
+            .count()
+    }
+
+    #[test]
+    fn a_late_reply_is_not_foreign_but_a_second_one_is() {
+        let (mut m, mut d) = one();
+        let mut held = Vec::new();
+        route(&mut m, &mut d, true, &mut held);
+        assert_eq!(m.phase(), Phase::Ready);
+        // Cycle 1's reply is late: it comes after cycle 2's frame went out.
+        m.begin_cycle(Instant::ZERO);
+        m.end_cycle(&[0.0], Instant::ZERO);
+        route(&mut m, &mut d, false, &mut held);
+        m.begin_cycle(Instant::ZERO);
+        assert!(!m.replies_complete());
+        assert_eq!(m.end_cycle(&[0.0], Instant::ZERO).missing, 1);
+        route(&mut m, &mut d, true, &mut held);
+        assert_eq!(foreign_replies(&mut m), 0, "one late reply and the current one");
+        // In step again: a reply more than frames sent is another master's.
+        m.begin_cycle(Instant::ZERO);
+        m.end_cycle(&[0.0], Instant::ZERO);
+        route(&mut m, &mut d, true, &mut held);
+        assert_eq!(foreign_replies(&mut m), 0);
+        d.reply();
+        route(&mut m, &mut d, true, &mut held);
+        assert_eq!(foreign_replies(&mut m), 1);
+    }
+
+    #[test]
+    fn an_ambiguous_reply_to_exit_does_not_take_the_torque_off() {
+        let (mut m, mut d) = one();
+        let mut held = Vec::new();
+        route(&mut m, &mut d, true, &mut held);
+        m.enable(Instant::ZERO);
+        for _ in 0..2 {
+            m.begin_cycle(Instant::ZERO);
+            m.end_cycle(&[1.0], Instant::ZERO);
+            route(&mut m, &mut d, true, &mut held);
+        }
+        assert_eq!(m.phase(), Phase::Running);
+        m.safe_stop(Instant::ZERO);
+        // The zero command's reply is held back past the exit frame.
+        m.begin_cycle(Instant::ZERO);
+        m.end_cycle(&[0.0], Instant::ZERO);
+        route(&mut m, &mut d, false, &mut held);
+        m.begin_cycle(Instant::ZERO);
+        m.end_cycle(&[0.0], Instant::ZERO);
+        // Only the late reply arrives: it may be the zero command's.
+        route(&mut m, &mut d, false, &mut held);
+        let late = held.remove(0);
+        m.handle_frame(&late, Instant::ZERO);
+        assert!(!m.torque_off(0), "not confirmed by a reply that may be an older frame's");
+        assert_eq!(m.phase(), Phase::Stopping);
+        // The exit frame's own reply, then the next exit: confirmed.
+        route(&mut m, &mut d, true, &mut held);
+        m.begin_cycle(Instant::ZERO);
+        m.end_cycle(&[0.0], Instant::ZERO);
+        route(&mut m, &mut d, true, &mut held);
+        assert!(m.torque_off(0));
+        assert_eq!(m.phase(), Phase::Stopped);
+        assert_eq!(foreign_replies(&mut m), 0);
+    }
+}
