@@ -6,6 +6,7 @@
 
 use crate::config::{located, parse_toml, read_config, ConfigError, Problem, Setup, DEFAULT_TOML, EMBEDDED_ORIGIN};
 use crate::control::{Controller, Measurement};
+use crate::protocols;
 use crate::record::ControlRecord;
 use crate::safety::saturate;
 use arm::range::sig;
@@ -13,6 +14,8 @@ use arm::Vec2;
 use sim_drive::config::SimSections;
 use sim_drive::emulator::DriveModels;
 use sim_drive::front::cia402::CiaDrives;
+use sim_drive::front::mit::MitDrives;
+use sim_drive::front::odrive::OdriveDrives;
 use sim_drive::{EmulatorConfig, Pacing, Plant, PlantConfig};
 
 /// A set-up with its emulated plant, faults and emulator settings.
@@ -75,6 +78,7 @@ impl EmulatedSetup {
         }
         out.extend(self.torque_limit_problems());
         out.extend(self.watchdog_problem());
+        out.extend(self.can_timeout_problem());
         out
     }
 
@@ -178,16 +182,51 @@ impl EmulatedSetup {
         }
     }
 
-    /// The emulated drives of the set-up's protocol.
+    /// The emulated drives of the set-up's protocol (a checked set-up: its
+    /// protocol's tables read).
     fn drive_models(&self) -> DriveModels {
         let s = &self.setup;
-        let u = s.units();
-        DriveModels::Cia402(CiaDrives {
-            units: [u[0], u[1]],
-            profiles: [s.profile(0).eds().clone(), s.profile(1).eds().clone()],
-            vendor_rpdo_watchdog_syncs: self.sim.sim.vendor_rpdo_watchdog_syncs,
-            vendor_rpdo_watchdog_ms: self.sim.sim.vendor_rpdo_watchdog_ms,
-            sdo_reply_delay_ms: self.sim.sim.sdo_reply_delay_ms,
+        match s.bus.protocol.as_str() {
+            "odrive" => {
+                let (settings, axes) = protocols::odrive_parts(s).expect("a checked set-up");
+                DriveModels::Odrive(OdriveDrives { settings, axes: [axes[0], axes[1]] })
+            }
+            "mit" => {
+                let (settings, drives) = protocols::mit_parts(s).expect("a checked set-up");
+                let can_timeout_ms = self.sim.sim.mit_can_timeout_ms;
+                DriveModels::Mit(MitDrives { settings, drives: [drives[0].clone(), drives[1].clone()], can_timeout_ms })
+            }
+            _ => {
+                let u = s.units();
+                DriveModels::Cia402(CiaDrives {
+                    units: [u[0], u[1]],
+                    profiles: [s.profile(0).eds().clone(), s.profile(1).eds().clone()],
+                    vendor_rpdo_watchdog_syncs: self.sim.sim.vendor_rpdo_watchdog_syncs,
+                    vendor_rpdo_watchdog_ms: self.sim.sim.vendor_rpdo_watchdog_ms,
+                    sdo_reply_delay_ms: self.sim.sim.sdo_reply_delay_ms,
+                })
+            }
+        }
+    }
+
+    /// MIT-mode motors: the CAN timeout the gateway's set-up declares for the
+    /// motors must be the one the emulated firmware has, or the trial would report
+    /// a master-loss behaviour the drives do not have.
+    fn can_timeout_problem(&self) -> Option<Problem> {
+        let s = &self.setup;
+        if s.bus.protocol != "mit" {
+            return None;
+        }
+        let (settings, _) = protocols::mit_parts(s).ok()?;
+        let emulated = self.sim.sim.mit_can_timeout_ms;
+        (settings.drive_can_timeout_ms != emulated).then(|| Problem {
+            field: "protocol.mit.drive_can_timeout_ms".into(),
+            line: None,
+            message: format!(
+                "{} ms, but the emulated motors' firmware has sim.mit_can_timeout_ms = {emulated} ms: declare what the \
+                 motors have",
+                settings.drive_can_timeout_ms
+            ),
         })
     }
 }

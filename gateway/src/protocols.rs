@@ -4,16 +4,21 @@
 //! A protocol is a sans-IO [`DriveSet`] in `drivers`; a new one is its module there
 //! plus one entry in [`PROTOCOLS`]. Its own settings, if it has any beyond the
 //! common `[bus]` (`protocol`, `iface`, `bitrate`, `missing_reply_cycles`), are the
-//! set-up's `[protocol.<name>]` table ([`Setup::protocol_settings`]), read by its
+//! set-up's `[protocol.<name>]` table (`Setup::protocol_settings`), and each
+//! `[[drives]]` table is its own drive type (`DriveSpec::read`), read by its
 //! `build` and judged by its `problems`.
 
 use crate::config::{Problem, Setup};
 use drivers::drive::DriveSet;
+use drivers::master::plan::{RPDO1_MAP, TPDO1_MAP};
 use drivers::master::Master;
+use drivers::mit::{Field, Mit, MitDrive, MitSettings, Wire};
+use drivers::odrive::{Odrive, OdriveAxis, OdriveSettings};
 use drivers::time::{Duration, Instant};
+use serde::de::DeserializeOwned;
 
-/// Builds the drives of a set-up, clocks starting at `now`.
-pub type Build = fn(setup: &Setup, now: Instant) -> Box<dyn DriveSet + Send>;
+/// Builds the drives of a checked set-up, clocks starting at `now`.
+pub type Build = fn(setup: &Setup, now: Instant) -> Result<Box<dyn DriveSet + Send>, String>;
 
 /// One protocol.
 #[derive(Clone, Copy)]
@@ -25,6 +30,35 @@ pub struct Protocol {
     /// What it refuses in a set-up whose values are each sane (its own timing, the
     /// load its frame set puts on the bus, …), by field.
     pub problems: fn(setup: &Setup) -> Vec<Problem>,
+    /// The frames of one control cycle, for the bus-load figures.
+    pub cycle_frames: fn(setup: &Setup) -> Vec<CycleFrame>,
+}
+
+/// Frames of one kind in a control cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CycleFrame {
+    /// What they are.
+    pub what: &'static str,
+    /// Data bytes.
+    pub len: usize,
+    /// How many per cycle (fractions for slower periodic frames, e.g. heartbeats).
+    pub per_cycle: f64,
+    /// True when sent by the gateway, false when by the drives.
+    pub from_gateway: bool,
+    /// 29-bit identifier.
+    pub extended: bool,
+}
+
+impl CycleFrame {
+    /// Worst-case bits on the wire per cycle (bit stuffing, interframe space).
+    pub fn bits(&self) -> f64 {
+        let bits = if self.extended {
+            drivers::frame::worst_case_bits_extended(self.len)
+        } else {
+            drivers::frame::worst_case_bits(self.len)
+        };
+        self.per_cycle * bits as f64
+    }
 }
 
 /// Every protocol, by its name in configs.
@@ -32,8 +66,31 @@ pub const PROTOCOLS: &[Protocol] = &[
     // CiA 402 drives in cyclic synchronous torque mode behind a CANopen master.
     Protocol {
         name: "cia402",
-        build: |s, now| Box::new(Master::with_profiles(s.bus.clone(), &s.units(), &s.drive_profiles(), period(s), now)),
+        build: |s, now| {
+            Ok(Box::new(Master::with_profiles(s.bus.clone(), &s.units(), &s.drive_profiles(), period(s), now)))
+        },
         problems: Setup::canopen_problems,
+        cycle_frames: cia402_frames,
+    },
+    // ODrive axes over CANSimple (firmware 0.6).
+    Protocol {
+        name: "odrive",
+        build: |s, now| {
+            let (settings, axes) = odrive_parts(s).map_err(|p| format!("{}: {}", p[0].field, p[0].message))?;
+            Ok(Box::new(Odrive::new(&settings, &axes, period(s), s.bus.missing_reply_cycles as u32, now)))
+        },
+        problems: odrive_problems,
+        cycle_frames: odrive_frames,
+    },
+    // MIT-mode motors (mini-cheetah firmware, CubeMars AK series).
+    Protocol {
+        name: "mit",
+        build: |s, now| {
+            let (settings, drives) = mit_parts(s).map_err(|p| format!("{}: {}", p[0].field, p[0].message))?;
+            Ok(Box::new(Mit::new(&settings, &drives, period(s), s.bus.missing_reply_cycles as u32, now)?))
+        },
+        problems: mit_problems,
+        cycle_frames: mit_frames,
     },
 ];
 
@@ -50,4 +107,200 @@ pub fn names() -> Vec<&'static str> {
 /// The set-up's control period.
 pub fn period(setup: &Setup) -> Duration {
     Duration::from_secs_f64(setup.period)
+}
+
+fn problem(field: impl Into<String>, message: impl Into<String>) -> Problem {
+    Problem { field: field.into(), line: None, message: message.into() }
+}
+
+/// `[protocol.<name>]` as `T`; `None` when the set-up has no such table.
+fn settings<T: DeserializeOwned>(s: &Setup, name: &str) -> Result<Option<T>, Problem> {
+    s.protocol_settings
+        .get(name)
+        .map(|v| {
+            v.clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| problem(format!("protocol.{name}"), e.message().trim().to_string()))
+        })
+        .transpose()
+}
+
+/// Each `[[drives]]` table as this protocol's drive type, with every problem
+/// `check` finds in it.
+fn drives<T: DeserializeOwned>(
+    s: &Setup,
+    check: impl Fn(&T) -> Vec<(&'static str, String)>,
+) -> Result<Vec<T>, Vec<Problem>> {
+    let mut out = Vec::new();
+    let mut bad = Vec::new();
+    for (i, d) in s.drives.iter().enumerate() {
+        match d.read::<T>() {
+            Ok(t) => {
+                bad.extend(check(&t).into_iter().map(|(f, why)| problem(format!("drives[{i}].{f}"), why)));
+                out.push(t);
+            }
+            Err(why) => bad.push(problem(format!("drives[{i}]"), why)),
+        }
+    }
+    if bad.is_empty() {
+        Ok(out)
+    } else {
+        Err(bad)
+    }
+}
+
+/// ODrive: `[protocol.odrive]` (required: its endpoint ids are the firmware's)
+/// and the axes.
+pub fn odrive_parts(s: &Setup) -> Result<(OdriveSettings, Vec<OdriveAxis>), Vec<Problem>> {
+    let settings = match settings::<OdriveSettings>(s, "odrive") {
+        Ok(Some(t)) => t,
+        Ok(None) => {
+            return Err(vec![problem(
+                "protocol.odrive",
+                "missing: ODrive axes need [protocol.odrive] with the endpoint ids of their firmware \
+                 (axis0.config.watchdog_timeout, … from its flat_endpoints.json) in `endpoints`",
+            )])
+        }
+        Err(p) => return Err(vec![p]),
+    };
+    let axes = drives(s, OdriveAxis::problems)?;
+    Ok((settings, axes))
+}
+
+fn odrive_problems(s: &Setup) -> Vec<Problem> {
+    let (settings, _) = match odrive_parts(s) {
+        Ok(p) => p,
+        Err(p) => return p,
+    };
+    let mut out: Vec<Problem> =
+        settings.problems(period(s)).into_iter().map(|(field, why)| problem(field, why)).collect();
+    out.extend(bus_load_problems(s));
+    out
+}
+
+fn odrive_frames(s: &Setup) -> Vec<CycleFrame> {
+    let n = s.drives.len() as f64;
+    let (hb, enc) = odrive_parts(s).map(|(t, _)| (t.heartbeat_rate_ms, t.encoder_rate_ms)).unwrap_or((10, 1));
+    let per_ms = s.period * 1e3;
+    vec![
+        CycleFrame { what: "Set_Input_Torque", len: 4, per_cycle: n, from_gateway: true, extended: false },
+        CycleFrame {
+            what: "encoder estimates",
+            len: 8,
+            per_cycle: n * per_ms / enc.max(1) as f64,
+            from_gateway: false,
+            extended: false,
+        },
+        CycleFrame {
+            what: "heartbeats",
+            len: 8,
+            per_cycle: n * per_ms / hb.max(1) as f64,
+            from_gateway: false,
+            extended: false,
+        },
+    ]
+}
+
+/// MIT mode: `[protocol.mit]` (its defaults when absent) and the motors.
+pub fn mit_parts(s: &Setup) -> Result<(MitSettings, Vec<MitDrive>), Vec<Problem>> {
+    let settings = settings::<MitSettings>(s, "mit").map_err(|p| vec![p])?.unwrap_or_default();
+    let motors = drives(s, |d: &MitDrive| d.problems(&settings))?;
+    Ok((settings, motors))
+}
+
+fn mit_problems(s: &Setup) -> Vec<Problem> {
+    let (settings, motors) = match mit_parts(s) {
+        Ok(p) => p,
+        Err(p) => return p,
+    };
+    let mut out: Vec<Problem> =
+        settings.problems(period(s)).into_iter().map(|(field, why)| problem(field, why)).collect();
+    // The protocol carries a torque within the model's range only: a limit beyond
+    // it would be clipped by the packing, unseen by the saturation count.
+    for (i, d) in motors.iter().enumerate() {
+        let Some(r) = settings.models.get(&d.model) else { continue };
+        let [lo, hi] = r.range(Field::T);
+        let top = lo.abs().min(hi.abs());
+        if let Some(max) = s.limits.torque_max.get(i).filter(|m| **m > top + 1e-12) {
+            out.push(problem(
+                format!("limits.torque_max[{i}]"),
+                format!("{max} N·m cannot be carried: model {} packs torques in {lo}..{hi} N·m", d.model),
+            ));
+        }
+        if settings.wire == Wire::Packed {
+            let q = r.quantum(Field::T);
+            if let Some(max) = s.limits.torque_max.get(i).filter(|m| **m / q < 100.0) {
+                out.push(problem(
+                    format!("limits.torque_max[{i}]"),
+                    format!(
+                        "{max} N·m is only {:.0} steps of the 12-bit torque ({q:.4} N·m each): expected at least 100",
+                        max / q
+                    ),
+                ));
+            }
+        }
+    }
+    out.extend(bus_load_problems(s));
+    out
+}
+
+fn mit_frames(s: &Setup) -> Vec<CycleFrame> {
+    let n = s.drives.len() as f64;
+    let (wire, reply) = mit_parts(s).map(|(t, _)| (t.wire, t.reply.bytes())).unwrap_or((Wire::Packed, 8));
+    match wire {
+        Wire::Packed => vec![
+            CycleFrame { what: "command", len: 8, per_cycle: n, from_gateway: true, extended: false },
+            CycleFrame { what: "reply", len: reply, per_cycle: n, from_gateway: false, extended: false },
+        ],
+        // Simulation only; its replies are two 29-bit frames.
+        Wire::Exact => vec![
+            CycleFrame { what: "command (exact)", len: 8, per_cycle: n, from_gateway: true, extended: false },
+            CycleFrame {
+                what: "reply (exact, 2 × 29-bit)",
+                len: 8,
+                per_cycle: 2.0 * n,
+                from_gateway: false,
+                extended: true,
+            },
+        ],
+    }
+}
+
+/// CiA 402: SYNC, one RPDO to and one TPDO from each drive, the heartbeats.
+fn cia402_frames(s: &Setup) -> Vec<CycleFrame> {
+    let n = s.drives.len() as f64;
+    let bytes = |map: &[drivers::canopen::pdo::MapEntry]| map.iter().map(|e| e.bits as usize / 8).sum();
+    let hb = if s.bus.heartbeat_ms > 0 { n * s.period * 1e3 / s.bus.heartbeat_ms as f64 } else { 0.0 };
+    let gw = if s.bus.gateway_heartbeat_ms > 0 { s.period * 1e3 / s.bus.gateway_heartbeat_ms as f64 } else { 0.0 };
+    vec![
+        CycleFrame { what: "SYNC", len: 0, per_cycle: 1.0, from_gateway: true, extended: false },
+        CycleFrame { what: "RPDO1", len: bytes(&RPDO1_MAP), per_cycle: n, from_gateway: true, extended: false },
+        CycleFrame { what: "TPDO1", len: bytes(&TPDO1_MAP), per_cycle: n, from_gateway: false, extended: false },
+        CycleFrame { what: "heartbeats", len: 1, per_cycle: hb + gw, from_gateway: false, extended: false },
+    ]
+}
+
+/// Worst-case bits of one cycle of `setup`'s protocol on the wire.
+pub fn cycle_bits(setup: &Setup) -> f64 {
+    find(&setup.bus.protocol).map_or(0.0, |p| (p.cycle_frames)(setup).iter().map(CycleFrame::bits).sum())
+}
+
+/// The cycle's frames must fit the period on the bus (worst-case stuffing).
+fn bus_load_problems(s: &Setup) -> Vec<Problem> {
+    let bits = cycle_bits(s);
+    let budget = s.period * s.bus.bitrate as f64;
+    if bits > budget {
+        vec![problem(
+            "period",
+            format!(
+                "one cycle's frames take {bits:.0} bits on a {} kbit/s bus (worst-case stuffing), more than the {:.0} \
+                 bits of a {} µs period: lengthen the period or raise bus.bitrate",
+                s.bus.bitrate / 1000,
+                budget,
+                s.period * 1e6
+            ),
+        )]
+    } else {
+        Vec::new()
+    }
 }

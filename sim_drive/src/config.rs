@@ -9,11 +9,15 @@
 use crate::emulator::DriveModels;
 use crate::faults::FaultSpec;
 use crate::front::cia402::CiaDrives;
+use crate::front::mit::MitDrives;
+use crate::front::odrive::OdriveDrives;
 use crate::plant::PlantConfig;
 use arm::range::{above, sig, within};
 use arm::ArmParams;
 use drivers::device::{profile, DriveObjects, Identity};
 use drivers::eds::{Eds, EdsError};
+use drivers::mit::{MitDrive, MitSettings};
+use drivers::odrive::{OdriveAxis, OdriveSettings};
 use drivers::units::JointUnits;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -40,11 +44,22 @@ pub struct SimSection {
     /// tests); 0 = at once.
     #[serde(default)]
     pub sdo_reply_delay_ms: u64,
+    /// MIT-mode motors: the firmware's CAN timeout, ms. 0 (the factory default) =
+    /// off: a motor keeps applying its last command when the gateway dies, as the
+    /// real firmware does; the emulator reports it, never silently.
+    #[serde(default)]
+    pub mit_can_timeout_ms: u32,
 }
 
 impl Default for SimSection {
     fn default() -> Self {
-        SimSection { seed: 1, vendor_rpdo_watchdog_syncs: 0, vendor_rpdo_watchdog_ms: 0, sdo_reply_delay_ms: 0 }
+        SimSection {
+            seed: 1,
+            vendor_rpdo_watchdog_syncs: 0,
+            vendor_rpdo_watchdog_ms: 0,
+            sdo_reply_delay_ms: 0,
+            mit_can_timeout_ms: 0,
+        }
     }
 }
 
@@ -360,9 +375,56 @@ impl SimSetup {
                 });
                 (models, drives, profiles)
             }
+            "odrive" => {
+                let settings: OdriveSettings = protocol_table(&raw, "odrive", origin)?.ok_or_else(|| {
+                    format!(
+                        "{origin}: protocol.odrive: missing (its endpoints table names the firmware's endpoint ids)"
+                    )
+                })?;
+                let axes = [0, 1].map(|i| table_as::<OdriveAxis>(&raw.drives[i], i, text, origin));
+                let [a0, a1] = axes;
+                let axes = [a0?, a1?];
+                for (i, a) in axes.iter().enumerate() {
+                    if let Some((field, why)) = a.problems().into_iter().next() {
+                        return Err(format!("{origin}: drives[{i}].{field}: {why}"));
+                    }
+                }
+                (DriveModels::Odrive(OdriveDrives { settings, axes }), Vec::new(), Vec::new())
+            }
+            "mit" => {
+                let settings: MitSettings = protocol_table(&raw, "mit", origin)?.unwrap_or_default();
+                let drives = [0, 1].map(|i| table_as::<MitDrive>(&raw.drives[i], i, text, origin));
+                let [d0, d1] = drives;
+                let drives = [d0?, d1?];
+                for (i, d) in drives.iter().enumerate() {
+                    if let Some((field, why)) = d.problems(&settings).into_iter().next() {
+                        return Err(format!("{origin}: drives[{i}].{field}: {why}"));
+                    }
+                }
+                let can_timeout_ms = raw.sections.sim.mit_can_timeout_ms;
+                (DriveModels::Mit(MitDrives { settings, drives, can_timeout_ms }), Vec::new(), Vec::new())
+            }
             other => return Err(format!("{origin}: bus.protocol: the emulator has no `{other}` drives")),
         };
+        if raw.bus.protocol != "cia402" {
+            if let Some((field, why)) =
+                raw.sections.problems(raw.period, &[], raw.bus.heartbeat_timeout_ms).into_iter().next()
+            {
+                return Err(format!("{origin}: {field}: {why}"));
+            }
+        }
         let nodes = models.nodes();
+        if nodes[0] == nodes[1] {
+            return Err(format!("{origin}: drives: both drives have id {}", nodes[0]));
+        }
+        for (k, f) in raw.sections.faults.iter().enumerate() {
+            if !nodes.contains(&f.node) {
+                return Err(format!("{origin}: faults[{k}].node: {} is not one of the drives ({nodes:?})", f.node));
+            }
+            if raw.bus.protocol == "mit" && f.kind == crate::FaultKind::NoHeartbeat {
+                return Err(format!("{origin}: faults[{k}].kind: MIT-mode motors send no heartbeat"));
+            }
+        }
         Ok(SimSetup {
             period: raw.period,
             arm: raw.arm,
@@ -374,6 +436,35 @@ impl SimSetup {
             sections: raw.sections,
         })
     }
+}
+
+/// `[protocol.<name>]` as `T`, if the file has it.
+fn protocol_table<T: serde::de::DeserializeOwned>(
+    raw: &RawSetup,
+    name: &str,
+    origin: &str,
+) -> Result<Option<T>, String> {
+    raw.protocol_settings
+        .get(name)
+        .map(|v| {
+            v.clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| format!("{origin}: protocol.{name}: {}", e.message().trim()))
+        })
+        .transpose()
+}
+
+/// A `[[drives]]` table as a protocol's drive type `T`; errors name the line.
+fn table_as<T: serde::de::DeserializeOwned>(
+    table: &toml::Spanned<toml::Table>,
+    i: usize,
+    text: &str,
+    origin: &str,
+) -> Result<T, String> {
+    let line = text[..table.span().start.min(text.len())].matches('\n').count() + 1;
+    toml::Value::Table(table.get_ref().clone())
+        .try_into()
+        .map_err(|e: toml::de::Error| format!("{origin}:{line}: drives[{i}]: {}", e.message().trim()))
 }
 
 /// CiA 402 drives: each table's units and profile, checked.

@@ -7,11 +7,15 @@
 
 use crate::faults::{FaultKind, FaultSpec};
 use crate::front::cia402::{CiaDrives, CiaFront};
+use crate::front::mit::{MitDrives, MitFront};
+use crate::front::odrive::{OdriveDrives, OdriveFront};
 use crate::front::{Core, FrameClass};
 use crate::plant::{Plant, PlantConfig};
 use arm::ArmParams;
 use drivers::device::{profile, CstDevice, DeviceEvent};
 use drivers::eds::{Eds, EdsError};
+use drivers::mit::device::MitEvent;
+use drivers::odrive::device::AxisEvent;
 use drivers::time::Instant;
 use drivers::Frame;
 use serde::Serialize;
@@ -32,6 +36,10 @@ pub enum Pacing {
 pub enum DriveModels {
     /// CiA 402 drives in cyclic synchronous torque mode.
     Cia402(CiaDrives),
+    /// ODrive axes over CANSimple.
+    Odrive(OdriveDrives),
+    /// MIT-mode motors.
+    Mit(MitDrives),
 }
 
 impl DriveModels {
@@ -39,6 +47,8 @@ impl DriveModels {
     pub fn nodes(&self) -> Vec<u8> {
         match self {
             DriveModels::Cia402(d) => d.units.iter().map(|u| u.node).collect(),
+            DriveModels::Odrive(d) => d.axes.iter().map(|a| a.node).collect(),
+            DriveModels::Mit(d) => d.drives.iter().map(|m| m.node).collect(),
         }
     }
 }
@@ -134,6 +144,10 @@ pub struct TruthRecord {
 pub enum EmulatorEvent {
     /// A CiA 402 drive's event (a connection loss and its reaction).
     Cia(DeviceEvent),
+    /// An ODrive axis's (its watchdog, a silent master, a state change).
+    Odrive(AxisEvent),
+    /// An MIT-mode motor's (motor mode, its CAN timeout, a silent master).
+    Mit(MitEvent),
 }
 
 impl std::fmt::Display for EmulatorEvent {
@@ -143,12 +157,41 @@ impl std::fmt::Display for EmulatorEvent {
                 write!(f, "connection lost ({cause:?}): {action:?}")
             }
             EmulatorEvent::Cia(e) => write!(f, "{e:?}"),
+            EmulatorEvent::Odrive(AxisEvent::WatchdogExpired) => {
+                write!(f, "watchdog expired: WATCHDOG_TIMER_EXPIRED, axis to idle, torque off")
+            }
+            EmulatorEvent::Odrive(AxisEvent::MasterSilent { torque_nm }) => write!(
+                f,
+                "no message from the master and no watchdog configured: the axis keeps applying {torque_nm} N·m"
+            ),
+            EmulatorEvent::Odrive(AxisEvent::State { state }) => write!(f, "axis state {state}"),
+            EmulatorEvent::Odrive(e) => write!(f, "{e:?}"),
+            EmulatorEvent::Mit(MitEvent::CanTimeout { after_ms }) => {
+                write!(f, "CAN timeout after {after_ms} ms: motor mode left, torque off")
+            }
+            EmulatorEvent::Mit(MitEvent::MasterSilent { torque_nm }) => {
+                write!(f, "no frame from the master and no CAN timeout set: the motor keeps applying {torque_nm} N·m")
+            }
+            EmulatorEvent::Mit(e) => write!(f, "{e:?}"),
         }
     }
 }
 
+/// Why the drives a configuration describes cannot be emulated.
+#[derive(Debug, thiserror::Error)]
+pub enum EmulatorError {
+    /// A CiA 402 drive's profile cannot be served.
+    #[error("a drive's profile cannot be served: {0}")]
+    Profile(EdsError),
+    /// The drives' description does not work (an unknown model).
+    #[error("{0}")]
+    Drives(String),
+}
+
 enum Front {
     Cia(CiaFront),
+    Odrive(OdriveFront),
+    Mit(MitFront),
 }
 
 /// Dispatch to the protocol's front.
@@ -156,6 +199,8 @@ macro_rules! front {
     ($self:expr, $f:ident => $body:expr) => {
         match $self {
             Front::Cia($f) => $body,
+            Front::Odrive($f) => $body,
+            Front::Mit($f) => $body,
         }
     };
 }
@@ -173,20 +218,22 @@ impl Emulator {
     /// profiles must be servable (a [`crate::config::SimSetup`] checked them when
     /// it read the file; see [`Emulator::try_new`] otherwise).
     pub fn new(cfg: EmulatorConfig) -> Emulator {
-        Emulator::try_new(cfg).unwrap_or_else(|e| panic!("a drive's profile cannot be served: {e}"))
+        Emulator::try_new(cfg).unwrap_or_else(|e| panic!("{e}"))
     }
 
     /// Two drives that have just powered up, or why a drive's profile cannot be
     /// served (naming the data sheet and line).
-    pub fn try_new(cfg: EmulatorConfig) -> Result<Emulator, EdsError> {
+    pub fn try_new(cfg: EmulatorConfig) -> Result<Emulator, EmulatorError> {
         let plant = Plant::new(cfg.arm, &cfg.plant, cfg.period);
         let mut core = Core::new(plant, cfg.period, cfg.pacing, cfg.faults.clone(), cfg.seed);
         let front = match &cfg.drives {
             DriveModels::Cia402(d) => {
-                let mut f = CiaFront::new(d, cfg.plant.counts_per_rev)?;
+                let mut f = CiaFront::new(d, cfg.plant.counts_per_rev).map_err(EmulatorError::Profile)?;
                 f.set_feedback(&mut core);
                 Front::Cia(f)
             }
+            DriveModels::Odrive(d) => Front::Odrive(OdriveFront::new(d, &mut core)),
+            DriveModels::Mit(d) => Front::Mit(MitFront::new(d).map_err(EmulatorError::Drives)?),
         };
         let mut e = Emulator { core, front, delayed: VecDeque::with_capacity(64), out: VecDeque::with_capacity(64) };
         e.collect(false);
@@ -202,6 +249,7 @@ impl Emulator {
     pub fn cia_device(&self, i: usize) -> Option<&CstDevice> {
         match &self.front {
             Front::Cia(f) => Some(f.device(i)),
+            _ => None,
         }
     }
 
@@ -308,13 +356,18 @@ impl Emulator {
     /// When a drive next needs [`Emulator::handle_timeout`] (heartbeats, delayed
     /// SDO replies, heartbeat consumers, RPDO deadlines, watchdogs, sample timers).
     pub fn next_deadline(&self) -> Option<Instant> {
-        front!(&self.front, f => f.next_deadline())
+        match &self.front {
+            Front::Cia(f) => f.next_deadline(),
+            Front::Odrive(f) => f.next_deadline(self.core.pacing),
+            Front::Mit(f) => f.next_deadline(),
+        }
     }
 
     /// When the next delayed reply is due, if one waits.
     pub fn next_sdo_reply(&self) -> Option<Instant> {
         match &self.front {
             Front::Cia(f) => f.next_sdo_reply(),
+            _ => None,
         }
     }
 }

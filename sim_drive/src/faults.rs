@@ -79,8 +79,8 @@ impl FaultSpec {
 
     /// Refuse faults that cannot mean anything.
     pub fn check(&self) -> Result<(), String> {
-        if !(1..=127).contains(&self.node) {
-            return Err(format!("fault {:?}: node must be 1..=127, got {}", self.kind, self.node));
+        if self.node > 127 {
+            return Err(format!("fault {:?}: node must be a drive's id (0..=127), got {}", self.kind, self.node));
         }
         if self.kind == FaultKind::Drop && !(self.fraction > 0.0 && self.fraction <= 1.0) {
             return Err(format!("fault drop on node {}: fraction must be in (0, 1], got {}", self.node, self.fraction));

@@ -16,7 +16,7 @@ use crate::emulator::{EmulatorEvent, Pacing};
 use crate::FaultKind;
 use drivers::odrive::device::{AxisDevice, AxisDeviceConfig, AxisEvent, Input};
 use drivers::odrive::{OdriveAxis, OdriveSettings};
-use drivers::time::{Duration, Instant};
+use drivers::time::Instant;
 use drivers::Frame;
 use std::f64::consts::TAU;
 
@@ -51,8 +51,8 @@ impl OdriveFront {
     /// initial state.
     pub fn new(d: &OdriveDrives, core: &mut Core) -> OdriveFront {
         let now = Instant::ZERO;
-        let devices =
-            [0, 1].map(|i| AxisDevice::new(AxisDeviceConfig { node: d.axes[i].node, endpoints: d.settings.endpoints }, now));
+        let devices = [0, 1]
+            .map(|i| AxisDevice::new(AxisDeviceConfig { node: d.axes[i].node, endpoints: d.settings.endpoints }, now));
         let mut f = OdriveFront {
             devices,
             axes: d.axes,
@@ -230,9 +230,3 @@ impl OdriveFront {
         self.devices.iter().map(|d| d.bad_frames()).sum()
     }
 }
-
-/// Nothing waits on the wall clock in this front but its timers.
-pub const NO_DELAYED_REPLY: Option<Instant> = None;
-
-#[allow(dead_code)]
-fn _duration_is_used(_: Duration) {}
