@@ -5,7 +5,7 @@
 
 use drivers::drive::{DriveEvent, DriveSet, FaultDetail, ForeignKind, Phase, PowerState, StopStep};
 use drivers::odrive::device::{AxisDevice, AxisDeviceConfig, AxisEvent, Input};
-use drivers::odrive::frames::{axis_error, cmd, split_id, Message, RxSdo, SdoOpcode};
+use drivers::odrive::frames::{axis_error, cmd, split_id, Heartbeat, Message, RxSdo, SdoOpcode};
 use drivers::odrive::{Endpoints, Odrive, OdriveAxis, OdriveSettings};
 use drivers::rig::{Clock, Devices, Rig, Side};
 use drivers::time::{Duration, Instant};
@@ -47,6 +47,8 @@ struct Axes {
     tamper: Option<(u16, [u8; 4])>,
     /// Set_Axis_State(IDLE) does not reach the axes.
     drop_idle: bool,
+    /// Clear_Errors does not reach the axes.
+    drop_clear: bool,
     events: Vec<(u8, AxisEvent)>,
 }
 
@@ -63,6 +65,7 @@ impl Axes {
             deaf: vec![false; n],
             tamper: None,
             drop_idle: false,
+            drop_clear: false,
             events: vec![],
         };
         a.devices[0].set_estimates(0.25, 0.5);
@@ -80,6 +83,9 @@ fn is_idle_request(f: &Frame) -> bool {
 impl Devices for Axes {
     fn handle_frame(&mut self, f: &Frame, now: Instant) {
         if self.drop_idle && is_idle_request(f) {
+            return;
+        }
+        if self.drop_clear && matches!(Message::decode(f), Ok((_, Message::ClearErrors))) {
             return;
         }
         for (i, d) in self.devices.iter_mut().enumerate() {
@@ -416,13 +422,142 @@ fn an_axis_that_never_speaks_fails_the_boot() {
 
 #[test]
 fn an_axis_in_error_at_boot_fails_with_the_error_named() {
+    // WATCHDOG_TIMER_EXPIRED is cleared when it is the only error, not with another.
     let mut devices = Axes::new(&[1, 2]);
     let d = &mut devices.devices[1];
     while d.poll_frame().is_some() {} // its power-on heartbeat is lost
-    d.inject_error(axis_error::WATCHDOG_TIMER_EXPIRED);
+    d.inject_error(axis_error::WATCHDOG_TIMER_EXPIRED | axis_error::DRV_FAULT);
     let mut rig = rig_with(devices, &settings(), &axes());
     assert!(rig.set_up().is_err());
-    assert_eq!(failure(&rig), (Some(2), "node 2: axis error at boot: 0x01000000 (WATCHDOG_TIMER_EXPIRED)".to_string()));
+    assert_eq!(
+        failure(&rig),
+        (Some(2), "node 2: axis error at boot: 0x01000020 (DRV_FAULT | WATCHDOG_TIMER_EXPIRED)".to_string())
+    );
+    assert!(!sent_to(&rig, 2).contains(&Message::ClearErrors.encode(2).to_string()));
+    let fault = DriveEvent::Fault { drive: 2, detail: FaultDetail::Code { code: 0x0100_0020 } };
+    assert!(rig.events().contains(&fault));
+    assert_eq!(device(&rig, 1).error(), 0x0100_0020);
+}
+
+/// Two axes a gateway ran and then left without a stop: cycles end, the axes'
+/// watchdogs run out, WATCHDOG_TIMER_EXPIRED stays latched. The frames they send
+/// meanwhile reach no one. The devices and the clock, to boot another gateway on.
+fn left_by_a_previous_master() -> (Axes, Clock) {
+    let (_, link, mut clock) = running().into_parts();
+    let mut devices = link.0;
+    for _ in 0..50 {
+        clock.step();
+        devices.handle_timeout(clock.now());
+        while devices.poll_frame().is_some() {}
+    }
+    for d in &devices.devices {
+        assert_eq!((d.state(), d.error(), d.watchdog_enabled()), (1, axis_error::WATCHDOG_TIMER_EXPIRED, true));
+    }
+    (devices, clock)
+}
+
+fn rig_on(devices: Axes, clock: Clock) -> OdriveRig {
+    let odrive = Odrive::new(&settings(), &axes(), PERIOD, 3, clock.now());
+    Rig::direct(odrive, devices, clock).with_tap()
+}
+
+#[test]
+fn a_watchdog_expiry_left_by_a_previous_master_is_cleared_at_boot() {
+    let (devices, clock) = left_by_a_previous_master();
+    let mut rig = rig_on(devices, clock);
+    rig.set_up().expect("set-up");
+    for (j, drive) in [1u8, 2].into_iter().enumerate() {
+        let sent = sent_to(&rig, drive);
+        let clear = Message::ClearErrors.encode(drive).to_string();
+        assert_eq!(sent.iter().filter(|f| **f == clear).count(), 1, "{sent:#?}");
+        assert_eq!(sent[0], clear, "before anything of the set-up");
+        // Until the heartbeat without error, zero torques feed the watchdog still on.
+        let first_write = sent.iter().position(|f| f.starts_with(&format!("{:03X}#01510100", drive << 5 | 4)));
+        let feed = Message::SetInputTorque(0.0).encode(drive).to_string();
+        assert!(sent[1..first_write.unwrap()].iter().all(|f| *f == feed), "{sent:#?}");
+        assert_eq!(device(&rig, j).error(), 0);
+        // The latched error is no fault (the owner would stop on one): it is cleared.
+        let ev = rig.events();
+        let at = |e: &DriveEvent| ev.iter().position(|x| x == e);
+        let cleared = at(&DriveEvent::FaultCleared { drive }).expect("FaultCleared");
+        assert!(at(&DriveEvent::BootUp { drive }).unwrap() < cleared);
+        assert!(cleared < at(&DriveEvent::Configured { drive }).unwrap());
+        assert_eq!(ev.iter().filter(|e| **e == DriveEvent::FaultCleared { drive }).count(), 1);
+    }
+    assert!(!rig.events().iter().any(|e| matches!(
+        e,
+        DriveEvent::Fault { .. } | DriveEvent::Failed { .. } | DriveEvent::DriveState { state: PowerState::Fault, .. }
+    )));
+    assert_eq!(rig.events().last(), Some(&DriveEvent::Ready));
+    rig.enable();
+    cycle_until(&mut rig, &[0.0, 0.0], Phase::Running, 10);
+    rig.cycle(&[0.5, 0.5]).expect("direct");
+    assert_eq!((device(&rig, 0).torque_nm(), device(&rig, 1).torque_nm()), (0.5, -0.5));
+}
+
+#[test]
+fn a_watchdog_expiry_that_does_not_clear_fails_the_boot() {
+    let (mut devices, clock) = left_by_a_previous_master();
+    devices.drop_clear = true;
+    let start = clock.now();
+    let mut rig = rig_on(devices, clock);
+    assert!(rig.set_up().is_err());
+    let (drive, message) = failure(&rig);
+    assert_eq!(drive, Some(1));
+    assert_eq!(
+        message,
+        "node 1: axis error at boot not cleared within 2000 ms of Clear_Errors: 0x01000000 (WATCHDOG_TIMER_EXPIRED)"
+    );
+    let waited = rig.now() - start;
+    assert!(waited > Duration::from_millis(2000) && waited < Duration::from_millis(2100), "{waited:?}");
+    assert!(!rig.events().iter().any(|e| matches!(e, DriveEvent::FaultCleared { .. } | DriveEvent::Configured { .. })));
+}
+
+/// Enable a fresh set-up and run `n` cycles; `early`: heartbeats saying
+/// CLOSED_LOOP_CONTROL for both axes come in before the first cycle, as a
+/// heartbeat's timer may have it. The cycle `Enabled` came in, and every frame
+/// the gateway sent from the enable on, with its time.
+fn enable_with(early: bool, n: usize) -> (Option<u64>, Vec<(Instant, String)>) {
+    let mut rig = rig();
+    rig.set_up().expect("set-up");
+    let from = rig.frames().len();
+    rig.enable();
+    if early {
+        let now = rig.now();
+        for node in [1, 2] {
+            let hb = Heartbeat { axis_error: 0, axis_state: 8, procedure_result: 0, trajectory_done: 1 };
+            rig.drives_mut().handle_frame(&Message::Heartbeat(hb).encode(node), now);
+        }
+        // The heartbeat still tells the state.
+        assert!((0..2).all(|j| rig.drives().axis_state(j) == Some(8) && !rig.drives().torque_off(j)));
+    }
+    let mut enabled = None;
+    for _ in 0..n {
+        let seen = rig.events().len();
+        rig.cycle(&[0.25, 0.25]).expect("direct");
+        if rig.events()[seen..].contains(&DriveEvent::Enabled) {
+            enabled = Some(rig.drives().cycle());
+        }
+    }
+    let sent =
+        rig.frames()[from..].iter().filter(|t| t.from == Side::Drives).map(|t| (t.at, t.frame.to_string())).collect();
+    (enabled, sent)
+}
+
+#[test]
+fn enabled_comes_in_the_same_cycle_whenever_a_heartbeat_says_closed_loop() {
+    let (plain, plain_sent) = enable_with(false, 6);
+    let (early, early_sent) = enable_with(true, 6);
+    // The `current_state` read goes out with the first cycle's commands; its
+    // answer confirms; the second cycle's end enables.
+    assert_eq!(plain, Some(2));
+    assert_eq!(early, plain, "a heartbeat saying 8 does not complete the enable");
+    assert_eq!(early_sent, plain_sent, "nor changes a frame the gateway sends");
+    let read = Message::RxSdo(RxSdo { opcode: SdoOpcode::Read, endpoint: endpoints().current_state, value: [0; 4] });
+    for node in [1, 2] {
+        let read = read.encode(node).to_string();
+        assert_eq!(early_sent.iter().filter(|(_, f)| *f == read).count(), 1, "one read per axis");
+    }
 }
 
 #[test]

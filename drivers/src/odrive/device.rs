@@ -504,6 +504,22 @@ mod tests {
     }
 
     #[test]
+    fn clear_errors_clears_a_watchdog_expiry_whose_watchdog_stays_on() {
+        let mut d = axis(ms(0));
+        send(&mut d, write(100, 0.02f32.to_le_bytes()), ms(0));
+        send(&mut d, write(101, [1, 0, 0, 0]), ms(0));
+        d.handle_timeout(ms(20));
+        assert_eq!(d.error(), axis_error::WATCHDOG_TIMER_EXPIRED);
+        heartbeats(&mut d);
+        assert_eq!(send(&mut d, Message::ClearErrors, ms(30)), Some(Input::ClearErrors));
+        assert_eq!((d.error(), d.state(), d.watchdog_enabled()), (0, 1, true));
+        d.handle_timeout(ms(100));
+        assert_eq!(heartbeats(&mut d)[0].axis_error, 0, "the next heartbeat says so");
+        // Clear_Errors fed the watchdog; nothing since, and it runs out again.
+        assert_eq!(d.error(), axis_error::WATCHDOG_TIMER_EXPIRED);
+    }
+
+    #[test]
     fn without_the_watchdog_a_silent_master_leaves_the_torque_on_and_is_reported() {
         let mut d = axis(ms(0));
         closed_loop(&mut d, -1.25, ms(10));

@@ -3,8 +3,12 @@
 //!
 //! The sequence, per axis (one axis per joint, each on its own node id):
 //! - Booting: wait for the axis's first heartbeat (0x01). An axis already in
-//!   error fails the set-up; one left in CLOSED_LOOP_CONTROL by an earlier master
-//!   is sent to IDLE first.
+//!   error fails the set-up, but for WATCHDOG_TIMER_EXPIRED alone: an earlier
+//!   master's watchdog ran out when it went away, and the firmware keeps the error
+//!   until cleared. That axis is sent Clear_Errors (0x18) and fed like a set-up
+//!   axis (its watchdog is on); its set-up starts with the first heartbeat without
+//!   error ([`DriveEvent::FaultCleared`]), due within `boot_timeout_ms`. An axis left
+//!   in CLOSED_LOOP_CONTROL by an earlier master is sent to IDLE first.
 //! - Configuring, over RxSdo (0x04) writes, each read back (TxSdo 0x05) and
 //!   compared, since a write is not answered: `heartbeat_msg_rate_ms`,
 //!   `encoder_msg_rate_ms`, `watchdog_timeout` (f32 s), `enable_watchdog` = true;
@@ -18,8 +22,10 @@
 //!   watchdog: any message addressed to an axis does (firmware `do_command` calls
 //!   `axis.watchdog_feed()` first). A gateway that stops sending idles the drives
 //!   `watchdog_timeout_ms` later, with WATCHDOG_TIMER_EXPIRED.
-//! - Enable: Set_Axis_State(8), then `current_state` read each cycle until it is 8
-//!   (a heartbeat saying 8 counts too).
+//! - Enable: Set_Axis_State(8), then `current_state` read each cycle until it is 8.
+//!   Only the read's answer (TxSdo) confirms an axis: heartbeats come on the
+//!   drive's own timer, and the cycle [`DriveEvent::Enabled`] comes in must depend
+//!   on the frames exchanged alone, not on when a heartbeat arrived.
 //! - Safe stop: Set_Input_Torque(0) and Set_Axis_State(1), `current_state` read
 //!   each cycle until IDLE; Estop (0x02) after `stop_timeout_ms`, and the stop is
 //!   unconfirmed after as long again.
@@ -117,10 +123,20 @@ fn writes(s: &OdriveSettings) -> [Write; 4] {
 enum Setup {
     /// No heartbeat yet.
     Boot,
+    /// The first heartbeat showed WATCHDOG_TIMER_EXPIRED alone: Clear_Errors sent,
+    /// a heartbeat without error is due by `deadline`.
+    Clearing { deadline: Instant },
     /// Write `k` sent with its read; the answer is due by `deadline`.
     ReadBack { k: usize, deadline: Instant },
     /// Set up.
     Done,
+}
+
+impl Setup {
+    /// Not yet past the boot: no heartbeat, or its latched error not yet cleared.
+    fn is_booting(self) -> bool {
+        matches!(self, Setup::Boot | Setup::Clearing { .. })
+    }
 }
 
 /// One axis's part of the safe stop.
@@ -185,7 +201,6 @@ pub struct Odrive {
     settings: OdriveSettings,
     writes: [Write; 4],
     axes: Vec<Axis>,
-    missing_reply_cycles: u32,
     phase: Phase,
     cycle: u64,
     /// `end_cycle`s run: estimates arriving now count in cycle `ended + 1`.
@@ -215,22 +230,21 @@ fn to_f32(tau: f64) -> (f32, bool) {
 }
 
 impl Odrive {
-    /// Axes `axes` (joint order) under `settings`, for a control period of
-    /// `period`; the owner stops after `missing_reply_cycles` cycles in a row
-    /// without a new estimate of an axis (it supervises that itself). Axes whose
-    /// node id is out of range or given twice fail the set at once, before
-    /// anything is sent. The settings' [`OdriveSettings::problems`] are the
-    /// owner's to check.
+    /// Axes `axes` (joint order) under `settings`. Axes whose node id is out of
+    /// range or given twice fail the set at once, before anything is sent.
+    ///
+    /// The control period and `missing_reply_cycles` are taken for the same
+    /// signature as the other protocols' sets, and not used: the drives' timers,
+    /// not the cycle, pace the estimates (the settings'
+    /// [`OdriveSettings::problems`], the owner's to check, hold the rates against
+    /// the period), and the owner supervises missing estimates itself.
     pub fn new(
         settings: &OdriveSettings,
         axes: &[OdriveAxis],
-        period: Duration,
-        missing_reply_cycles: u32,
+        _period: Duration,
+        _missing_reply_cycles: u32,
         now: Instant,
     ) -> Odrive {
-        // The period is the owner's: the drives' timers, not the cycle, pace the
-        // estimates (`OdriveSettings::problems` checks the rates against it).
-        let _ = period;
         let mut o = Odrive {
             settings: settings.clone(),
             writes: writes(settings),
@@ -253,7 +267,6 @@ impl Odrive {
                     stop: Stop::None,
                 })
                 .collect(),
-            missing_reply_cycles,
             phase: Phase::Booting,
             cycle: 0,
             ended: 0,
@@ -301,11 +314,6 @@ impl Odrive {
     /// Joint `j`'s axis error word as its last heartbeat said.
     pub fn axis_error(&self, j: usize) -> u32 {
         self.axes[j].error
-    }
-
-    /// The owner's limit of cycles in a row without a new estimate.
-    pub fn missing_reply_cycles(&self) -> u32 {
-        self.missing_reply_cycles
     }
 
     fn node(&self, i: usize) -> u8 {
@@ -382,25 +390,30 @@ impl Odrive {
 
     fn on_heartbeat(&mut self, i: usize, h: frames::Heartbeat, now: Instant) {
         let node = self.node(i);
+        let in_boot = self.phase == Phase::Booting;
+        let booting = in_boot && self.axes[i].setup == Setup::Boot;
+        let clearing = in_boot && matches!(self.axes[i].setup, Setup::Clearing { .. });
+        // An earlier master's watchdog expiry, still latched: cleared, not a fault.
+        let stale_watchdog = (booting || clearing) && h.axis_error == axis_error::WATCHDOG_TIMER_EXPIRED;
         let a = &mut self.axes[i];
         a.last_heartbeat = now;
         a.lost = false;
         if h.axis_error != a.error {
             a.error = h.axis_error;
-            self.events.push_back(if h.axis_error != 0 {
-                DriveEvent::Fault { drive: node, detail: FaultDetail::Code { code: h.axis_error } }
-            } else {
-                DriveEvent::FaultCleared { drive: node }
-            });
+            if h.axis_error == 0 {
+                self.events.push_back(DriveEvent::FaultCleared { drive: node });
+            } else if !stale_watchdog {
+                let detail = FaultDetail::Code { code: h.axis_error };
+                self.events.push_back(DriveEvent::Fault { drive: node, detail });
+            }
         }
-        let booting = self.axes[i].setup == Setup::Boot && self.phase == Phase::Booting;
         if booting {
             self.events.push_back(DriveEvent::BootUp { drive: node });
         }
-        self.on_state(i, h.axis_state);
-        if h.axis_error != 0 {
+        self.on_state(i, h.axis_state, false);
+        if h.axis_error != 0 && !stale_watchdog {
             let doing = match self.phase {
-                Phase::Booting if booting => Some("at boot"),
+                Phase::Booting if booting || clearing => Some("at boot"),
                 Phase::Booting | Phase::Configuring => Some("during its set-up"),
                 Phase::Enabling => Some("while enabling"),
                 _ => None,
@@ -410,29 +423,43 @@ impl Odrive {
                 return self.fail(Some(node), message, now);
             }
         }
-        if booting {
+        if booting && stale_watchdog {
+            // The firmware keeps the error until cleared. The watchdog that set it
+            // is on: the axis is fed from now, or it expires again.
+            self.send(i, Message::ClearErrors);
+            let deadline = now + Duration::from_millis(self.settings.boot_timeout_ms);
+            let a = &mut self.axes[i];
+            a.watchdog_on = true;
+            a.setup = Setup::Clearing { deadline };
+            return;
+        }
+        if booting || (clearing && h.axis_error == 0) {
             if h.axis_state == axis_state::CLOSED_LOOP_CONTROL {
                 // Left running by a master before this one: torque off first.
                 self.send(i, Message::SetInputTorque(0.0));
                 self.send(i, Message::SetAxisState(axis_state::IDLE as u32));
             }
             self.next_write(i, 0, now);
-            if self.axes.iter().all(|a| a.setup != Setup::Boot) {
+            if self.axes.iter().all(|a| !a.setup.is_booting()) {
                 self.phase = Phase::Configuring;
                 self.check_ready();
             }
         }
     }
 
-    /// A new axis state from a heartbeat or a `current_state` read: report a change
-    /// and take it as the confirmation the enable or the stop waits for.
-    fn on_state(&mut self, i: usize, raw: u8) {
+    /// A new axis state from a heartbeat or, `read`, a `current_state` read: report
+    /// a change, and take it as the confirmation the stop waits for. Only a read
+    /// confirms the enable.
+    fn on_state(&mut self, i: usize, raw: u8, read: bool) {
+        let in_boot = self.phase == Phase::Booting;
         let a = &mut self.axes[i];
         let drive = a.cfg.node;
         a.state = Some(raw);
+        // The latched watchdog error of an axis being cleared at boot is no fault.
+        let clearing = in_boot && a.setup.is_booting() && a.error == axis_error::WATCHDOG_TIMER_EXPIRED;
         let power = match raw {
             axis_state::CLOSED_LOOP_CONTROL => PowerState::Enabled,
-            _ if a.error != 0 => PowerState::Fault,
+            _ if a.error != 0 && !clearing => PowerState::Fault,
             axis_state::IDLE if a.setup == Setup::Done => PowerState::Ready,
             _ => PowerState::Disabled,
         };
@@ -440,9 +467,13 @@ impl Odrive {
             a.reported = Some((power, raw));
             self.events.push_back(DriveEvent::DriveState { drive, state: power, raw: raw as u32 });
         }
-        if self.phase == Phase::Enabling {
+        if self.phase == Phase::Enabling && read {
             // An axis that left closed loop again (another master's idle request) is
-            // not enabled any more.
+            // not enabled any more. A heartbeat neither confirms nor undoes it: it
+            // comes on the drive's timer, and would make the cycle the enable
+            // completes in depend on when it arrived. (An axis idled behind the
+            // gateway's back shows up anyway: another master's command as foreign,
+            // a fault by its error.)
             a.enabled = raw == axis_state::CLOSED_LOOP_CONTROL;
         }
         if raw == axis_state::IDLE && matches!(a.stop, Stop::Requested { .. } | Stop::Estopped { .. }) {
@@ -454,7 +485,7 @@ impl Odrive {
     fn on_tx_sdo(&mut self, i: usize, s: TxSdo, now: Instant) {
         if s.endpoint == self.settings.endpoints.current_state {
             // uint8 `AxisState`, in the low byte.
-            return self.on_state(i, s.value[0]);
+            return self.on_state(i, s.value[0], true);
         }
         let setting_up = matches!(self.phase, Phase::Booting | Phase::Configuring);
         let (Setup::ReadBack { k, .. }, true) = (self.axes[i].setup, setting_up) else {
@@ -527,6 +558,15 @@ impl Odrive {
                 // An axis set up while another is not yet: its watchdog runs already,
                 // and no cycle feeds it. The axis is idle, so zero torque is a no-op.
                 self.send(i, Message::SetInputTorque(0.0));
+            }
+            if let (Setup::Clearing { deadline }, Phase::Booting) = (self.axes[i].setup, self.phase) {
+                if now > deadline {
+                    let (node, ms) = (self.node(i), self.settings.boot_timeout_ms);
+                    let error = axis_error::describe(self.axes[i].error);
+                    let message =
+                        format!("node {node}: axis error at boot not cleared within {ms} ms of Clear_Errors: {error}");
+                    return self.fail(Some(node), message, now);
+                }
             }
             if let Setup::ReadBack { k, deadline } = self.axes[i].setup {
                 if now > deadline && matches!(self.phase, Phase::Booting | Phase::Configuring) {
@@ -626,13 +666,17 @@ impl DriveSet for Odrive {
     }
 
     fn next_deadline(&self) -> Option<Instant> {
-        let boot = (self.phase == Phase::Booting).then_some(self.boot_deadline + TICK);
+        // Only while an axis has not been heard: one whose error is being cleared
+        // has a deadline of its own.
+        let unheard = self.axes.iter().any(|a| a.setup == Setup::Boot);
+        let boot = (self.phase == Phase::Booting && unheard).then_some(self.boot_deadline + TICK);
         let enable = (self.phase == Phase::Enabling).then_some(self.enable_deadline + TICK);
         let limit = Duration::from_millis(self.settings.heartbeat_timeout_ms);
         let live = self.phase != Phase::Stopped;
         let per_axis = self.axes.iter().flat_map(|a| {
             let setup = match a.setup {
                 Setup::ReadBack { deadline, .. } => Some(deadline + TICK),
+                Setup::Clearing { deadline } if self.phase == Phase::Booting => Some(deadline + TICK),
                 _ => None,
             };
             let heartbeat = (live && a.watching && !a.lost).then(|| a.last_heartbeat + limit + TICK);

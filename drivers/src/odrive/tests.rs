@@ -199,6 +199,78 @@ fn a_foreign_sdo_write_is_a_command_and_a_stop_before_set_up_ends_at_once() {
     assert_eq!(sent.len(), 4, "zero torque and idle to both, unconfirmed");
 }
 
+#[test]
+fn a_heartbeat_neither_confirms_nor_undoes_the_enable() {
+    let mut o = ready();
+    o.enable(ms(1));
+    drain(&mut o);
+    for node in [1, 2] {
+        o.handle_frame(&heartbeat(node, 0, 8), ms(1));
+    }
+    let (_, events) = drain(&mut o);
+    assert!(events.contains(&DriveEvent::DriveState { drive: 1, state: PowerState::Enabled, raw: 8 }));
+    assert!(!o.torque_off(0) && !o.torque_off(1), "the state is known");
+    for k in 2..5 {
+        o.begin_cycle(ms(k));
+        o.end_cycle(&[0.0, 0.0], ms(k));
+        let (sent, events) = drain(&mut o);
+        assert_eq!(sent.iter().filter(|f| f.to_string().ends_with("#0005000000000000")).count(), 2, "still read");
+        assert!(!events.contains(&DriveEvent::Enabled));
+    }
+    // Node 1's read says 8; a stale heartbeat of IDLE does not undo it.
+    o.handle_frame(&Message::TxSdo(TxSdo { endpoint: 5, value: [8, 0, 0, 0] }).encode(1), ms(5));
+    o.handle_frame(&heartbeat(1, 0, 1), ms(5));
+    o.begin_cycle(ms(5));
+    o.end_cycle(&[0.0, 0.0], ms(5));
+    let (sent, events) = drain(&mut o);
+    assert_eq!(
+        sent.iter().map(|f| f.to_string()).collect::<Vec<_>>(),
+        ["02E#00000000", "04E#00000000", "044#0005000000000000"]
+    );
+    assert!(!events.contains(&DriveEvent::Enabled));
+    answer(&mut o, &sent, 8, ms(5));
+    o.begin_cycle(ms(6));
+    o.end_cycle(&[0.0, 0.0], ms(6));
+    assert_eq!((o.phase(), drain(&mut o).1.last()), (Phase::Running, Some(&DriveEvent::Enabled)));
+}
+
+#[test]
+fn a_latched_watchdog_expiry_is_cleared_before_the_set_up() {
+    let mut o = Odrive::new(&settings(), &axes(), PERIOD, 3, ms(0));
+    o.handle_frame(&heartbeat(1, 0, 1), ms(0));
+    o.handle_frame(&heartbeat(2, axis_error::WATCHDOG_TIMER_EXPIRED, 1), ms(0));
+    let (sent, events) = drain(&mut o);
+    assert_eq!(sent.last().map(|f| f.to_string()), Some("058#".into()), "Clear_Errors to node 2");
+    assert_eq!(sent.iter().filter(|f| f.raw_id() >> 5 == 2).count(), 1, "and nothing else yet");
+    assert_eq!(
+        events[2..],
+        [DriveEvent::BootUp { drive: 2 }, DriveEvent::DriveState { drive: 2, state: PowerState::Disabled, raw: 1 }]
+    );
+    assert_eq!((o.phase(), o.axis_error(1)), (Phase::Booting, axis_error::WATCHDOG_TIMER_EXPIRED));
+    // Node 1's set-up goes on meanwhile; node 2's watchdog is on, and it is fed.
+    answer(&mut o, &sent, 1, ms(0));
+    assert_eq!(o.next_deadline(), Some(ms(5)));
+    o.handle_timeout(ms(5));
+    let (sent, _) = drain(&mut o);
+    assert!(sent.contains(&Message::SetInputTorque(0.0).encode(2)));
+    // A heartbeat sent before the clear took changes nothing; one without error
+    // starts the set-up.
+    o.handle_frame(&heartbeat(2, axis_error::WATCHDOG_TIMER_EXPIRED, 1), ms(6));
+    assert!(drain(&mut o).1.is_empty());
+    o.handle_frame(&heartbeat(2, 0, 1), ms(7));
+    let (sent, events) = drain(&mut o);
+    assert_eq!(events, [DriveEvent::FaultCleared { drive: 2 }]);
+    assert_eq!(sent[0].to_string(), "044#010400000A000000");
+    assert_eq!((o.phase(), o.axis_error(1)), (Phase::Configuring, 0));
+    // Another error while it clears fails the boot.
+    let mut b = Odrive::new(&settings(), &axes(), PERIOD, 3, ms(0));
+    b.handle_frame(&heartbeat(2, axis_error::WATCHDOG_TIMER_EXPIRED, 1), ms(0));
+    b.handle_frame(&heartbeat(2, axis_error::WATCHDOG_TIMER_EXPIRED | axis_error::MOTOR_OVER_TEMP, 1), ms(1));
+    let (_, events) = drain(&mut b);
+    assert!(events.contains(&DriveEvent::Fault { drive: 2, detail: FaultDetail::Code { code: 0x0100_2000 } }));
+    assert_eq!(b.phase(), Phase::Stopped);
+}
+
 fn any_frame() -> impl Strategy<Value = Frame> {
     (0u16..0x800, any::<bool>(), any::<bool>(), 0usize..=8, any::<[u8; 8]>()).prop_map(|(id, ext, rtr, len, b)| match (
         ext, rtr,
