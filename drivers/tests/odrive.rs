@@ -286,7 +286,9 @@ fn a_silent_axis_sets_its_missing_bit_and_loses_its_heartbeat() {
     for _ in 0..60 {
         assert_eq!(rig.cycle(&[0.0, 0.0]).expect("direct").missing, 0b01);
     }
-    assert_eq!(rig.drives().feedback(0).age, 62);
+    // 61 cycles begun since the one its last estimate was for (the age grows as
+    // a cycle begins, as on the other protocols).
+    assert_eq!(rig.drives().feedback(0).age, 61);
     let lost: Vec<&DriveEvent> =
         rig.events().iter().filter(|e| matches!(e, DriveEvent::HeartbeatLost { .. })).collect();
     assert_eq!(lost, [&DriveEvent::HeartbeatLost { drive: 1 }]);

@@ -10,15 +10,18 @@ use std::sync::atomic::{AtomicBool, Ordering};
 const USAGE: &str = "\
 usage: sim_drive --iface IFACE --config FILE [--lockstep] [--fault SPEC]... [--seed N] [--truth FILE]
        sim_drive --export-eds
-  --lockstep     every SYNC advances the physics exactly one period (default: real time)
+  --lockstep     every cycle (a SYNC, or a round of commands) advances the physics exactly one
+                 period (default: real time)
   --fault SPEC   kind=drop|delay|freeze|fault|no-heartbeat|silent,node=N,at=CYCLE|at_s=S[,fraction=F][,cycles=K]
   --seed N       seed of the fault generator (default: [sim] seed)
   --truth FILE   write the plant's truth, one JSON line per SYNC
   --export-eds   print the built-in generic profile (a CiA 306 EDS) and exit
-Each drive serves the data sheet its [[drives]] table names: profile = \"generic\" (the default)
+The drives are those of the set-up's [bus] protocol: CiA 402 (\"cia402\"), ODrive axes over
+CANSimple (\"odrive\") or MIT-mode motors (\"mit\"). Each CiA 402 drive serves the data sheet its [[drives]] table names: profile = \"generic\" (the default)
 or an EDS/DCF path relative to the config file. The drives behave as standard CiA 301/402
 drives: [sim] vendor_rpdo_watchdog_syncs / vendor_rpdo_watchdog_ms turn on a manufacturer-specific
-RPDO watchdog (default off), sdo_reply_delay_ms delays every SDO reply (default 0).
+RPDO watchdog (default off), sdo_reply_delay_ms delays every SDO reply (default 0);
+mit_can_timeout_ms is the MIT-mode firmware's CAN timeout (default 0: off, the last command stays).
 Prints each connection loss a drive notices on stderr, and a JSON summary line on exit
 (SIGINT/SIGTERM end it cleanly).";
 
@@ -81,8 +84,8 @@ fn run() -> Result<(), String> {
         libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
         libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
     }
-    let nodes = setup.nodes.clone();
-    let mut bus = SocketCanBus::open(&iface, &sim_drive::run::acceptance(&nodes), false).map_err(|e| e.to_string())?;
+    let mut bus =
+        SocketCanBus::open(&iface, &sim_drive::run::acceptance_of(&setup.models), false).map_err(|e| e.to_string())?;
     let mut emu = Emulator::try_new(cfg).map_err(|e| e.to_string())?;
     let mut truth_out = match &truth {
         Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| format!("{p}: {e}"))?)),

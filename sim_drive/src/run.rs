@@ -61,7 +61,20 @@ pub fn serve_logged(
     }
 }
 
-/// What the drives' CAN controllers accept, as a real drive's hardware filter
+/// What the drives' CAN controllers accept, by protocol, as a real drive's
+/// hardware filter does (see [`acceptance`]; ODrive: every command id of its
+/// node, `node << 5 | cmd`; MIT mode: its own id).
+pub fn acceptance_of(models: &crate::emulator::DriveModels) -> Vec<drivers::bus::IdFilter> {
+    use crate::emulator::DriveModels;
+    use drivers::bus::IdFilter;
+    match models {
+        DriveModels::Cia402(_) => acceptance(&models.nodes()),
+        DriveModels::Odrive(d) => d.axes.iter().map(|a| IdFilter { id: (a.node as u16) << 5, mask: 0x7E0 }).collect(),
+        DriveModels::Mit(d) => d.drives.iter().map(|m| IdFilter::exact(m.node as u16)).collect(),
+    }
+}
+
+/// What CiA 402 drives' CAN controllers accept, as a real drive's hardware filter
 /// does: NMT, SYNC, every heartbeat (they consume a master's), and each drive's
 /// own receive PDOs and SDO requests. Traffic on every other id never reaches
 /// the emulator, so another node's flood cannot slow it down.

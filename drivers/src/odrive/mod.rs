@@ -732,7 +732,10 @@ impl DriveSet for Odrive {
             q: a.cfg.turns_to_rad(s.pos_turns),
             qd: s.valid.then(|| a.cfg.turns_s_to_rad_s(s.vel_turns_s)),
             tau: a.sent_tau,
-            age: if s.valid { self.ended.saturating_sub(s.window) } else { self.cycle },
+            // A sample that came after the `end_cycle` of cycle k is cycle k + 1's:
+            // age 0 until cycle k + 2 begins without a newer one (as the other
+            // protocols count, so that the owner's reply wait is the same).
+            age: if s.valid { self.cycle.saturating_sub(s.window + 1) } else { self.cycle },
             received: s.at,
             valid: s.valid,
         }
