@@ -1272,6 +1272,42 @@ pub fn read_config(path: &Path) -> Result<(String, String), ConfigError> {
     Ok((text, origin))
 }
 
+/// `text` with each `KEY=VALUE` of `sets` applied: KEY a dotted path into the
+/// tables (`protocol.mit.wire`), VALUE a TOML value (`"exact"`, `[1.0, 2.0]`, `5`;
+/// a bare word is taken as a string). Every table on the path must exist; the
+/// last key may be new. The result is the whole document re-written (comments
+/// dropped), which is what the trial then logs.
+pub fn with_overrides(text: &str, sets: &[String]) -> Result<String, String> {
+    if sets.is_empty() {
+        return Ok(text.to_string());
+    }
+    let mut doc: toml::Table = toml::from_str(text).map_err(|e| format!("the config: {}", e.message().trim()))?;
+    for set in sets {
+        let (key, value) = set.split_once('=').ok_or_else(|| format!("--set {set}: expected KEY=VALUE"))?;
+        let (key, value) = (key.trim(), value.trim());
+        let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+            Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(value.into())),
+            Err(_) => toml::Value::String(value.into()),
+        };
+        let mut path: Vec<&str> = key.split('.').collect();
+        let last = path.pop().filter(|k| !k.is_empty()).ok_or_else(|| format!("--set {set}: no key"))?;
+        let mut table = &mut doc;
+        for (depth, k) in path.iter().enumerate() {
+            table = match table.get_mut(*k) {
+                Some(toml::Value::Table(t)) => t,
+                Some(_) => return Err(format!("--set {set}: `{}` is not a table", path[..=depth].join("."))),
+                None => return Err(format!("--set {set}: the config has no table `{}`", path[..=depth].join("."))),
+            };
+        }
+        if matches!(table.get(last), Some(toml::Value::Table(_))) {
+            return Err(format!("--set {set}: `{key}` is a table, not a value"));
+        }
+        table.insert(last.to_string(), value);
+    }
+    let body = toml::to_string(&doc).map_err(|e| format!("--set: {e}"))?;
+    Ok(format!("# edited by --set {}\n{body}", sets.join(" --set ")))
+}
+
 /// How the embedded default names itself in messages.
 pub const EMBEDDED_ORIGIN: &str = "<embedded cicese-arm.toml>";
 

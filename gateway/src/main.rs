@@ -107,6 +107,11 @@ struct TrialArgs {
     /// A rehearsal: the log's /timing shows this machine's latencies.
     #[arg(long)]
     realtime: bool,
+    /// Change one value of the set-up for this trial: a dotted path and a TOML value,
+    /// e.g. `--set protocol.mit.wire=\"exact\"` or `--set control.gains.kv=[0.7,5.0]`.
+    /// Repeatable; the edited set-up is checked as a whole and logged.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
 }
 
 #[derive(clap::Args)]
@@ -301,9 +306,18 @@ fn load_emulated(path: &Path) -> Result<(gateway::emulated::EmulatedSetup, Strin
 
 #[cfg(feature = "emulator")]
 fn trial(a: TrialArgs) -> Result<(), String> {
-    let (emulated, text) = match &a.config {
-        Some(p) => load_emulated(p)?,
-        None => (gateway::emulated::EmulatedSetup::embedded_default(), DEFAULT_TOML.to_string()),
+    let (emulated, text) = match (&a.config, a.set.is_empty()) {
+        (Some(p), true) => load_emulated(p)?,
+        (None, true) => (gateway::emulated::EmulatedSetup::embedded_default(), DEFAULT_TOML.to_string()),
+        (path, false) => {
+            let (text, origin) = match path {
+                Some(p) => gateway::config::read_config(p).map_err(|e| e.to_string())?,
+                None => (DEFAULT_TOML.to_string(), gateway::config::EMBEDDED_ORIGIN.to_string()),
+            };
+            let text = gateway::config::with_overrides(&text, &a.set).map_err(|e| format!("{origin}: {e}"))?;
+            let e = gateway::emulated::EmulatedSetup::parse(&text, &origin).map_err(|e| e.to_string())?;
+            (e, text)
+        }
     };
     let drives = match a.iface {
         None => Drives::InProcess,

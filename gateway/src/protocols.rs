@@ -77,7 +77,7 @@ pub const PROTOCOLS: &[Protocol] = &[
         name: "odrive",
         build: |s, now| {
             let (settings, axes) = odrive_parts(s).map_err(|p| format!("{}: {}", p[0].field, p[0].message))?;
-            Ok(Box::new(Odrive::new(&settings, &axes, period(s), s.bus.missing_reply_cycles as u32, now)))
+            Ok(Box::new(Odrive::new(&settings, &axes, period(s), s.bus.missing_reply_cycles, now)))
         },
         problems: odrive_problems,
         cycle_frames: odrive_frames,
@@ -87,7 +87,7 @@ pub const PROTOCOLS: &[Protocol] = &[
         name: "mit",
         build: |s, now| {
             let (settings, drives) = mit_parts(s).map_err(|p| format!("{}: {}", p[0].field, p[0].message))?;
-            Ok(Box::new(Mit::new(&settings, &drives, period(s), s.bus.missing_reply_cycles as u32, now)?))
+            Ok(Box::new(Mit::new(&settings, &drives, period(s), s.bus.missing_reply_cycles, now)?))
         },
         problems: mit_problems,
         cycle_frames: mit_frames,
@@ -285,6 +285,52 @@ pub fn cycle_bits(setup: &Setup) -> f64 {
     find(&setup.bus.protocol).map_or(0.0, |p| (p.cycle_frames)(setup).iter().map(CycleFrame::bits).sum())
 }
 
+/// The bus load of a set-up's protocol, split into what one more drive adds and
+/// what the cycle costs whatever the number of drives (SYNC, the gateway's
+/// heartbeat): worst-case bits per cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BusLoad {
+    /// Bits of one cycle with the set-up's drives.
+    pub cycle_bits: f64,
+    /// Bits each drive adds.
+    pub per_drive_bits: f64,
+    /// Bits of a cycle with no drives.
+    pub fixed_bits: f64,
+    /// Bits the period holds at the set-up's bit rate.
+    pub budget_bits: f64,
+}
+
+impl BusLoad {
+    /// The load of a set-up: its protocol's frames with its own drives, and with
+    /// one drive fewer (every drive costs the same).
+    pub fn of(setup: &Setup) -> BusLoad {
+        let n = setup.drives.len();
+        let cycle_bits = cycle_bits(setup);
+        let mut fewer = setup.clone();
+        fewer.drives.truncate(n.saturating_sub(1));
+        let per_drive_bits = if n > 0 { cycle_bits - self::cycle_bits(&fewer) } else { 0.0 };
+        BusLoad {
+            cycle_bits,
+            per_drive_bits,
+            fixed_bits: cycle_bits - n as f64 * per_drive_bits,
+            budget_bits: setup.period * setup.bus.bitrate as f64,
+        }
+    }
+
+    /// The share of the bus one cycle takes.
+    pub fn fraction(&self) -> f64 {
+        self.cycle_bits / self.budget_bits
+    }
+
+    /// How many such drives one bus carries at the set-up's period and bit rate.
+    pub fn drives_that_fit(&self) -> u32 {
+        if self.per_drive_bits <= 0.0 {
+            return 0;
+        }
+        ((self.budget_bits - self.fixed_bits) / self.per_drive_bits).floor().max(0.0) as u32
+    }
+}
+
 /// The cycle's frames must fit the period on the bus (worst-case stuffing).
 fn bus_load_problems(s: &Setup) -> Vec<Problem> {
     let bits = cycle_bits(s);
@@ -302,5 +348,38 @@ fn bus_load_problems(s: &Setup) -> Vec<Problem> {
         )]
     } else {
         Vec::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped(name: &str) -> Setup {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config").join(name);
+        Setup::load(&path).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Worst-case bits by hand from 55 + 10·N (11-bit id, N bytes; `frame.rs`),
+    /// at 1 kHz with two drives.
+    #[test]
+    fn the_bus_load_of_each_protocol_is_its_frames_bits() {
+        // MIT mode: an 8-byte command and an 8-byte CubeMars reply per motor.
+        let mit = BusLoad::of(&shipped("mit-ak80-arm.toml"));
+        assert_eq!((mit.cycle_bits, mit.per_drive_bits, mit.fixed_bits), (2.0 * (135.0 + 135.0), 270.0, 0.0));
+        assert_eq!(mit.drives_that_fit(), 3, "1000 bits / 270");
+        // ODrive: a 4-byte Set_Input_Torque and 8-byte estimates every 1 ms, an
+        // 8-byte heartbeat every 10 ms, per axis.
+        let od = BusLoad::of(&shipped("odrive-arm.toml"));
+        let per = 95.0 + 135.0 + 135.0 / 10.0;
+        assert!((od.cycle_bits - 2.0 * per).abs() < 1e-9 && (od.per_drive_bits - per).abs() < 1e-9, "{od:?}");
+        assert_eq!(od.drives_that_fit(), 4, "1000 bits / 243.5");
+        // CiA 402: SYNC, a 4-byte RPDO and an 8-byte TPDO per drive, 1-byte
+        // heartbeats every 100 ms per drive and every 50 ms from the gateway.
+        let cia = BusLoad::of(&shipped("cicese-arm.toml"));
+        let per = 95.0 + 135.0 + 65.0 / 100.0;
+        assert!((cia.per_drive_bits - per).abs() < 1e-9, "{cia:?}");
+        assert!((cia.fixed_bits - (55.0 + 65.0 / 50.0)).abs() < 1e-9, "{cia:?}");
+        assert_eq!(cia.drives_that_fit(), 4, "(1000 − 56.3) bits / 230.65");
     }
 }

@@ -188,6 +188,8 @@ pub enum EmulatorError {
     Drives(String),
 }
 
+// One per emulator, never moved in a hot path: the size difference is harmless.
+#[allow(clippy::large_enum_variant)]
 enum Front {
     Cia(CiaFront),
     Odrive(OdriveFront),
@@ -532,8 +534,9 @@ mod tests {
     fn sdo_replies_come_after_the_configured_delay() {
         use drivers::bus::{Bus, Incoming};
         let mut cfg = config(Vec::new());
-        let DriveModels::Cia402(d) = &mut cfg.drives;
-        d.sdo_reply_delay_ms = 20;
+        if let DriveModels::Cia402(d) = &mut cfg.drives {
+            d.sdo_reply_delay_ms = 20;
+        }
         let mut b = crate::direct::DirectBus::new(cfg);
         while b.recv_timeout(Duration::ZERO).unwrap().is_some() {}
         let start = std::time::Instant::now();

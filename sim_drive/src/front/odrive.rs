@@ -150,8 +150,8 @@ impl OdriveFront {
         if core.pacing == Pacing::Realtime {
             self.advance_to(core, now);
         }
-        for i in 0..2 {
-            if torque[i] {
+        for (i, commanded) in torque.into_iter().enumerate() {
+            if commanded {
                 if !self.started || self.commanded[i] {
                     self.round(core, now);
                 }

@@ -8,7 +8,7 @@
 //! 300 µs after each SYNC.
 //!
 //!     cargo run --release -p system-tests --bin bench_system -- [--seconds S] [--rounds R]
-//!         [--reply-seconds S] [--reply-wait-only]
+//!         [--reply-seconds S] [--reply-wait-only] [--bus-load-only]
 //!     tests/with-vcan -- target/release/bench_system --vcan-only   (the vcan row)
 //!
 //! Figures are medians over the rounds, with the spread (min–max) of the rounds'
@@ -46,6 +46,44 @@ fn dist(mut v: Vec<f64>) -> Dist {
     v.sort_by(f64::total_cmp);
     let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
     Dist { median: at(0.5), p99: at(0.99), p999: at(0.999), max: v[v.len() - 1] }
+}
+
+/// One row per protocol's shipped set-up: its frames on the wire per cycle at
+/// worst-case stuffing, and how many drives of it one bus carries at its period
+/// and bit rate (`gateway::protocols::BusLoad`).
+fn bus_load_rows() {
+    println!("\nbus load per protocol, two drives, worst-case stuffing, 1 kHz, 1 Mbit/s (shipped set-ups)");
+    println!(
+        "  {:<9} {:<20} {:<92} {:>5} {:>7} {:>6}",
+        "protocol", "set-up", "frames per cycle", "bits", "load", "drives/bus"
+    );
+    for name in ["cicese-arm.toml", "odrive-arm.toml", "mit-ak80-arm.toml"] {
+        let setup = match gateway::config::Setup::load(&system_tests::repo_root().join("config").join(name)) {
+            Ok(s) => s,
+            Err(e) => {
+                println!("  {name}: {e}");
+                continue;
+            }
+        };
+        let p = gateway::protocols::find(&setup.bus.protocol).expect("a shipped protocol");
+        let frames: Vec<String> = (p.cycle_frames)(&setup)
+            .iter()
+            .map(|f| {
+                let n = format!("{:.3}", f.per_cycle);
+                format!("{} × {} ({} B)", n.trim_end_matches('0').trim_end_matches('.'), f.what, f.len)
+            })
+            .collect();
+        let load = gateway::protocols::BusLoad::of(&setup);
+        println!(
+            "  {:<9} {:<20} {:<92} {:>5.0} {:>5.1} % {:>6}",
+            p.name,
+            name,
+            frames.join(" + "),
+            load.cycle_bits,
+            load.fraction() * 100.0,
+            load.drives_that_fit()
+        );
+    }
 }
 
 /// Median and spread of one figure over the rounds.
@@ -346,6 +384,10 @@ fn main() {
         reply_wait_rows(&emulated, rounds, reply_seconds);
         return;
     }
+    if args.iter().any(|a| a == "--bus-load-only") {
+        bus_load_rows();
+        return;
+    }
 
     if !vcan_only {
         // 1. Timing: rounds of bare loop, cyclictest, gateway loop.
@@ -444,6 +486,7 @@ fn main() {
             (cyclic as f64 + hb_per_cycle) / budget as f64 * 100.0
         );
         println!("  drives that fit one bus at 1 kHz: {}", (budget - sync) / (rpdo + tpdo));
+        bus_load_rows();
 
         // 3. Trials in-process.
         let (rate, bytes, cpu) = trial_rates(&emulated, Drives::InProcess, rounds.max(3), "inproc");
