@@ -1388,6 +1388,31 @@ pub fn locate(text: &str, field: &str) -> Option<usize> {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn overrides_set_one_value_and_refuse_what_is_not_there() {
+        let sets = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let text = with_overrides(DEFAULT_TOML, &sets(&["control.gains.kv=[10.0, 30.0]", "trial.seconds=2"])).unwrap();
+        let s = Setup::parse(&text, "t.toml").unwrap();
+        assert_eq!((s.control.gains.kv, s.trial.seconds), ([10.0, 30.0], 2.0));
+        assert!(text.starts_with("# edited by --set control.gains.kv=[10.0, 30.0] --set trial.seconds=2"));
+        // A bare word is a string; a new key in an existing table is allowed.
+        let t: toml::Table =
+            toml::from_str(&with_overrides(DEFAULT_TOML, &sets(&["bus.iface=vcan7"])).unwrap()).unwrap();
+        assert_eq!(t["bus"]["iface"].as_str(), Some("vcan7"));
+        for (bad, says) in [
+            ("nosuch.key=1", "no table `nosuch`"),
+            ("name.x=1", "`name` is not a table"),
+            ("control.gains=1", "is a table"),
+            ("control.gains.kv", "KEY=VALUE"),
+        ] {
+            let e = with_overrides(DEFAULT_TOML, &sets(&[bad])).unwrap_err();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+        // The edited set-up is checked as any: a value out of range is refused.
+        let text = with_overrides(DEFAULT_TOML, &sets(&["period=-1.0"])).unwrap();
+        assert!(Setup::parse(&text, "t.toml").is_err());
+    }
     use super::*;
 
     #[test]

@@ -186,7 +186,19 @@ fn non_negative_seconds(v: &str) -> Result<f64, String> {
 }
 
 fn main() -> ExitCode {
-    let result = match Cli::parse().command {
+    let command = Cli::parse().command;
+    if matches!(
+        command,
+        Command::CheckConfig(_) | Command::Report(_) | Command::Identify(_) | Command::Completions { .. }
+    ) {
+        // A reader that stops early (`gateway check-config … | head`) ends these
+        // commands' output, as for any command-line tool, instead of a panic on
+        // the closed pipe. Not `trial`, `run` or `probe`: they own a bus and must
+        // reach their safe stop and finalised log whatever happens to stdout.
+        // SAFETY: setting a signal's disposition to the default at start-up.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
+    let result = match command {
         #[cfg(feature = "emulator")]
         Command::Trial(a) => trial(a),
         Command::Run(a) => run(a),
@@ -540,27 +552,10 @@ fn check_config(a: CheckConfigArgs) -> Result<(), String> {
             setup.limits.torque_max[i]
         );
     }
-    if setup.bus.protocol == "cia402" {
-        print_setup_plans(&setup);
+    if let Some(p) = gateway::protocols::find(&setup.bus.protocol) {
+        for line in (p.describe)(&setup) {
+            println!("  {line}");
+        }
     }
     Ok(())
-}
-
-/// Each drive's CiA 402 set-up as its profile makes it: what is skipped and
-/// why, then every SDO step in order, so a user sees what will be sent before
-/// anything is.
-fn print_setup_plans(setup: &Setup) {
-    let period = drivers::time::Duration::from_secs_f64(setup.period);
-    let plans = drivers::master::setup_plans(&setup.bus, &setup.units(), &setup.drive_profiles(), period);
-    for (i, plan) in plans.iter().enumerate() {
-        let d = &setup.drives[i];
-        let Ok(plan) = plan else { continue };
-        println!("  drive node {} (profile {}): {} set-up steps", d.node, setup.profile(i).origin, plan.steps.len());
-        for n in &plan.notes {
-            println!("    note: {n}");
-        }
-        for (k, s) in plan.steps.iter().enumerate() {
-            println!("    {k:>2}. {s}");
-        }
-    }
 }

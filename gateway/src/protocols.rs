@@ -32,6 +32,9 @@ pub struct Protocol {
     pub problems: fn(setup: &Setup) -> Vec<Problem>,
     /// The frames of one control cycle, for the bus-load figures.
     pub cycle_frames: fn(setup: &Setup) -> Vec<CycleFrame>,
+    /// What the protocol will do with the drives of a checked set-up, as lines for
+    /// `check-config` (the set-up steps, the quanta, what a dead gateway leaves).
+    pub describe: fn(setup: &Setup) -> Vec<String>,
 }
 
 /// Frames of one kind in a control cycle.
@@ -71,6 +74,7 @@ pub const PROTOCOLS: &[Protocol] = &[
         },
         problems: Setup::canopen_problems,
         cycle_frames: cia402_frames,
+        describe: cia402_describe,
     },
     // ODrive axes over CANSimple (firmware 0.6).
     Protocol {
@@ -81,6 +85,7 @@ pub const PROTOCOLS: &[Protocol] = &[
         },
         problems: odrive_problems,
         cycle_frames: odrive_frames,
+        describe: odrive_describe,
     },
     // MIT-mode motors (mini-cheetah firmware, CubeMars AK series).
     Protocol {
@@ -91,6 +96,7 @@ pub const PROTOCOLS: &[Protocol] = &[
         },
         problems: mit_problems,
         cycle_frames: mit_frames,
+        describe: mit_describe,
     },
 ];
 
@@ -278,6 +284,94 @@ fn cia402_frames(s: &Setup) -> Vec<CycleFrame> {
         CycleFrame { what: "TPDO1", len: bytes(&TPDO1_MAP), per_cycle: n, from_gateway: false, extended: false },
         CycleFrame { what: "heartbeats", len: 1, per_cycle: hb + gw, from_gateway: false, extended: false },
     ]
+}
+
+/// Each drive's CiA 402 set-up as its profile makes it: what is skipped and why,
+/// then every SDO step in order.
+fn cia402_describe(s: &Setup) -> Vec<String> {
+    let plans = drivers::master::setup_plans(&s.bus, &s.units(), &s.drive_profiles(), period(s));
+    let mut out = Vec::new();
+    for (i, plan) in plans.iter().enumerate() {
+        let Ok(plan) = plan else { continue };
+        let node = s.drives[i].node;
+        out.push(format!("drive node {node} (profile {}): {} set-up steps", s.profile(i).origin, plan.steps.len()));
+        out.extend(plan.notes.iter().map(|n| format!("  note: {n}")));
+        out.extend(plan.steps.iter().enumerate().map(|(k, st)| format!("  {k:>2}. {st}")));
+    }
+    out
+}
+
+/// What the ODrive set-up writes to each axis (over RxSdo, each read back).
+fn odrive_describe(s: &Setup) -> Vec<String> {
+    let Ok((t, axes)) = odrive_parts(s) else { return Vec::new() };
+    let e = t.endpoints;
+    let mut out = Vec::new();
+    for a in &axes {
+        out.push(format!("axis node {}: set-up over RxSdo, each value read back", a.node));
+        out.push(format!(
+            "  heartbeat_msg_rate_ms (endpoint {}) = {} ms",
+            e.heartbeat_msg_rate_ms, t.heartbeat_rate_ms
+        ));
+        out.push(format!("  encoder_msg_rate_ms (endpoint {}) = {} ms", e.encoder_msg_rate_ms, t.encoder_rate_ms));
+        out.push(format!("  watchdog_timeout (endpoint {}) = {} s", e.watchdog_timeout, t.watchdog_timeout_s()));
+        out.push(format!("  enable_watchdog (endpoint {}) = true", e.enable_watchdog));
+        out.push("  Set_Controller_Mode torque control, passthrough; estimates requested once (RTR)".into());
+    }
+    out.push(format!(
+        "note: a dead gateway: each axis goes idle {} ms after its last message (its watchdog)",
+        t.watchdog_timeout_ms
+    ));
+    out.push("note: endpoint ids are firmware-specific: check them against your firmware's flat_endpoints.json".into());
+    out
+}
+
+/// What MIT mode carries for each motor, and what a dead gateway leaves.
+fn mit_describe(s: &Setup) -> Vec<String> {
+    let Ok((t, motors)) = mit_parts(s) else { return Vec::new() };
+    let mut out = Vec::new();
+    for m in &motors {
+        let Some(r) = t.models.get(&m.model) else { continue };
+        match t.wire {
+            Wire::Packed => out.push(format!(
+                "motor {} ({}): torque step {:.2} mN·m over {:?} N·m, position step {:.3} mrad, velocity step {:.1} mrad/s",
+                m.node,
+                m.model,
+                r.quantum(Field::T) * 1e3,
+                r.range(Field::T),
+                r.quantum(Field::P) * 1e3,
+                r.quantum(Field::V) * 1e3
+            )),
+            Wire::Exact => out.push(format!(
+                "motor {} ({}): exact wire (simulation only: no real motor speaks it)",
+                m.node, m.model
+            )),
+        }
+    }
+    out.push("note: no set-up exists in the protocol; the motors are probed with exit motor mode at boot".into());
+    if t.drive_can_timeout_ms == 0 {
+        out.push(
+            "warning: protocol.mit.drive_can_timeout_ms = 0: if the gateway dies, each motor keeps applying its last \
+             command. Set a CAN timeout in the motors (vendor tool) and declare it here, and wire an emergency stop"
+                .into(),
+        );
+    } else {
+        out.push(format!(
+            "note: a dead gateway: the motors leave motor mode {} ms after the last command (their CAN timeout, as declared)",
+            t.drive_can_timeout_ms
+        ));
+    }
+    out
+}
+
+/// The id of the frame the gateway opens each cycle with: the SYNC on CiA 402,
+/// the first drive's command on ODrive (Set_Input_Torque) and MIT mode.
+pub fn cycle_start_id(setup: &Setup) -> u32 {
+    let first = setup.drives.first().map_or(0, |d| d.node as u32);
+    match setup.bus.protocol.as_str() {
+        "odrive" => first << 5 | drivers::odrive::frames::cmd::SET_INPUT_TORQUE as u32,
+        "mit" => first,
+        _ => drivers::canopen::cob::SYNC as u32,
+    }
 }
 
 /// Worst-case bits of one cycle of `setup`'s protocol on the wire.

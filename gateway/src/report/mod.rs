@@ -116,7 +116,11 @@ pub fn review(log: &TrialLog, file: &str, steady_from: Option<f64>) -> Reviewed 
             None
         }
     };
-    let basis = setup.as_ref().map(|s| Basis { bitrate: s.bus.bitrate, period: s.period });
+    let basis = setup.as_ref().map(|s| Basis {
+        bitrate: s.bus.bitrate,
+        period: s.period,
+        cycle_start_id: crate::protocols::cycle_start_id(s),
+    });
     let mut summary = summarize(log, file, steady_from, basis, setup.as_ref().map(|s| s.contour.get()));
     if basis.is_none() && !log.control.is_empty() {
         notes.push(format!(

@@ -131,6 +131,10 @@ pub struct Basis {
     pub bitrate: u32,
     /// Control period, s.
     pub period: f64,
+    /// The id of the frame that opens each cycle on the bus (the SYNC 0x80 of CiA
+    /// 402, the first drive's command of ODrive and MIT mode), for the per-period
+    /// load.
+    pub cycle_start_id: u32,
 }
 
 /// Everything the report says about one trial.
@@ -252,7 +256,7 @@ pub fn period_of(records: &[LoggedControl]) -> Option<f64> {
 
 /// Bus figures: every frame's worst-case bits (55 + 10·DLC) against the bit rate,
 /// over the whole log and per control period; frame counts only, without a bit rate.
-pub fn bus_figures(can: &[CanRecord], bitrate: Option<u32>, period: f64) -> BusFigures {
+pub fn bus_figures(can: &[CanRecord], bitrate: Option<u32>, period: f64, cycle_start_id: u32) -> BusFigures {
     let bits = |c: &CanRecord| {
         if c.extended {
             drivers::frame::worst_case_bits_extended(c.payload_len()) as f64
@@ -267,14 +271,14 @@ pub fn bus_figures(can: &[CanRecord], bitrate: Option<u32>, period: f64) -> BusF
     if can.len() < 2 || bitrate == 0 || period <= 0.0 {
         return out;
     }
-    // Per period, anchored at each SYNC the gateway sent (id 0x80): the frames of
-    // one cycle are the SYNC and everything up to the next SYNC. Periods are counted
-    // in SYNCs, not wall time, so lockstep trials (faster than real time) are
-    // measured as they would run at the real period.
+    // Per period, anchored at each cycle's first frame the gateway sent (the SYNC,
+    // 0x80, on CiA 402): the frames of one cycle are it and everything up to the
+    // next. Periods are counted in those frames, not wall time, so lockstep trials
+    // (faster than real time) are measured as they would run at the real period.
     let (mut peak, mut total, mut periods) = (0.0f64, 0.0f64, 0u64);
     let mut cur: Option<f64> = None;
     for c in can {
-        if c.tx && c.id == 0x80 {
+        if c.tx && c.id == cycle_start_id && !c.extended {
             if let Some(b) = cur {
                 peak = peak.max(b);
                 total += b;
@@ -371,7 +375,7 @@ pub fn summarize(
         overruns: log.timing.iter().map(|t| t.overruns).max().unwrap_or(0),
         missed_replies: [0, 1].map(|i| log.timing.iter().filter(|t| t.missing & (1 << i) != 0).count() as u64),
         ring_drops: log.timing.iter().map(|t| t.ring_drops).max().unwrap_or(0),
-        bus: bus_figures(&log.can, basis.map(|b| b.bitrate), period),
+        bus: bus_figures(&log.can, basis.map(|b| b.bitrate), period, basis.map_or(0x80, |b| b.cycle_start_id)),
         frame_counters: frame_counters(&log.timing),
         bus_faults: bus_fault_counts(&log.events),
         stop_reason,
@@ -507,16 +511,16 @@ mod tests {
                 can.push(CanRecord { t: t + 2e-4, tx: true, id: 0x200 + n, len: 4, ..Default::default() });
             }
         }
-        let b = bus_figures(&can, Some(1_000_000), 1e-3);
+        let b = bus_figures(&can, Some(1_000_000), 1e-3, 0x80);
         assert_eq!((b.tx_frames, b.rx_frames), (300, 200));
         assert!((b.peak_period_load_percent.unwrap() - 51.5).abs() < 1e-9, "{b:?}");
         assert!((b.mean_load_percent.unwrap() - 51.5).abs() < 1e-9, "{b:?}");
         // Without a bit rate it counts frames and computes no load.
-        let n = bus_figures(&can, None, 1e-3);
+        let n = bus_figures(&can, None, 1e-3, 0x80);
         assert_eq!((n.tx_frames, n.mean_load_percent, n.peak_period_load_percent), (300, None, None));
         // A heartbeat in one period raises that period only.
         can.insert(7, CanRecord { t: 0.0015, tx: false, id: 0x701, len: 1, ..Default::default() });
-        let b = bus_figures(&can, Some(1_000_000), 1e-3);
+        let b = bus_figures(&can, Some(1_000_000), 1e-3, 0x80);
         assert!((b.peak_period_load_percent.unwrap() - 58.0).abs() < 1e-9, "{b:?}");
         assert!((b.mean_load_percent.unwrap() - (51.5 + 6.5 / 99.0)).abs() < 1e-9, "{b:?}");
     }
