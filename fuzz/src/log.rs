@@ -50,7 +50,11 @@ pub fn run(data: &[u8]) {
     let Ok(log) = read else { return };
     // What the report does: the set-up's figures only from metadata that verifies.
     let setup = gateway::report::logged_setup(&log, "fuzz.mcap").ok().map(|(s, _)| s);
-    let basis = setup.as_ref().map(|s| gateway::report::summary::Basis { bitrate: s.bus.bitrate, period: s.period });
+    let basis = setup.as_ref().map(|s| gateway::report::summary::Basis {
+        bitrate: s.bus.bitrate,
+        period: s.period,
+        cycle_start_id: gateway::protocols::cycle_start_id(s),
+    });
     let s = gateway::report::summarize(&log, "fuzz.mcap", None, basis, setup.as_ref().map(|s| s.contour.get()));
     let _ = format!("{s:?}");
     if let Some(setup) = setup {
