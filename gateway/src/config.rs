@@ -612,11 +612,18 @@ impl Setup {
                 format!("unknown protocol `{}`; known: {}", b.protocol, protocols::names().join(", ")),
             );
         }
-        for name in self.protocol_settings.keys().filter(|n| protocols::find(n).is_none()) {
-            bad(
-                format!("protocol.{name}"),
-                format!("no protocol is called `{name}`; known: {}", protocols::names().join(", ")),
-            );
+        for name in self.protocol_settings.keys() {
+            if protocols::find(name).is_none() {
+                bad(
+                    format!("protocol.{name}"),
+                    format!("no protocol is called `{name}`; known: {}", protocols::names().join(", ")),
+                );
+            } else if *name != b.protocol {
+                bad(
+                    format!("protocol.{name}"),
+                    format!("the set-up's drives speak `{}` (bus.protocol): this table would go unread", b.protocol),
+                );
+            }
         }
     }
 

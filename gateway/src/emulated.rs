@@ -136,25 +136,40 @@ impl EmulatedSetup {
 
     /// In lockstep over a bus the first missing reply waits
     /// `runtime.lockstep_reply_timeout_ms`, the rest a period each; all
-    /// `bus.missing_reply_cycles` of them must add up before the drive's wall-clock
-    /// vendor watchdog `sim.vendor_rpdo_watchdog_ms` (when on) quick-stops it, or the log names the watchdog
-    /// instead of the missing replies (see `RuntimeConfig::lockstep_reply_timeout_ms`).
+    /// `bus.missing_reply_cycles` of them must add up before a drive's own
+    /// wall-clock timeout stops it (CiA 402: the vendor watchdog
+    /// `sim.vendor_rpdo_watchdog_ms` when on; ODrive: the axes' watchdog
+    /// `protocol.odrive.watchdog_timeout_ms`; MIT mode: the motors' CAN timeout when
+    /// set), or the healthy drive's timeout ends the trial and the log names it
+    /// instead of the silent one (see `RuntimeConfig::lockstep_reply_timeout_ms`).
     fn watchdog_problem(&self) -> Option<Problem> {
         let s = &self.setup;
-        let watchdog = self.sim.sim.vendor_rpdo_watchdog_ms as f64;
+        let (timeout, what) = match s.bus.protocol.as_str() {
+            "odrive" => {
+                let (t, _) = protocols::odrive_parts(s).ok()?;
+                (t.watchdog_timeout_ms as f64, "the axes' watchdog protocol.odrive.watchdog_timeout_ms")
+            }
+            "mit" => {
+                let (t, _) = protocols::mit_parts(s).ok()?;
+                (t.drive_can_timeout_ms as f64, "the motors' CAN timeout protocol.mit.drive_can_timeout_ms")
+            }
+            _ => {
+                (self.sim.sim.vendor_rpdo_watchdog_ms as f64, "the drive's vendor watchdog sim.vendor_rpdo_watchdog_ms")
+            }
+        };
         let misses = s.bus.missing_reply_cycles.saturating_sub(1) as f64;
         let noticed = s.runtime.lockstep_reply_timeout_ms as f64 + misses * s.period * 1e3;
-        (watchdog > 0.0 && noticed >= watchdog).then(|| Problem {
+        (timeout > 0.0 && noticed >= timeout).then(|| Problem {
             field: "runtime.lockstep_reply_timeout_ms".into(),
             line: None,
             message: format!(
                 "{} ms: expected 1–{} (with {} more missing cycles the gateway notices a silent drive after {} ms, \
-                 but the drive's vendor watchdog sim.vendor_rpdo_watchdog_ms = {} ms quick-stops it first)",
+                 but {what} = {} ms stops the healthy drive first)",
                 s.runtime.lockstep_reply_timeout_ms,
-                sig((watchdog - misses * s.period * 1e3 - 1.0).floor().max(1.0)),
+                sig((timeout - misses * s.period * 1e3 - 1.0).floor().max(1.0)),
                 misses,
                 sig(noticed),
-                watchdog
+                timeout
             ),
         })
     }

@@ -333,8 +333,11 @@ fn bus_needs_only_the_common_settings() {
     let s = EmulatedSetup::parse(&text, "test.toml").unwrap_or_else(|e| panic!("{e}"));
     let d = EmulatedSetup::embedded_default();
     assert_eq!(s.setup.bus, d.setup.bus, "the defaults are the shipped values");
-    let msg = errors(&format!("{DEFAULT_TOML}\n[protocol.odrive]\naxis_ids = [0, 1]\n"));
-    assert!(msg.contains("protocol.odrive") && msg.contains("no protocol is called"), "{msg}");
+    let msg = errors(&format!("{DEFAULT_TOML}\n[protocol.canfestival]\naxis_ids = [0, 1]\n"));
+    assert!(msg.contains("protocol.canfestival") && msg.contains("no protocol is called"), "{msg}");
+    // Another protocol's table in a CiA 402 set-up would go unread: refused too.
+    let msg = errors(&format!("{DEFAULT_TOML}\n[protocol.odrive]\nwatchdog_timeout_ms = 50\n"));
+    assert!(msg.contains("protocol.odrive") && msg.contains("would go unread"), "{msg}");
 }
 
 /// The emulator's vendor watchdog, when switched on, must not beat the gateway's

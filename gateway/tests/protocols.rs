@@ -358,33 +358,19 @@ fn mit_silent_motor_stops_after_missing_reply_cycles() {
 }
 
 /// ODrive: an axis error shows in the axis's next heartbeat (every 10 ms: ten
-/// cycles at 1 kHz), and the axis has idled at once.
-///
-/// Fails: in lockstep the emulated axes' heartbeats run on the wall clock while
-/// the cycles run as fast as the machine allows (one heartbeat every ~400–1000
-/// cycles on an idle machine), so how many cycles the fault goes unheard depends on
-/// the machine's speed and load: 19, 71 and 253 cycles in four runs here, and in
-/// the fourth the idle elbow's saturated torque stopped the trial first
-/// (`TorqueSaturated { joint: 2, cycles: 250 }`, 337 cycles after the fault).
+/// cycles at 1 kHz; in lockstep the emulated axes' heartbeats run on the
+/// emulator's clock, one period per round), and the axis has idled at once.
 #[test]
-#[ignore = "product bug: ODrive heartbeats on the wall clock in lockstep; the fault goes unheard for hundreds of cycles"]
 fn odrive_drive_fault_stops_within_a_heartbeat() {
     let f = faulted(ODRIVE, same, &fault("fault"));
     check("odrive fault", &f, drive_fault_on_2, 10 + 3, true);
 }
 
-/// ODrive: an axis whose estimates stop (lost, or silent) is counted missing.
-///
-/// Fails: the first missing estimate makes lockstep wait
-/// `runtime.lockstep_reply_timeout_ms` = 250 ms for it, sending nothing; the
-/// healthy axis 1's watchdog (`protocol.odrive.watchdog_timeout_ms` = 100 ms) runs
-/// out meanwhile, and the trial stops on `DriveFault { drive: 1, code 0x1000000 }`
-/// (WATCHDOG_TIMER_EXPIRED) one cycle after the fault, naming the wrong axis. The
-/// set-up check has this rule for CiA 402's vendor watchdog
-/// (`runtime.lockstep_reply_timeout_ms` against `sim.vendor_rpdo_watchdog_ms`), not
-/// for the ODrive watchdog, and the shipped odrive-arm.toml breaks it.
+/// ODrive: an axis whose estimates stop (lost, or silent) is counted missing,
+/// and it is the one named: the lockstep reply wait
+/// (`runtime.lockstep_reply_timeout_ms`, 150 ms in the shipped set-up) ends
+/// before the healthy axis's watchdog (200 ms) would (a set-up check holds it).
 #[test]
-#[ignore = "product bug: lockstep reply wait (250 ms) outlasts the ODrive watchdog (100 ms); the healthy axis is blamed"]
 fn odrive_lost_or_silent_axis_stops_after_missing_reply_cycles() {
     for kind in ["drop", "silent"] {
         let f = faulted(ODRIVE, same, &fault(kind));

@@ -267,11 +267,23 @@ impl AxisDevice {
 
     /// Run the heartbeat timer and the watchdog at `now`.
     pub fn handle_timeout(&mut self, now: Instant) {
+        self.tick_heartbeat(now);
+        self.tick_watchdog(now);
+    }
+
+    /// The heartbeat timer alone, at `now` on the clock the cyclic messages run on
+    /// (an emulator in lockstep runs them on its own clock, one period per round).
+    pub fn tick_heartbeat(&mut self, now: Instant) {
         if self.heartbeat_ms > 0 && now >= self.last_heartbeat + Duration::from_millis(self.heartbeat_ms as u64) {
             // The firmware compares against its last send: no bursts to catch up.
             self.last_heartbeat = now;
             self.queue_heartbeat();
         }
+    }
+
+    /// The watchdog alone, at `now` on the wall clock (a dead master stops the
+    /// rounds, never the wall clock).
+    pub fn tick_watchdog(&mut self, now: Instant) {
         let silent = now.saturating_since(self.last_message);
         if self.enable_watchdog && !self.watchdog_fired && silent >= self.watchdog_timeout() {
             self.watchdog_fired = true;
@@ -286,13 +298,22 @@ impl AxisDevice {
         }
     }
 
-    /// The earliest time [`AxisDevice::handle_timeout`] has work.
-    pub fn next_deadline(&self) -> Option<Instant> {
-        let hb = (self.heartbeat_ms > 0).then(|| self.last_heartbeat + Duration::from_millis(self.heartbeat_ms as u64));
+    /// When the heartbeat timer next has work.
+    pub fn next_heartbeat(&self) -> Option<Instant> {
+        (self.heartbeat_ms > 0).then(|| self.last_heartbeat + Duration::from_millis(self.heartbeat_ms as u64))
+    }
+
+    /// When the watchdog (or the notice of a silent master) next has work.
+    pub fn next_watchdog(&self) -> Option<Instant> {
         let wd = (self.enable_watchdog && !self.watchdog_fired).then(|| self.last_message + self.watchdog_timeout());
         let silent = (!self.enable_watchdog && !self.silent_reported && self.torque_nm() != 0.0)
             .then(|| self.last_message + SILENT_AFTER);
-        [hb, wd, silent].into_iter().flatten().min()
+        wd.into_iter().chain(silent).min()
+    }
+
+    /// The earliest time [`AxisDevice::handle_timeout`] has work.
+    pub fn next_deadline(&self) -> Option<Instant> {
+        self.next_heartbeat().into_iter().chain(self.next_watchdog()).min()
     }
 
     /// Next frame to send.

@@ -11,7 +11,7 @@
 use super::{Core, FrameClass};
 use crate::emulator::{EmulatorEvent, Pacing};
 use crate::FaultKind;
-use drivers::mit::device::{MitDevice, MitDeviceConfig, MitEvent};
+use drivers::mit::device::{MitDevice, MitDeviceConfig, MitEvent, Received};
 use drivers::mit::{MitDrive, MitSettings};
 use drivers::time::Instant;
 use drivers::Frame;
@@ -112,19 +112,20 @@ impl MitFront {
             if core.active(FaultKind::Silent, self.devices[i].node()) {
                 continue; // a cut cable hears nothing either
             }
-            if self.devices[i].handle_frame(f, now).is_none() {
-                continue;
-            }
-            if core.pacing == Pacing::Realtime {
+            let Some(received) = self.devices[i].handle_frame(f, now) else { continue };
+            // Rounds (the gateway's cycles) begin with its first command: the
+            // probes of its boot are not cycles, and the plant waits for them.
+            let cycling = self.started || matches!(received, Received::Command(_));
+            if core.pacing == Pacing::Realtime && cycling {
                 if let Some(last) = self.advanced {
                     core.plant.advance(now.saturating_since(last).as_secs_f64().min(0.1));
                 }
                 self.advanced = Some(now);
             }
-            if !self.started || self.answered[i] {
+            if cycling && (!self.started || self.answered[i]) {
                 self.round(core, now);
             }
-            self.answered[i] = true;
+            self.answered[i] = cycling;
             let d = &self.drives[i];
             let q = core.reported_q(i, d.node);
             let qd = core.plant.state().qd[i];

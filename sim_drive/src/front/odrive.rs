@@ -16,7 +16,7 @@ use crate::emulator::{EmulatorEvent, Pacing};
 use crate::FaultKind;
 use drivers::odrive::device::{AxisDevice, AxisDeviceConfig, AxisEvent, Input};
 use drivers::odrive::{OdriveAxis, OdriveSettings};
-use drivers::time::Instant;
+use drivers::time::{Duration, Instant};
 use drivers::Frame;
 use std::f64::consts::TAU;
 
@@ -44,6 +44,10 @@ pub struct OdriveFront {
     /// Real time: when the plant was last advanced, and each axis's next estimate.
     advanced: Option<Instant>,
     next_estimate: [Option<Instant>; 2],
+    /// Lockstep: the emulator's clock, from the wall-clock instant of the first
+    /// round on, one period per round: the axes' heartbeats run on it, so that a
+    /// drive error is heard a fixed number of cycles after it happens.
+    clock: Option<Instant>,
 }
 
 impl OdriveFront {
@@ -61,6 +65,7 @@ impl OdriveFront {
             since_estimate: [f64::INFINITY; 2],
             advanced: None,
             next_estimate: [None; 2],
+            clock: None,
         };
         for i in 0..2 {
             f.set_estimates(core, i);
@@ -122,6 +127,14 @@ impl OdriveFront {
             }
         }
         if lockstep {
+            let clock = match self.clock {
+                Some(c) => c + Duration::from_secs_f64(dt),
+                None => now,
+            };
+            self.clock = Some(clock);
+            for d in &mut self.devices {
+                d.tick_heartbeat(clock);
+            }
             for i in 0..2 {
                 self.since_estimate[i] += dt;
                 let Some(rate) = self.devices[i].encoder_rate() else { continue };
@@ -162,10 +175,17 @@ impl OdriveFront {
         self.drain(core);
     }
 
-    /// Heartbeats and watchdogs; in real time, the estimate timers.
+    /// Watchdogs on the wall clock; heartbeats too until lockstep rounds begin
+    /// (then they run on the emulator's clock, in `round`); in real time, the
+    /// estimate timers.
     pub fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
+        let rounds = core.pacing == Pacing::Lockstep && self.clock.is_some();
         for d in &mut self.devices {
-            d.handle_timeout(now);
+            if rounds {
+                d.tick_watchdog(now);
+            } else {
+                d.handle_timeout(now);
+            }
         }
         if core.pacing == Pacing::Realtime {
             for i in 0..2 {
@@ -214,7 +234,8 @@ impl OdriveFront {
 
     /// When an axis next needs `handle_timeout`.
     pub fn next_deadline(&self, pacing: Pacing) -> Option<Instant> {
-        let timers = self.devices.iter().filter_map(|d| d.next_deadline());
+        let rounds = pacing == Pacing::Lockstep && self.clock.is_some();
+        let timers = self.devices.iter().filter_map(|d| if rounds { d.next_watchdog() } else { d.next_deadline() });
         let estimates: Vec<Instant> = match pacing {
             Pacing::Realtime => (0..2)
                 .filter(|&i| self.devices[i].encoder_rate().is_some())

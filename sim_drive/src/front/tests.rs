@@ -126,6 +126,14 @@ fn mit(pacing: Pacing) -> Emulator {
     emulator(DriveModels::Mit(d), pacing)
 }
 
+/// A pure zero-torque command to motor `node` (AK80-9 and AK60-6 share p, v,
+/// kp, kd ranges; t = 0 packs to the same code's neighbourhood either way).
+fn zero(node: u8) -> Frame {
+    let model = if node == 1 { "AK80-9" } else { "AK60-6" };
+    let r = drivers::mit::ModelRanges::cubemars(model).expect("a CubeMars model");
+    drivers::mit::packing::command_frame(node, &drivers::mit::Command::torque(0.0), &r)
+}
+
 /// MIT mode: every frame to a motor is answered at once, one reply each, with
 /// the state at that instant; in lockstep a round (one frame per motor) is a
 /// period of the plant.
@@ -133,9 +141,12 @@ fn mit(pacing: Pacing) -> Emulator {
 fn mit_replies_one_for_one_and_a_round_is_a_period() {
     let mut e = mit(Pacing::Lockstep);
     let exit = drivers::mit::Special::Exit;
+    // The boot probes (exit motor mode) are answered but are not cycles.
+    e.handle_frame(&exit.frame(1), us(0));
+    assert_eq!((drain(&mut e).len(), e.summary().syncs), (1, 0));
     for round in 0..4u64 {
         for node in [1u8, 2] {
-            e.handle_frame(&exit.frame(node), us(round * 3));
+            e.handle_frame(&zero(node), us(round * 3));
             let replies = drain(&mut e);
             assert_eq!(replies.len(), 1, "round {round} motor {node}: {replies:?}");
             assert_eq!((replies[0].id(), replies[0].data()[0]), (0, node), "to the master id, from the motor");
@@ -144,7 +155,7 @@ fn mit_replies_one_for_one_and_a_round_is_a_period() {
     }
     // Real time: the plant follows the frames' arrival on the wall clock.
     let mut r = mit(Pacing::Realtime);
-    r.handle_frame(&exit.frame(1), us(0));
-    r.handle_frame(&exit.frame(1), us(2500));
+    r.handle_frame(&zero(1), us(0));
+    r.handle_frame(&zero(1), us(2500));
     assert!((r.plant().time() - 0.0025).abs() < 1e-12, "{}", r.plant().time());
 }
