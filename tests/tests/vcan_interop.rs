@@ -95,3 +95,71 @@ fn an_independent_mit_master_drives_the_emulated_motors() {
         assert!(exit["t"].as_f64().unwrap().abs() <= quantum, "motor {n} after exit: {exit}");
     }
 }
+
+/// The other way round: the gateway's MIT-mode driver (`drivers::mit::Mit`, built
+/// from the shipped set-up as the gateway builds it) against two motors that share
+/// no code with it (`tests/interop/mit_motors.py`, from the protocol's published
+/// packing, on python-can). Python in the emulated VM cannot answer within a 1 ms
+/// period, so the cycles run over the bus in lockstep (`drivers::rig`: each cycle
+/// waits for the motors' replies, up to 300 ms): the driver probes them, enters
+/// motor mode, sends 300 cycles of torques and ends in its safe stop, each motor's
+/// exit confirmed from its reply.
+#[test]
+#[ignore = "vcan: run through tests/with-vcan (see README)"]
+fn the_mit_driver_drives_independent_motors() {
+    use drivers::drive::{DriveEvent, DriveSet, Phase};
+    use drivers::rig::{Clock, Limits, Rig};
+    use std::io::BufRead;
+    let iface = vcan_ifaces(1)[0].clone();
+    let mut motors = Command::new(PYTHON)
+        .arg(repo_root().join("tests/interop/mit_motors.py"))
+        .arg(&iface)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3 with python3-can");
+    // Python takes its time to start in the VM: wait for its word.
+    let mut err = std::io::BufReader::new(motors.stderr.take().unwrap());
+    let mut line = String::new();
+    err.read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready", "mit_motors.py: {line}");
+
+    let setup = gateway::config::Setup::load(&repo_root().join("config/mit-ak80-arm.toml")).unwrap();
+    let (settings, drives) = gateway::protocols::mit_parts(&setup).unwrap();
+    let period = drivers::time::Duration::from_millis(1);
+    let clock = Clock::wall();
+    let mit = drivers::mit::Mit::new(&settings, &drives, period, 5, clock.now()).unwrap();
+    // The MIT set-up's ranges: what the motors will unpack.
+    let quantised = [1.0, -0.5].map(|t| [mit.quantise_torque(0, t), mit.quantise_torque(1, t)]);
+    let mut bus = drivers::bus::socketcan::SocketCanBus::open(&iface, &[], false).unwrap();
+    let limits = Limits { missing_reply_cycles: 5, ..Limits::default() };
+    let mut rig = Rig::over_bus(mit, &mut bus, clock).with_limits(limits);
+    let run = rig.run(300, |_, tau| tau.copy_from_slice(&[1.0, -0.5]), |_| false).expect("the bus");
+
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(motors.id() as libc::pid_t, libc::SIGTERM) };
+    let m = motors.wait_with_output().unwrap();
+    let seen: Value = serde_json::from_str(String::from_utf8_lossy(&m.stdout).trim()).expect("the motors' summary");
+    println!("{seen}\n{:?}", run.events);
+    assert_eq!(run.phase, Phase::Stopped, "{:?}", run.events);
+    assert_eq!((run.feedback.len(), run.missing_cycles), (300, 0), "{:?}", run.events);
+    for want in
+        [DriveEvent::Enabled, DriveEvent::TorqueOff { drive: 1, raw: 0 }, DriveEvent::TorqueOff { drive: 2, raw: 0 }]
+    {
+        assert!(run.events.contains(&want), "no {want:?} in {:?}", run.events);
+    }
+    // The samples are the motors' own reports: the start posture they hold.
+    let last = run.feedback.last().unwrap();
+    assert!((last[0].q - 60f64.to_radians()).abs() < 0.001 && (last[1].q - 100f64.to_radians()).abs() < 0.001);
+    for (n, tau) in [("1", quantised[0][0]), ("2", quantised[1][1])] {
+        let s = &seen[n];
+        // Entered once, the driver's torques applied (kp = kd = 0: pure torque), the
+        // motor's unpacking equal to the driver's own quantisation, exited, no torque after.
+        assert_eq!(s["enter"], 1, "motor {n}: {s}");
+        assert!(s["exit"].as_u64() >= Some(1), "motor {n}: {s}");
+        assert!(s["commands"].as_u64() >= Some(300) && s["nonzero"].as_u64() >= Some(299), "motor {n}: {s}");
+        assert_eq!(s["kp_kd"], serde_json::json!([0.0, 0.0]), "motor {n}: {s}");
+        assert!(s["max_abs_t"].as_f64().is_some_and(|t| (t - tau.abs()).abs() < 1e-9), "motor {n}: {s} against {tau}");
+        assert!(s["after_exit_t"].as_f64().is_some_and(|t| t.abs() < 0.01), "motor {n}: {s}");
+    }
+}

@@ -126,6 +126,10 @@ pub struct Mit {
     cycle: u64,
     missing_reply_cycles: u32,
     boot_deadline: Instant,
+    /// False until the owner first runs the set (a frame or a timer): the boot
+    /// timeout counts from then, not from construction, which may come long before
+    /// the owner's bring-up (a real-time start: memory locked, threads started).
+    boot_armed: bool,
     next_probe: Instant,
     stop_deadline: Instant,
     out: VecDeque<Frame>,
@@ -201,6 +205,7 @@ impl Mit {
             cycle: 0,
             missing_reply_cycles,
             boot_deadline: now + Duration::from_millis(settings.boot_timeout_ms),
+            boot_armed: false,
             next_probe: now,
             stop_deadline: Instant::ZERO,
             out: VecDeque::with_capacity(4 * MAX_DRIVES),
@@ -243,6 +248,16 @@ impl Mit {
         d.outstanding = Some(sent);
         d.sent_cycle = self.cycle;
         self.out.push_back(f);
+    }
+
+    /// The boot timeout and the probes' timer start when the owner first runs the
+    /// set, when its first probes have gone out.
+    fn arm_boot(&mut self, now: Instant) {
+        if !self.boot_armed {
+            self.boot_armed = true;
+            self.boot_deadline = now + Duration::from_millis(self.settings.boot_timeout_ms);
+            self.next_probe = now + Duration::from_millis(self.settings.probe_interval_ms.max(1));
+        }
     }
 
     /// Exit motor mode to every drive that has not answered yet.
@@ -508,11 +523,13 @@ impl DriveSet for Mit {
     }
 
     fn handle_frame(&mut self, f: &Frame, now: Instant) {
+        self.arm_boot(now);
         self.on_frame(f, now);
     }
 
     /// The boot probes and deadline; the stop deadline.
     fn handle_timeout(&mut self, now: Instant) {
+        self.arm_boot(now);
         self.check_timeouts(now);
     }
 

@@ -206,6 +206,10 @@ pub struct Odrive {
     /// `end_cycle`s run: estimates arriving now count in cycle `ended + 1`.
     ended: u64,
     boot_deadline: Instant,
+    /// False until the owner first runs the set (a frame or a timer): the boot
+    /// timeout counts from then, not from construction, which may come long before
+    /// the owner's bring-up (a real-time start: memory locked, threads started).
+    boot_armed: bool,
     enable_deadline: Instant,
     /// The time of the call being handled.
     now: Instant,
@@ -271,6 +275,7 @@ impl Odrive {
             cycle: 0,
             ended: 0,
             boot_deadline: now + Duration::from_millis(settings.boot_timeout_ms),
+            boot_armed: false,
             enable_deadline: now,
             now,
             out: VecDeque::with_capacity(16 + 8 * axes.len()),
@@ -538,6 +543,15 @@ impl Odrive {
         self.check_ready();
     }
 
+    /// The boot timeout starts when the owner first runs the set, not at
+    /// construction.
+    fn arm_boot(&mut self, now: Instant) {
+        if !self.boot_armed {
+            self.boot_armed = true;
+            self.boot_deadline = now + Duration::from_millis(self.settings.boot_timeout_ms);
+        }
+    }
+
     fn check_ready(&mut self) {
         if self.phase == Phase::Configuring && self.axes.iter().all(|a| a.setup == Setup::Done) {
             self.phase = Phase::Ready;
@@ -656,12 +670,14 @@ impl DriveSet for Odrive {
     /// ids is another master's (or a malformed frame).
     fn handle_frame(&mut self, f: &Frame, now: Instant) {
         self.now = now;
+        self.arm_boot(now);
         self.on_frame(f, now);
     }
 
     /// Boot, read-back, heartbeat, enable and stop deadlines.
     fn handle_timeout(&mut self, now: Instant) {
         self.now = now;
+        self.arm_boot(now);
         self.check_timeouts(now);
     }
 

@@ -95,6 +95,15 @@ fn wrong_axes_fail_at_once_and_nothing_is_sent() {
 fn deadlines_of_boot_and_heartbeat() {
     let mut o = Odrive::new(&settings(), &axes(), PERIOD, 3, ms(0));
     assert_eq!(o.next_deadline(), Some(ms(2000) + TICK));
+    // The boot timeout counts from the owner's first run of the set, not from
+    // construction: run later, it starts later.
+    let mut late = Odrive::new(&settings(), &axes(), PERIOD, 3, ms(0));
+    late.handle_timeout(ms(1500));
+    late.handle_timeout(ms(2001));
+    assert!(drain(&mut late).1.is_empty(), "armed at 1.5 s: not yet");
+    late.handle_timeout(ms(3501));
+    assert_eq!(late.phase(), Phase::Stopped);
+    o.handle_timeout(ms(0));
     let mut o2 = ready();
     // The heartbeat is supervised from its rate's read-back (t = 0) on: 50 ms.
     assert_eq!(o2.next_deadline(), Some(ms(50) + TICK));
