@@ -184,8 +184,19 @@ pub fn configured(drives: &[JointUnits], nodes: &[NodeReport]) -> Vec<Configured
 /// `gateway probe`: check the interface, scan, print; fails only when the scan
 /// could not run.
 pub fn run(a: ProbeArgs) -> Result<(), String> {
-    check_interface(&a.iface)?;
     let setup = a.config.as_deref().map(Setup::load).transpose().map_err(|e| e.to_string())?;
+    if let Some(s) = setup.as_ref().filter(|s| s.bus.protocol != crate::config::CIA402) {
+        // The scan's SDO uploads go to 0x601–0x67F: on a bus of ODrive axes those
+        // ids are commands to nodes 48–51 (id = node << 5 | cmd), and MIT-mode
+        // motors answer any frame on their id. Read-only on CANopen is not
+        // read-only there.
+        return Err(format!(
+            "probe scans CANopen nodes (CiA 402); the set-up's drives speak `{}`, for which its SDO requests \
+             could be commands: not probing",
+            s.bus.protocol
+        ));
+    }
+    check_interface(&a.iface)?;
     let drives = setup.as_ref().map(|s| s.units()).unwrap_or_default();
     let checks = setup.as_ref().map(profile_checks).unwrap_or_default();
     let cfg = ProbeConfig {

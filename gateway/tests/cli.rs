@@ -184,3 +184,19 @@ fn version_help_and_bad_values_come_from_the_parser() {
         assert!(err.contains("--seconds"), "`--seconds {bad}`: the message names the flag: {err}");
     }
 }
+
+/// `probe` reads CANopen objects by SDO: on a bus of ODrive axes or MIT-mode motors
+/// those requests could be commands, so it refuses their set-ups before the bus.
+#[test]
+fn probe_refuses_a_set_up_of_another_protocol() {
+    for cfg in ["odrive-arm.toml", "mit-ak80-arm.toml"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config").join(cfg);
+        let o = Command::new(env!("CARGO_BIN_EXE_gateway"))
+            .args(["probe", "--iface", "can0", "--config"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains("not probing"), "{cfg}: {err}");
+    }
+}
