@@ -400,6 +400,8 @@ fn execute(p: Plan) -> Result<(), String> {
     #[cfg(feature = "emulator")]
     let p_sim = p.sim.clone();
     let Plan { setup, text, drives, inner: loops, seconds, out, realtime, .. } = p;
+    // The paper's figures are a reference only for the paper's arm.
+    let papers_arm = setup.arm == arm::ArmParams::CICESE;
     let stop = Arc::new(AtomicBool::new(false));
     watch_signals(stop.clone());
     let pacing = if realtime { "real time" } else { "lockstep" };
@@ -447,7 +449,7 @@ fn execute(p: Plan) -> Result<(), String> {
             break;
         }
     }
-    print_table(&results, seconds);
+    print_table(&results, seconds, papers_arm);
     let failed: Vec<String> = results
         .iter()
         .filter(|(_, r)| r.outcome.reason != gateway::log::StopReason::Completed)
@@ -473,7 +475,9 @@ fn paper_peak(controller: &str) -> Option<&'static str> {
     }
 }
 
-fn print_table(results: &[(ControllerKind, TrialResult)], seconds: f64) {
+/// The closing table; `papers_arm`: the paper's figures beside ours (only the
+/// CICESE arm's trial is the paper's experiment).
+fn print_table(results: &[(ControllerKind, TrialResult)], seconds: f64, papers_arm: bool) {
     println!();
     println!("steady state (t ≥ {:.1} s, from the logged /control records)", seconds / 2.0);
     println!(
@@ -481,7 +485,7 @@ fn print_table(results: &[(ControllerKind, TrialResult)], seconds: f64) {
         "loop", "peak |e_c|", "RMS e_c", "paper peak", "end", "records", "wall"
     );
     for (inner, r) in results {
-        let paper = paper_peak(inner.name()).unwrap_or("–");
+        let paper = paper_peak(inner.name()).filter(|_| papers_arm).unwrap_or("–");
         let (peak, rms) = r.contouring.map_or(("-".into(), "-".into()), |c| {
             (format!("{:.3} mm", c.peak * 1e3), format!("{:.3} mm", c.rms * 1e3))
         });
@@ -506,7 +510,8 @@ fn print_table(results: &[(ControllerKind, TrialResult)], seconds: f64) {
             (Some(a), Some(b)) => format!("{:.1} %", improvement_percent(a, b)),
             _ => "-".into(),
         };
-        println!("  {:<9} {:>10.1} % {:>10} {:>12}", "better", improvement_percent(v, d), rms_imp, "64.16 %");
+        let paper = if papers_arm { "64.16 %" } else { "–" };
+        println!("  {:<9} {:>10.1} % {:>10} {:>12}", "better", improvement_percent(v, d), rms_imp, paper);
     }
 }
 
