@@ -1,9 +1,11 @@
 //! The control cycle allocates nothing: a counting global allocator, armed on the
-//! control thread only, around 2000 running cycles (controller, CANopen master,
-//! ring pushes, and the in-process emulator behind the bus).
+//! control thread only, around 2000 running cycles (controller, drive protocol —
+//! CiA 402, ODrive, MIT mode — ring pushes, and the in-process emulator behind the
+//! bus).
 
 #![cfg(feature = "emulator")]
 
+use drivers::drive::Phase;
 use drivers::time::Duration;
 use gateway::control::dahl::DahlLoop;
 use gateway::control::FromSetup;
@@ -13,30 +15,37 @@ use gateway::session::Session;
 use sim_drive::direct::DirectBus;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::AtomicBool;
 
 struct Counting;
 
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
 thread_local! {
     static ARMED: Cell<bool> = const { Cell::new(false) };
+    /// Allocations while armed, per thread: the tests of this binary run side by
+    /// side, each counting its own control thread's.
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn allocs() -> u64 {
+    ALLOCS.with(Cell::get)
+}
+
+fn count() {
+    if ARMED.with(Cell::get) {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+    }
 }
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
+        count();
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
+        count();
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -66,7 +75,7 @@ fn running_cycles_do_not_allocate() {
         s.cycle(wake(), &stop);
     }
     ARMED.with(|a| a.set(false));
-    let n = ALLOCS.load(Ordering::Relaxed);
+    let n = allocs();
     // The cycles did run and log: about 8 items each (control, timing, 5 frames).
     let logged = consumer.slots() - before;
     assert!(logged >= 2000 * 7, "only {logged} log items in 2000 cycles");
@@ -76,5 +85,57 @@ fn running_cycles_do_not_allocate() {
     let v = vec![1u8; 16];
     ARMED.with(|a| a.set(false));
     drop(v);
-    assert_eq!(ALLOCS.load(Ordering::Relaxed), 1);
+    assert_eq!(allocs(), 1);
+}
+
+const SETUPS: [&str; 2] = [
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../config/odrive-arm.toml"),
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../config/mit-ak80-arm.toml"),
+];
+
+/// The same on the other protocols' set-ups (one global allocator per test
+/// binary: here, beside the CiA 402 one).
+#[test]
+fn running_cycles_do_not_allocate_on_odrive_and_mit() {
+    for path in SETUPS {
+        let e = EmulatedSetup::load(std::path::Path::new(path)).unwrap();
+        let setup = &e.setup;
+        let (producer, consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
+        let bus = DirectBus::new(e.emulator_config());
+        let mut s = Session::new(setup, DahlLoop::from_setup(setup), Pacing::Lockstep, 10.0, bus, producer).unwrap();
+        let wake = || Wake { at: now(), late: Duration::ZERO, overruns: 0 };
+        let stop = AtomicBool::new(false);
+        s.bring_up(&stop).expect("set-up");
+        // Enable (and a few control cycles to warm up anything lazy).
+        let mut k = 0;
+        while k < 100 {
+            assert!(s.cycle(wake(), &stop));
+            k += 1;
+        }
+        assert_eq!(s.drives().phase(), Phase::Running, "{path}: enabled within 100 cycles");
+        let before = consumer.slots();
+        let n0 = allocs();
+        ARMED.with(|a| a.set(true));
+        for _ in 0..2000 {
+            s.cycle(wake(), &stop);
+        }
+        ARMED.with(|a| a.set(false));
+        let n = allocs() - n0;
+        // The cycles did run and log: about 6 items each (control, timing, 2 commands,
+        // 2 replies or estimates), and the trial is still running.
+        let logged = consumer.slots() - before;
+        assert!(logged >= 2000 * 6, "{path}: only {logged} log items in 2000 cycles");
+        assert_eq!(s.drives().phase(), Phase::Running, "{path}: still running");
+        assert_eq!(n, 0, "{path}: {n} allocations in 2000 control cycles");
+        // Let the ring go before the next set-up (it is the trial's log).
+        drop(s);
+        drop(consumer);
+    }
+    // Sanity: the counter does count when armed.
+    let n0 = allocs();
+    ARMED.with(|a| a.set(true));
+    let v = vec![1u8; 16];
+    ARMED.with(|a| a.set(false));
+    drop(v);
+    assert_eq!(allocs() - n0, 1);
 }
