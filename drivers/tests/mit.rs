@@ -464,3 +464,60 @@ fn unknown_models_and_bad_drives_are_refused() {
     d[1].node = 1;
     assert!(Mit::new(&settings, &d, PERIOD, 5, Instant::ZERO).is_err());
 }
+
+/// A motor that was not listening yet answers every probe queued for it at once
+/// (no sequence numbers in the protocol): the set waits for all those answers, or
+/// a probe interval of quiet, before it counts the motor booted, so that the
+/// replies to enter motor mode and to the first command are taken for what they
+/// answer, not as a stranger's.
+#[test]
+fn a_backlog_of_probe_answers_is_taken_at_boot_not_later() {
+    let settings = MitSettings::default();
+    let ms = |t: u64| Instant::from_micros(t * 1000);
+    let mut m = Mit::new(&settings, &drives(), PERIOD, 5, ms(0)).unwrap();
+    let r = |model: &str| ModelRanges::cubemars(model).unwrap();
+    let reply = |node: u8, model: &str| {
+        let rep = packing::Reply { id: node, p: 0.1, v: 0.0, t: 0.0, temperature_c: Some(25), error: Some(0) };
+        packing::reply_frame(0, &rep, &r(model))
+    };
+    // Three probes each at 0, 20 and 40 ms, nobody listening.
+    let mut probes = 0;
+    for t in [0, 20, 40] {
+        m.handle_timeout(ms(t));
+        while m.poll_frame().is_some() {
+            probes += 1;
+        }
+    }
+    assert_eq!(probes, 6);
+    // Then both answer all three at once.
+    for _ in 0..3 {
+        m.handle_frame(&reply(1, "AK80-9"), ms(45));
+        m.handle_frame(&reply(2, "AK60-6"), ms(45));
+    }
+    let events: Vec<DriveEvent> = std::iter::from_fn(|| m.poll_event()).collect();
+    assert_eq!(m.phase(), Phase::Ready, "{events:?}");
+    assert!(!events.iter().any(|e| matches!(e, DriveEvent::Foreign { .. })), "{events:?}");
+    // Enter motor mode, answered once each: enabled, and nothing foreign.
+    m.enable(ms(46));
+    m.begin_cycle(ms(46));
+    m.end_cycle(&[0.0, 0.0], ms(46));
+    while m.poll_frame().is_some() {}
+    m.handle_frame(&reply(1, "AK80-9"), ms(47));
+    m.handle_frame(&reply(2, "AK60-6"), ms(47));
+    m.begin_cycle(ms(47));
+    m.end_cycle(&[0.0, 0.0], ms(47));
+    let events: Vec<DriveEvent> = std::iter::from_fn(|| m.poll_event()).collect();
+    assert!(events.contains(&DriveEvent::Enabled), "{events:?}");
+    assert!(!events.iter().any(|e| matches!(e, DriveEvent::Foreign { .. })), "{events:?}");
+
+    // A probe that was never heard is not waited for: one answer, then quiet.
+    let mut m = Mit::new(&settings, &drives(), PERIOD, 5, ms(0)).unwrap();
+    m.handle_timeout(ms(0));
+    m.handle_timeout(ms(20));
+    while m.poll_frame().is_some() {}
+    m.handle_frame(&reply(1, "AK80-9"), ms(25));
+    m.handle_frame(&reply(2, "AK60-6"), ms(25));
+    assert_eq!(m.phase(), Phase::Booting, "two probes each, one answer: the second may still come");
+    m.handle_timeout(ms(46));
+    assert_eq!(m.phase(), Phase::Ready, "a probe interval of quiet");
+}

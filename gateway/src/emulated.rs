@@ -46,7 +46,9 @@ impl EmulatedSetup {
         let setup = Setup::read(text, origin)?;
         let sim: SimSections = parse_toml(text, origin)?;
         let mut problems = setup.problems();
-        let sim_problems = sim.problems(setup.period, &setup.units(), setup.bus.heartbeat_timeout_ms);
+        let mut sim_problems = sim.problems(setup.period, &setup.units(), setup.bus.heartbeat_timeout_ms);
+        let nodes: Vec<u8> = setup.drives.iter().map(|d| d.node).collect();
+        sim_problems.extend(sim_drive::config::fault_problems(&sim.faults, &nodes, &setup.bus.protocol));
         let sim_sane = sim_problems.is_empty();
         problems.extend(sim_problems.into_iter().map(|(field, message)| Problem { field, line: None, message }));
         let e = EmulatedSetup { setup, sim };

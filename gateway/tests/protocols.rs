@@ -447,3 +447,18 @@ fn a_profile_on_a_drive_of_another_protocol_is_refused() {
         }
     }
 }
+
+/// A fault the drives cannot have, or on a node that is not a drive, is refused
+/// with the set-up, before any trial (the emulator's own check, applied here too).
+#[test]
+fn faults_the_drives_cannot_have_are_refused() {
+    let extra = "\n[[faults]]\nkind = \"no-heartbeat\"\nnode = 1\nat_cycle = 10\n\n[[faults]]\nkind = \"fault\"\nnode = 9\nat_cycle = 10\n";
+    let p = problems(EmulatedSetup::parse(&format!("{}{extra}", text(MIT)), MIT));
+    assert!(has(&p, "faults[0].kind", "send no heartbeat"), "{p:?}");
+    assert!(has(&p, "faults[1].node", "not one of the drives"), "{p:?}");
+    let p = problems(EmulatedSetup::parse(
+        &format!("{}{}", text(ODRIVE), &extra[extra.find("\n[[faults]]\nkind = \"fault\"").unwrap()..]),
+        ODRIVE,
+    ));
+    assert!(has(&p, "faults[0].node", "not one of the drives"), "{p:?}");
+}

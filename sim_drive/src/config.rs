@@ -417,13 +417,8 @@ impl SimSetup {
         if nodes[0] == nodes[1] {
             return Err(format!("{origin}: drives: both drives have id {}", nodes[0]));
         }
-        for (k, f) in raw.sections.faults.iter().enumerate() {
-            if !nodes.contains(&f.node) {
-                return Err(format!("{origin}: faults[{k}].node: {} is not one of the drives ({nodes:?})", f.node));
-            }
-            if raw.bus.protocol == "mit" && f.kind == crate::FaultKind::NoHeartbeat {
-                return Err(format!("{origin}: faults[{k}].kind: MIT-mode motors send no heartbeat"));
-            }
+        if let Some((field, why)) = fault_problems(&raw.sections.faults, &nodes, &raw.bus.protocol).into_iter().next() {
+            return Err(format!("{origin}: {field}: {why}"));
         }
         Ok(SimSetup {
             period: raw.period,
@@ -436,6 +431,22 @@ impl SimSetup {
             sections: raw.sections,
         })
     }
+}
+
+/// The faults against the drives they are for: each names one of the drives
+/// (`nodes`), and is a fault those drives can have (MIT-mode motors send no
+/// heartbeat to lose). As (dotted field path, why).
+pub fn fault_problems(faults: &[FaultSpec], nodes: &[u8], protocol: &str) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for (k, f) in faults.iter().enumerate() {
+        if !nodes.contains(&f.node) {
+            out.push((format!("faults[{k}].node"), format!("{} is not one of the drives ({nodes:?})", f.node)));
+        }
+        if protocol == "mit" && f.kind == crate::FaultKind::NoHeartbeat {
+            out.push((format!("faults[{k}].kind"), "MIT-mode motors send no heartbeat".into()));
+        }
+    }
+    out
 }
 
 /// `[protocol.<name>]` as `T`, if the file has it.

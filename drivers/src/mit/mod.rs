@@ -102,6 +102,14 @@ struct Drive {
     silent: u32,
     sample: Sample,
     booted: bool,
+    /// Boot probes sent, and replies to them: a motor that was not listening
+    /// yet (powering up, its node starting) may answer every probe queued for it
+    /// at once, and the protocol has no sequence numbers. It counts as booted when
+    /// it has answered them all, or a probe interval has passed since its last
+    /// answer: only then does a reply answer the frame sent last.
+    probes: u32,
+    probe_replies: u32,
+    last_probe_reply: Option<Instant>,
     /// Enter motor mode answered (unambiguously) while enabling.
     enabled: bool,
     /// In motor mode by the gateway's account: set by any reply to enter motor
@@ -190,6 +198,9 @@ impl Mit {
                 silent: 0,
                 sample: Sample::default(),
                 booted: false,
+                probes: 0,
+                probe_replies: 0,
+                last_probe_reply: None,
                 enabled: false,
                 motor: false,
                 stop: Stop::None,
@@ -263,9 +274,10 @@ impl Mit {
     /// Exit motor mode to every drive that has not answered yet.
     fn probe(&mut self, now: Instant) {
         for i in 0..self.drives.len() {
-            if !self.drives[i].booted {
+            if !self.drives[i].booted && self.drives[i].probe_replies == 0 {
                 let f = Special::Exit.frame(self.drives[i].node);
                 self.send(i, f, Sent::Exit);
+                self.drives[i].probes += 1;
             }
         }
         self.next_probe = now + Duration::from_millis(self.settings.probe_interval_ms.max(1));
@@ -385,10 +397,20 @@ impl Mit {
         error: Option<u8>,
         now: Instant,
     ) {
+        if self.phase == Phase::Booting {
+            // An answer to a probe, whichever: the drive is there.
+            let d = &mut self.drives[i];
+            d.outstanding = None;
+            d.grace = false;
+            d.probe_replies += 1;
+            d.last_probe_reply = Some(now);
+        }
         let d = &mut self.drives[i];
         let node = d.node;
         // What the reply answers, and whether it can only be the answer to that.
+        let booting = self.phase == Phase::Booting;
         let answered = match d.outstanding.take() {
+            _ if booting => None,
             Some(s) => Some((s, !d.grace)),
             None if d.grace => {
                 d.grace = false;
@@ -450,20 +472,37 @@ impl Mit {
             }
             _ => {}
         }
-        if self.phase == Phase::Booting && !self.drives[i].booted {
-            self.drives[i].booted = true;
-            if self.drives.iter().all(|d| d.booted) {
-                // Nothing to configure in this protocol: every drive is set up.
-                for d in &self.drives {
-                    self.events.push_back(DriveEvent::Configured { drive: d.node });
+        if booting {
+            self.check_booted(now);
+        }
+    }
+
+    /// A drive has booted when it answered every probe sent to it, or a probe
+    /// interval has passed since its last answer (a probe it never heard is not
+    /// waited for); all booted, the set is ready (nothing to configure in this
+    /// protocol).
+    fn check_booted(&mut self, now: Instant) {
+        let quiet = Duration::from_millis(self.settings.probe_interval_ms.max(1));
+        for d in &mut self.drives {
+            if let (false, Some(last)) = (d.booted, d.last_probe_reply) {
+                if d.probe_replies >= d.probes || now >= last + quiet {
+                    d.booted = true;
                 }
-                self.phase = Phase::Ready;
-                self.events.push_back(DriveEvent::Ready);
             }
+        }
+        if self.phase == Phase::Booting && self.drives.iter().all(|d| d.booted) {
+            for d in &self.drives {
+                self.events.push_back(DriveEvent::Configured { drive: d.node });
+            }
+            self.phase = Phase::Ready;
+            self.events.push_back(DriveEvent::Ready);
         }
     }
 
     fn check_timeouts(&mut self, now: Instant) {
+        if self.phase == Phase::Booting {
+            self.check_booted(now);
+        }
         match self.phase {
             Phase::Booting if now > self.boot_deadline => {
                 if let Some(d) = self.drives.iter().find(|d| !d.booted) {
@@ -536,7 +575,12 @@ impl DriveSet for Mit {
     fn next_deadline(&self) -> Option<Instant> {
         let late = Duration::from_nanos(1);
         match self.phase {
-            Phase::Booting => Some(self.next_probe.min(self.boot_deadline + late)),
+            Phase::Booting => {
+                let quiet = Duration::from_millis(self.settings.probe_interval_ms.max(1));
+                let settle =
+                    self.drives.iter().filter(|d| !d.booted).filter_map(|d| d.last_probe_reply.map(|t| t + quiet));
+                settle.chain([self.next_probe, self.boot_deadline + late]).min()
+            }
             Phase::Stopping => Some(self.stop_deadline + late),
             _ => None,
         }

@@ -298,6 +298,13 @@ impl AxisDevice {
         }
     }
 
+    /// A heartbeat now, and the timer from now: for an emulator moving its
+    /// heartbeats from one clock to another.
+    pub fn restart_heartbeat(&mut self, now: Instant) {
+        self.last_heartbeat = now;
+        self.queue_heartbeat();
+    }
+
     /// When the heartbeat timer next has work.
     pub fn next_heartbeat(&self) -> Option<Instant> {
         (self.heartbeat_ms > 0).then(|| self.last_heartbeat + Duration::from_millis(self.heartbeat_ms as u64))

@@ -48,6 +48,11 @@ pub struct OdriveFront {
     /// round on, one period per round: the axes' heartbeats run on it, so that a
     /// drive error is heard a fixed number of cycles after it happens.
     clock: Option<Instant>,
+    /// Lockstep: when the last round came, on the wall clock, and whether the
+    /// rounds have stopped (the gateway died or stalls): then the heartbeats go on
+    /// on the wall clock, as a real axis's do.
+    last_round: Option<Instant>,
+    wall_heartbeats: bool,
 }
 
 impl OdriveFront {
@@ -66,6 +71,8 @@ impl OdriveFront {
             advanced: None,
             next_estimate: [None; 2],
             clock: None,
+            last_round: None,
+            wall_heartbeats: false,
         };
         for i in 0..2 {
             f.set_estimates(core, i);
@@ -128,9 +135,13 @@ impl OdriveFront {
         }
         if lockstep {
             let clock = match self.clock {
+                // Rounds again after a pause on the wall clock: on from now.
+                Some(_) if self.wall_heartbeats => now,
                 Some(c) => c + Duration::from_secs_f64(dt),
                 None => now,
             };
+            self.wall_heartbeats = false;
+            self.last_round = Some(now);
             self.clock = Some(clock);
             for d in &mut self.devices {
                 d.tick_heartbeat(clock);
@@ -180,8 +191,16 @@ impl OdriveFront {
     /// estimate timers.
     pub fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
         let rounds = core.pacing == Pacing::Lockstep && self.clock.is_some();
+        if rounds && !self.wall_heartbeats && self.last_round.is_some_and(|t| now >= t + self.round_gap()) {
+            // No round for a while: the gateway is gone or stalled, and the axes'
+            // heartbeats go on on the wall clock.
+            self.wall_heartbeats = true;
+            for d in &mut self.devices {
+                d.restart_heartbeat(now);
+            }
+        }
         for d in &mut self.devices {
-            if rounds {
+            if rounds && !self.wall_heartbeats {
                 d.tick_watchdog(now);
             } else {
                 d.handle_timeout(now);
@@ -204,6 +223,13 @@ impl OdriveFront {
         }
         self.apply_torques(core);
         self.drain(core);
+    }
+
+    /// How long without a round before the rounds count as stopped: two heartbeat
+    /// periods (at least 20 ms).
+    fn round_gap(&self) -> Duration {
+        let rate = self.devices.iter().filter_map(|d| d.heartbeat_rate()).min().unwrap_or(Duration::from_millis(100));
+        (rate + rate).max(Duration::from_millis(20))
     }
 
     fn drain(&mut self, core: &mut Core) {

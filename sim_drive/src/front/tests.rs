@@ -159,3 +159,35 @@ fn mit_replies_one_for_one_and_a_round_is_a_period() {
     r.handle_frame(&zero(1), us(2500));
     assert!((r.plant().time() - 0.0025).abs() < 1e-12, "{}", r.plant().time());
 }
+
+/// Lockstep: the axes' heartbeats follow the rounds (a drive error is heard a
+/// fixed number of cycles later); when the rounds stop (the gateway died), they
+/// go on on the wall clock, as a real axis's do, so a tool on the bus sees the
+/// axis idle after its watchdog.
+#[test]
+fn odrive_heartbeats_go_on_when_the_rounds_stop() {
+    let mut e = odrive(Pacing::Lockstep);
+    for node in [1, 2] {
+        let w = RxSdo { opcode: SdoOpcode::Write, endpoint: 335, value: 10u32.to_le_bytes() };
+        e.handle_frame(&Message::RxSdo(w).encode(node), us(0));
+    }
+    drain(&mut e);
+    let heartbeats = |f: &[Frame]| f.iter().filter(|f| f.id() & 0x1F == 0x01).count();
+    // 100 rounds at 10 µs of wall time each: 100 ms of the emulator's clock, so
+    // ten heartbeats per axis, whatever the wall clock did.
+    let mut n = 0;
+    for round in 0..100u64 {
+        e.handle_frame(&torque(1, 0.0), us(round * 10));
+        e.handle_frame(&torque(2, 0.0), us(round * 10 + 5));
+        e.handle_timeout(us(round * 10 + 6));
+        n += heartbeats(&drain(&mut e));
+    }
+    assert!((18..=22).contains(&n), "{n} heartbeats in 100 rounds");
+    // Then nothing from the gateway for 0.3 s of wall time.
+    let mut n = 0;
+    for t in (1..=300).map(|ms| 1000 + ms * 1000) {
+        e.handle_timeout(us(t));
+        n += heartbeats(&drain(&mut e));
+    }
+    assert!(n >= 2 * 25, "{n} heartbeats in 0.3 s without rounds");
+}
