@@ -39,8 +39,14 @@ fn text(o: &Output) -> String {
 fn default_trial_over_vcan_matches_in_process() {
     let iface = vcan_ifaces(1)[0].clone();
     let (a, b) = (tmpdir("inproc"), tmpdir("vcan"));
-    let o1 = gateway(&["trial", "--seconds", "4", "--out", a.to_str().unwrap()]);
-    let o2 = gateway(&["trial", "--seconds", "4", "--out", b.to_str().unwrap(), "--iface", &iface]);
+    // VM slack: this VM (QEMU without KVM) stalls whole at times for longer than
+    // the drives' 300 ms consumer time of the gateway's heartbeat (0x1016), which
+    // a lockstep trial would then end on; what is compared is the trajectory, and
+    // the master-loss timing has its own test (the SIGKILL one, shipped values).
+    let slack = ["--set", "bus.gateway_heartbeat_timeout_ms=900", "--set", "bus.heartbeat_timeout_ms=2000"];
+    let o1 = gateway(&[&["trial", "--seconds", "4", "--out", a.to_str().unwrap()][..], &slack].concat());
+    let o2 =
+        gateway(&[&["trial", "--seconds", "4", "--out", b.to_str().unwrap(), "--iface", &iface][..], &slack].concat());
     assert!(o1.status.success(), "{}", text(&o1));
     assert!(o2.status.success(), "{}", text(&o2));
     for name in ["dahl.mcap", "viscous.mcap"] {
