@@ -53,9 +53,10 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-#[test]
-fn running_cycles_do_not_allocate() {
-    let e = EmulatedSetup::embedded_default();
+/// A session on `e`'s in-process emulated drives, brought up and run 100 cycles
+/// (enabling, and warming up anything lazy), then 2000 cycles counted: the
+/// allocations on this thread meanwhile, the log items pushed, and the phase after.
+fn counted_cycles(e: &EmulatedSetup) -> (u64, usize, Phase) {
     let setup = &e.setup;
     let (producer, consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
     let bus = DirectBus::new(e.emulator_config());
@@ -63,29 +64,37 @@ fn running_cycles_do_not_allocate() {
     let wake = || Wake { at: now(), late: Duration::ZERO, overruns: 0 };
     let stop = AtomicBool::new(false);
     s.bring_up(&stop).expect("set-up");
-    // Enable (and a few control cycles to warm up anything lazy).
-    let mut k = 0;
-    while k < 100 {
+    for _ in 0..100 {
         assert!(s.cycle(wake(), &stop));
-        k += 1;
     }
+    assert_eq!(s.drives().phase(), Phase::Running, "{}: enabled within 100 cycles", setup.name);
     let before = consumer.slots();
+    let n0 = allocs();
     ARMED.with(|a| a.set(true));
     for _ in 0..2000 {
         s.cycle(wake(), &stop);
     }
     ARMED.with(|a| a.set(false));
-    let n = allocs();
-    // The cycles did run and log: about 8 items each (control, timing, 5 frames).
-    let logged = consumer.slots() - before;
-    assert!(logged >= 2000 * 7, "only {logged} log items in 2000 cycles");
-    assert_eq!(n, 0, "{n} allocations in 2000 control cycles");
-    // Sanity: the counter does count when armed.
+    (allocs() - n0, consumer.slots() - before, s.drives().phase())
+}
+
+/// Sanity: the counter does count when armed.
+fn assert_the_counter_counts() {
+    let n0 = allocs();
     ARMED.with(|a| a.set(true));
     let v = vec![1u8; 16];
     ARMED.with(|a| a.set(false));
     drop(v);
-    assert_eq!(allocs(), 1);
+    assert_eq!(allocs() - n0, 1);
+}
+
+#[test]
+fn running_cycles_do_not_allocate() {
+    let (n, logged, _) = counted_cycles(&EmulatedSetup::embedded_default());
+    // The cycles did run and log: about 8 items each (control, timing, 5 frames).
+    assert!(logged >= 2000 * 7, "only {logged} log items in 2000 cycles");
+    assert_eq!(n, 0, "{n} allocations in 2000 control cycles");
+    assert_the_counter_counts();
 }
 
 const SETUPS: [&str; 2] = [
@@ -98,44 +107,12 @@ const SETUPS: [&str; 2] = [
 #[test]
 fn running_cycles_do_not_allocate_on_odrive_and_mit() {
     for path in SETUPS {
-        let e = EmulatedSetup::load(std::path::Path::new(path)).unwrap();
-        let setup = &e.setup;
-        let (producer, consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
-        let bus = DirectBus::new(e.emulator_config());
-        let mut s = Session::new(setup, DahlLoop::from_setup(setup), Pacing::Lockstep, 10.0, bus, producer).unwrap();
-        let wake = || Wake { at: now(), late: Duration::ZERO, overruns: 0 };
-        let stop = AtomicBool::new(false);
-        s.bring_up(&stop).expect("set-up");
-        // Enable (and a few control cycles to warm up anything lazy).
-        let mut k = 0;
-        while k < 100 {
-            assert!(s.cycle(wake(), &stop));
-            k += 1;
-        }
-        assert_eq!(s.drives().phase(), Phase::Running, "{path}: enabled within 100 cycles");
-        let before = consumer.slots();
-        let n0 = allocs();
-        ARMED.with(|a| a.set(true));
-        for _ in 0..2000 {
-            s.cycle(wake(), &stop);
-        }
-        ARMED.with(|a| a.set(false));
-        let n = allocs() - n0;
+        let (n, logged, phase) = counted_cycles(&EmulatedSetup::load(std::path::Path::new(path)).unwrap());
         // The cycles did run and log: about 6 items each (control, timing, 2 commands,
         // 2 replies or estimates), and the trial is still running.
-        let logged = consumer.slots() - before;
         assert!(logged >= 2000 * 6, "{path}: only {logged} log items in 2000 cycles");
-        assert_eq!(s.drives().phase(), Phase::Running, "{path}: still running");
+        assert_eq!(phase, Phase::Running, "{path}: still running");
         assert_eq!(n, 0, "{path}: {n} allocations in 2000 control cycles");
-        // Let the ring go before the next set-up (it is the trial's log).
-        drop(s);
-        drop(consumer);
     }
-    // Sanity: the counter does count when armed.
-    let n0 = allocs();
-    ARMED.with(|a| a.set(true));
-    let v = vec![1u8; 16];
-    ARMED.with(|a| a.set(false));
-    drop(v);
-    assert_eq!(allocs() - n0, 1);
+    assert_the_counter_counts();
 }

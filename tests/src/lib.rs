@@ -49,3 +49,26 @@ pub fn workspace_bin(name: &str) -> std::path::PathBuf {
 pub fn repo_root() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
+
+/// Assert that two logs of one trial (in-process and over vcan, say) ran the same
+/// trajectory: every `/control` record's q and tau equal to the bit. Before the
+/// assertion fails, the first difference is printed with the records around it,
+/// both logs' `/timing` near it and their events, to tell what moved.
+pub fn assert_same_trajectory(la: &gateway::log::TrialLog, lb: &gateway::log::TrialLog, what: &str) {
+    if let Some((x, _)) = la.control.iter().zip(&lb.control).find(|(x, y)| (x.q, x.tau) != (y.q, y.tau)) {
+        let c = x.cycle as usize;
+        for k in c.saturating_sub(3)..(c + 2).min(la.control.len()).min(lb.control.len()) {
+            let (p, r) = (&la.control[k], &lb.control[k]);
+            println!("{k}: first q {:?} tau {:?} | second q {:?} tau {:?}", p.q, p.tau, r.q, r.tau);
+        }
+        let near = |l: &gateway::log::TrialLog| {
+            l.timing.iter().filter(|t| t.cycle + 20 > c as u64 && t.cycle < c as u64 + 30).copied().collect::<Vec<_>>()
+        };
+        println!("first timing {:?}\nsecond timing {:?}", near(la), near(lb));
+        println!("first events {:?}\nsecond events {:?}", la.events, lb.events);
+    }
+    for (x, y) in la.control.iter().zip(&lb.control) {
+        assert_eq!(x.q, y.q, "{what} cycle {}: q differs", x.cycle);
+        assert_eq!(x.tau, y.tau, "{what} cycle {}: tau differs", x.cycle);
+    }
+}

@@ -57,26 +57,7 @@ fn default_trial_over_vcan_matches_in_process() {
         assert_eq!(la.control.len(), lb.control.len());
         let slowest = lb.timing.iter().map(|t| t.reply_wait_us).fold(0.0, f64::max);
         println!("{name}: slowest lockstep reply over vcan {slowest:.0} µs");
-        if let Some((x, _)) = la.control.iter().zip(&lb.control).find(|(x, y)| x.q != y.q) {
-            let c = x.cycle as usize;
-            for k in c.saturating_sub(3)..(c + 2).min(la.control.len()) {
-                let (p, r) = (&la.control[k], &lb.control[k]);
-                println!("{k}: in-process q {:?} tau {:?} | vcan q {:?} tau {:?}", p.q, p.tau, r.q, r.tau);
-            }
-            let near = |l: &gateway::log::TrialLog| {
-                l.timing
-                    .iter()
-                    .filter(|t| t.cycle + 20 > c as u64 && t.cycle < c as u64 + 30)
-                    .copied()
-                    .collect::<Vec<_>>()
-            };
-            println!("in-process timing {:?}\nvcan timing {:?}", near(&la), near(&lb));
-            println!("events in-process {:?}\nevents vcan {:?}", la.events, lb.events);
-        }
-        for (x, y) in la.control.iter().zip(&lb.control) {
-            assert_eq!(x.q, y.q, "{name} cycle {}: q differs", x.cycle);
-            assert_eq!(x.tau, y.tau, "{name} cycle {}: tau differs", x.cycle);
-        }
+        system_tests::assert_same_trajectory(&la, &lb, name);
         // The closing table's figures are the logged records' figures.
         let s = gateway::metrics::contouring(&lb.control, 2.0).unwrap();
         let printed = format!("{:.3} mm", s.peak * 1e3);

@@ -10,7 +10,7 @@ use drivers::bus::{Bus, IdFilter, Incoming};
 use drivers::mit::{Command as MitCommand, MitSettings, Special};
 use drivers::odrive::frames::{axis_error, axis_state, cmd, Message};
 use drivers::Frame;
-use gateway::log::{read_log, TrialLog};
+use gateway::log::read_log;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -175,26 +175,7 @@ fn odrive_and_mit_trials_over_vcan_match_in_process() {
             assert!(la.complete && lb.complete, "{name} {loop_}: logs complete");
             assert_eq!(la.control.len(), 3000, "{name} {loop_}");
             assert_eq!(la.control.len(), lb.control.len(), "{name} {loop_}");
-            if let Some((x, _)) = la.control.iter().zip(&lb.control).find(|(x, y)| (x.q, x.tau) != (y.q, y.tau)) {
-                let c = x.cycle as usize;
-                for k in c.saturating_sub(3)..(c + 2).min(la.control.len()) {
-                    let (p, r) = (&la.control[k], &lb.control[k]);
-                    println!("{k}: in-process q {:?} tau {:?} | vcan q {:?} tau {:?}", p.q, p.tau, r.q, r.tau);
-                }
-                let near = |l: &TrialLog| {
-                    l.timing
-                        .iter()
-                        .filter(|t| t.cycle + 20 > c as u64 && t.cycle < c as u64 + 30)
-                        .copied()
-                        .collect::<Vec<_>>()
-                };
-                println!("in-process timing {:?}\nvcan timing {:?}", near(&la), near(&lb));
-                println!("events in-process {:?}\nevents vcan {:?}", la.events, lb.events);
-            }
-            for (x, y) in la.control.iter().zip(&lb.control) {
-                assert_eq!(x.q, y.q, "{name} {loop_} cycle {}: q differs", x.cycle);
-                assert_eq!(x.tau, y.tau, "{name} {loop_} cycle {}: tau differs", x.cycle);
-            }
+            system_tests::assert_same_trajectory(&la, &lb, &format!("{name} {loop_}"));
             // The closing table's figures are the logged records' figures.
             let s = gateway::metrics::contouring(&lb.control, 1.5).unwrap();
             let printed = format!("{:.3} mm", s.peak * 1e3);
