@@ -45,6 +45,12 @@ pub fn workspace_bin(name: &str) -> std::path::PathBuf {
     p
 }
 
+/// VM slack for CiA 402 trials over vcan: the set-up's SDO answer wait. This
+/// VM (QEMU without KVM) stalls whole at times for longer than the shipped
+/// 100 ms, and a trial's set-up then ends on "SDO 1017:00 timed out" before a
+/// single cycle (seen once in CI). Tests that time SDO transfers do not use it.
+pub const VM_SDO_SLACK: [&str; 2] = ["--set", "bus.sdo_timeout_ms=1000"];
+
 /// The repository's root folder.
 pub fn repo_root() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

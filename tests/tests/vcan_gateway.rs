@@ -43,7 +43,11 @@ fn default_trial_over_vcan_matches_in_process() {
     // the drives' 300 ms consumer time of the gateway's heartbeat (0x1016), which
     // a lockstep trial would then end on; what is compared is the trajectory, and
     // the master-loss timing has its own test (the SIGKILL one, shipped values).
-    let slack = ["--set", "bus.gateway_heartbeat_timeout_ms=900", "--set", "bus.heartbeat_timeout_ms=2000"];
+    let slack = [
+        &["--set", "bus.gateway_heartbeat_timeout_ms=900", "--set", "bus.heartbeat_timeout_ms=2000"][..],
+        &system_tests::VM_SDO_SLACK,
+    ]
+    .concat();
     let o1 = gateway(&[&["trial", "--seconds", "4", "--out", a.to_str().unwrap()][..], &slack].concat());
     let o2 =
         gateway(&[&["trial", "--seconds", "4", "--out", b.to_str().unwrap(), "--iface", &iface][..], &slack].concat());
@@ -70,19 +74,10 @@ fn default_trial_over_vcan_matches_in_process() {
 fn faulted(iface: &str, name: &str, faults: &str) -> (Output, gateway::log::TrialLog) {
     let dir = tmpdir(name);
     let cfg = config_with(&dir, faults);
-    let o = gateway(&[
-        "trial",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--controller",
-        "dahl",
-        "--seconds",
-        "6",
-        "--out",
-        dir.to_str().unwrap(),
-        "--iface",
-        iface,
-    ]);
+    let args = ["trial", "--config", cfg.to_str().unwrap(), "--controller", "dahl", "--seconds", "6"];
+    let o = gateway(
+        &[&args[..], &["--out", dir.to_str().unwrap(), "--iface", iface], &system_tests::VM_SDO_SLACK].concat(),
+    );
     let log = read_log(&dir.join("dahl.mcap")).expect("log readable");
     (o, log)
 }
@@ -146,6 +141,7 @@ fn dahl_trial_over(iface: &str, dir: &Path, seconds: u32, capture: bool) -> std:
     Command::new(workspace_bin("gateway"))
         .args(["trial", "--controller", "dahl", "--seconds", &seconds.to_string(), "--out", dir.to_str().unwrap()])
         .args(["--iface", iface])
+        .args(system_tests::VM_SDO_SLACK)
         .stdout(out())
         .stderr(out())
         .spawn()
