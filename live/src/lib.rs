@@ -1,0 +1,10 @@
+//! Watching a running trial: a watch-only Foxglove WebSocket server ([`server`],
+//! over the sans-IO [`protocol`]) and the two-link arm in Foxglove's own schemas
+//! ([`foxglove`], [`arm_view`]), shared by the gateway and the emulator.
+
+pub mod arm_view;
+pub mod foxglove;
+pub mod protocol;
+pub mod server;
+
+pub use server::{ChannelId, ChannelSpec, ClientReport, Config, Server, ServerStats};
