@@ -54,7 +54,7 @@ async function one(subprotocol) {
   const ctl = s.watch.topics["/control"];
   const tf = s.watch.topics["/tf"];
   check(s.watch.protocol === subprotocol, `${subprotocol}: negotiated ${s.watch.protocol}`);
-  check(s.watch.closed_by_server, `${subprotocol}: not closed by the server`);
+  check(s.watch.closed_by_server && s.watch.closed.code === 1001, `${subprotocol}: not closed by the server with 1001`);
   check(ctl.count > 100 && ctl.invalid === 0 && tf.count > 100 && tf.invalid === 0, `${subprotocol}: counts/invalid`);
   for (const [cycle, q0, q1, ts] of ctl.records) {
     const r = log.get(cycle);
@@ -73,6 +73,7 @@ async function one(subprotocol) {
   check(g.closed?.code === 1003 && g.statuses_after[0]?.level === 2, `${subprotocol}: garbage text ${JSON.stringify(g.closed)}`);
   check(b.closed?.code === 1003 && b.statuses_after[0]?.level === 2, `${subprotocol}: binary ${JSON.stringify(b.closed)}`);
   check(u2.statuses_after[0]?.level === 2 && u2.open_after_data && u2.data_after.count >= 20, `${subprotocol}: unknown channel`);
+  check(u2.closed?.code === 1005, `${subprotocol}: the client's close unanswered: ${JSON.stringify(u2.closed)}`);
   console.log(`selftest ${subprotocol}: /control ${ctl.count}, /tf ${tf.count}, garbage closed ${g.closed?.code}`);
 }
 

@@ -214,6 +214,14 @@ fn assert_advertised(watch: &Value, subprotocol: &str) {
     }
 }
 
+/// The server closed with a WebSocket close frame, going away (1001) or normal
+/// (1000): 1006 means the connection was dropped without one, so a viewer cannot
+/// tell the trial's end from a crash, and data still queued for it was lost.
+fn assert_closed_cleanly(closed: &Value, when: &str) {
+    let code = closed["code"].as_u64().unwrap_or(0);
+    assert!(code == 1000 || code == 1001, "{when}: the server closed with {closed}, not a close frame 1000 or 1001");
+}
+
 /// A subscribed topic decoded and validated against its advertised schema.
 fn assert_valid(topic: &Value, name: &str) {
     assert_eq!(topic["advertised"], true, "{name} not advertised");
@@ -327,6 +335,7 @@ fn live_view_matches_the_log(subprotocol: &str) {
     assert_advertised(w, subprotocol);
     assert_eq!(w["closed_by_server"], true, "the server did not close the connection at the end: {}", w["closed"]);
     println!("{subprotocol}: closed by the server with {} at {:.2} s", w["closed"]["code"], f(&w["closed"]["at"]));
+    assert_closed_cleanly(&w["closed"], "at the command's end");
     let ctl = &w["topics"]["/control"];
     let tf = &w["topics"]["/tf"];
     assert_valid(ctl, "/control");
@@ -393,6 +402,7 @@ fn misbehaving_clients_are_closed_and_the_trial_goes_on() {
     let ctl = &w["topics"]["/control"];
     assert_valid(ctl, "/control");
     let watched_last = ctl["records"].as_array().unwrap().last().unwrap()[0].as_u64().unwrap();
+    assert_closed_cleanly(&w["closed"], "the watcher, at the command's end");
     let c = check_control(ctl, &log, "watcher beside misbehaving clients");
     assert_coverage("watcher beside misbehaving clients", "/control", c, log.control.len());
 
@@ -435,15 +445,21 @@ fn misbehaving_clients_are_closed_and_the_trial_goes_on() {
         "unknown-channel: status {:?}; then {} /control messages on the same connection",
         s[0]["message"], data["count"]
     );
+    // The client closed this one (no code): the server's answer echoes an empty
+    // close frame (1005 at the client); 1006 is a connection dropped unanswered.
+    assert_eq!(u["closed"]["code"], 1005, "the server did not answer the client's close frame: {}", u["closed"]);
 
+    // Each closed client is in the gateway's log, with the reason it was told.
     let logged: Vec<&str> = stderr.lines().filter(|l| l.starts_with("gateway: live:")).collect();
-    println!("the gateway's log of them:\n  {}", logged.join("\n  "));
-    assert!(
-        logged.len() >= kicked.len(),
-        "{} `gateway: live:` lines on stderr for {} closed clients:\n{stderr}",
-        logged.len(),
-        kicked.len()
-    );
+    println!("the gateway's log of the live view:\n  {}", logged.join("\n  "));
+    for name in kicked {
+        let k = &checks[name];
+        let told = k["statuses_after"][0]["message"].as_str().or(k["closed"]["reason"].as_str()).unwrap_or("");
+        assert!(
+            !told.is_empty() && logged.iter().any(|l| l.contains(told)),
+            "{name}: no `gateway: live:` line on stderr with what the client was told ({told:?}):\n{stderr}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
