@@ -22,3 +22,4 @@ pub mod run;
 pub mod safety;
 pub mod session;
 pub mod sinks;
+pub mod view;

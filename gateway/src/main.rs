@@ -112,6 +112,47 @@ struct TrialArgs {
     /// Repeatable; the edited set-up is checked as a whole and logged.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    #[command(flatten)]
+    live: LiveArgs,
+}
+
+/// The live view's options, shared by `trial` and `run`.
+#[derive(clap::Args)]
+struct LiveArgs {
+    /// Serve the trial live to Foxglove (its WebSocket protocol) on ADDR: host:port,
+    /// or a port (on 127.0.0.1). Without ADDR: 127.0.0.1:8765.
+    ///
+    /// Watch only: a viewer can subscribe, never command. Another address than
+    /// loopback must be named, and is warned about.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = gateway::sinks::live::DEFAULT_ADDR)]
+    live: Option<String>,
+    /// Rate of the live /control, /timing and /tf: Hz, or `all` for every cycle
+    /// (default 100; /scene at most 20 Hz, every event).
+    #[arg(long, value_name = "HZ|all", requires = "live", value_parser = live_rate)]
+    live_rate: Option<gateway::sinks::live::Rate>,
+}
+
+fn live_rate(s: &str) -> Result<gateway::sinks::live::Rate, String> {
+    gateway::sinks::live::Rate::parse(s)
+}
+
+impl LiveArgs {
+    /// `[sinks.live]` of the set-up, as the options ask (a table in the file is
+    /// kept when no option is given).
+    fn apply(&self, setup: &mut Setup) -> Result<(), String> {
+        let Some(addr) = &self.live else { return Ok(()) };
+        let settings = gateway::sinks::live::LiveSettings {
+            addr: addr.clone(),
+            rate_hz: self.live_rate.unwrap_or_default(),
+            max_clients: 8,
+            queue: 4096,
+        };
+        settings.socket_addr()?;
+        settings.rate_hz.every(setup.period)?;
+        let table = toml::Value::try_from(&settings).map_err(|e| e.to_string())?;
+        setup.sinks.insert("live".into(), table);
+        Ok(())
+    }
 }
 
 #[derive(clap::Args)]
@@ -134,6 +175,8 @@ struct RunArgs {
     /// Enable the drives and move the arm; without it the run stops after the checks.
     #[arg(long)]
     yes: bool,
+    #[command(flatten)]
+    live: LiveArgs,
 }
 
 #[derive(clap::Args)]
@@ -336,8 +379,10 @@ fn trial(a: TrialArgs) -> Result<(), String> {
         Some(i) => Drives::EmulatorOn(i),
     };
     let seconds = a.seconds.unwrap_or(emulated.setup.trial.seconds);
+    let mut setup = emulated.setup;
+    a.live.apply(&mut setup)?;
     execute(Plan {
-        setup: emulated.setup,
+        setup,
         sim: Some(emulated.sim),
         text,
         drives,
@@ -350,7 +395,8 @@ fn trial(a: TrialArgs) -> Result<(), String> {
 
 fn run(a: RunArgs) -> Result<(), String> {
     // The config is checked first, so that the refusal without --yes can say it is valid.
-    let (setup, text) = load(&a.config)?;
+    let (mut setup, text) = load(&a.config)?;
+    a.live.apply(&mut setup)?;
     let inner = match a.controller {
         Some(c) if c.0.len() == 1 => c.loops(),
         _ => {
@@ -449,6 +495,7 @@ fn execute(p: Plan) -> Result<(), String> {
             break;
         }
     }
+    gateway::sinks::live::close_servers();
     print_table(&results, seconds, papers_arm);
     let failed: Vec<String> = results
         .iter()

@@ -142,6 +142,12 @@ impl<B: Bus, C: Controller> Session<B, C> {
         &self.bus
     }
 
+    /// The bus, to go on polling an in-process emulator after the trial (its
+    /// firmware timers run when it is polled).
+    pub fn bus_mut(&mut self) -> &mut B {
+        &mut self.bus
+    }
+
     /// The drives.
     pub fn drives(&self) -> &dyn DriveSet {
         &*self.drives

@@ -216,6 +216,13 @@ struct Faulted {
 /// `[[faults]]` table, run as a 10 s lockstep Dahl trial; the log is drained as it
 /// goes.
 fn faulted(path: &str, edit: impl Fn(String) -> String, fault: &str) -> Faulted {
+    faulted_settled(path, edit, fault, std::time::Duration::ZERO)
+}
+
+/// [`faulted`], then the emulator polled for `settle` of wall time before its
+/// torque is read: the emulated firmware's own timers (MIT's CAN timeout) run on
+/// the wall clock, and a loaded host must not decide whether they fired.
+fn faulted_settled(path: &str, edit: impl Fn(String) -> String, fault: &str, settle: std::time::Duration) -> Faulted {
     let text = format!("{}\n[[faults]]\n{fault}\n", edit(text(path)));
     let e = EmulatedSetup::parse(&text, path).unwrap_or_else(|e| panic!("{e}"));
     let (producer, mut consumer) = rtrb::RingBuffer::new(1 << 16);
@@ -230,7 +237,12 @@ fn faulted(path: &str, edit: impl Fn(String) -> String, fault: &str) -> Faulted 
             }
             std::thread::yield_now();
         }
-        let (outcome, s) = h.join().unwrap();
+        let (outcome, mut s) = h.join().unwrap();
+        let until = std::time::Instant::now() + settle;
+        while std::time::Instant::now() < until {
+            let _ = s.bus_mut().inner.recv_timeout(drivers::time::Duration::from_millis(10));
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
         while let Ok(i) = consumer.pop() {
             items.push(i);
         }
@@ -353,7 +365,7 @@ fn mit_silent_motor_stops_after_missing_reply_cycles() {
         t.replace("drive_can_timeout_ms = 0", "drive_can_timeout_ms = 280")
             .replace("mit_can_timeout_ms = 0", "mit_can_timeout_ms = 280")
     };
-    let f = faulted(MIT, with_timeout, &fault("silent"));
+    let f = faulted_settled(MIT, with_timeout, &fault("silent"), std::time::Duration::from_millis(400));
     check("mit silent (280 ms CAN timeout)", &f, missing_on_2, MISSING_REPLY_CYCLES + 2, true);
 }
 

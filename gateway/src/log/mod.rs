@@ -17,4 +17,6 @@ pub mod schema;
 pub use crate::sinks::{Sink, SinkStats};
 pub use items::{CanRecord, Event, EventRecord, GatewayEvent, LogItem, StopReason, TimingRecord};
 pub use logger::{LogStats, Logger};
-pub use read::{read_log, read_log_bytes, read_log_with, LogState, LoggedControl, MetadataCheck, TrialLog};
+pub use read::{
+    read_log, read_log_bytes, read_log_with, LogState, LoggedControl, MetadataCheck, SceneSnapshot, TrialLog,
+};

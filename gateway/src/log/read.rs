@@ -19,6 +19,15 @@ use std::path::Path;
 /// velocity-field controllers' fields (zero in a log of a controller without them).
 pub type LoggedControl = ControlRecord<FieldLoopRecord>;
 
+/// One moment of the arm's view as the log carries it: what the report draws.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SceneSnapshot {
+    /// `/tf` of the scene's cycle: where the links' frames are.
+    pub transforms: live::foxglove::FrameTransforms,
+    /// `/scene`.
+    pub scene: live::foxglove::SceneUpdate,
+}
+
 /// How much of a log can be believed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -71,6 +80,9 @@ pub struct TrialLog {
     pub bad_messages: u64,
     /// `/events`, typed.
     pub events: Vec<EventRecord>,
+    /// The last `/scene` of the log with the `/tf` of its cycle (None: the log
+    /// has none, e.g. one older than the view channels).
+    pub scene: Option<SceneSnapshot>,
     /// The `trial` metadata record (config, versions), if it was found, verified
     /// or not: see [`TrialLog::metadata_check`] and [`TrialLog::verified`].
     pub metadata: BTreeMap<String, String>,
@@ -124,7 +136,12 @@ pub fn read_log_with(path: &Path, with_can: bool) -> Result<TrialLog, String> {
 /// Read a trial log held in memory (the whole file).
 pub fn read_log_bytes(bytes: &[u8], with_can: bool) -> Result<TrialLog, String> {
     let mut log = TrialLog::default();
+    // The view channels: the last /tf seen (each /scene follows its cycle's /tf).
+    let mut last_tf: Option<Vec<u8>> = None;
+    let mut scene: Option<(Vec<u8>, Vec<u8>)> = None;
     let scan = framing::scan(bytes, |topic, data| match topic {
+        "/tf" => last_tf = Some(data.to_vec()),
+        "/scene" => scene = last_tf.clone().map(|tf| (tf, data.to_vec())),
         "/control" => push(&mut log.control, &mut log.bad_messages, data),
         "/timing" => push(&mut log.timing, &mut log.bad_messages, data),
         "/can" if with_can => push(&mut log.can, &mut log.bad_messages, data),
@@ -134,6 +151,9 @@ pub fn read_log_bytes(bytes: &[u8], with_can: bool) -> Result<TrialLog, String> 
         },
         _ => {}
     })?;
+    log.scene = scene.and_then(|(tf, sc)| {
+        Some(SceneSnapshot { transforms: serde_json::from_slice(&tf).ok()?, scene: serde_json::from_slice(&sc).ok()? })
+    });
     let mut damage = scan.damage;
     log.metadata_check = match &scan.metadata {
         None => MetadataCheck::Missing,

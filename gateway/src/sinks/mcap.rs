@@ -3,6 +3,10 @@
 //! JSON messages with `jsonschema` schemas derived from the record types; zstd
 //! chunks of at most 256 KiB, and a chunk is closed and flushed to the file at least
 //! once a second, so a killed trial loses at most about a second.
+//!
+//! Beside the records, the arm's view in Foxglove's own schemas ([`crate::view`]):
+//! `/tf` every [`TF_EVERY`] cycles and `/scene` every [`SCENE_EVERY`], so that the
+//! log opened in Foxglove shows the arm in 3D as the live view did.
 
 use super::{Sink, SinkStats, TrialInfo, TrialSink};
 use crate::log::{schema, CanRecord, EventRecord, LogItem, TimingRecord};
@@ -23,14 +27,22 @@ pub const CHUNK_BYTES: u64 = 256 * 1024;
 /// Longest time between chunk flushes.
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
-/// The channels, in the order of [`crate::log::LogStats::messages`].
-const TOPICS: [&str; 4] = ["/control", "/timing", "/can", "/events"];
+/// The channels, in the order of [`crate::log::LogStats::messages`], then the view's.
+const TOPICS: [&str; 6] = ["/control", "/timing", "/can", "/events", crate::view::TF, crate::view::SCENE];
+
+/// `/tf` in the log: every 10th cycle, 100 Hz at the paper's period (a 3D view
+/// needs no more; every cycle would double the log).
+pub const TF_EVERY: u64 = 10;
+/// `/scene` in the log: every 100th cycle (a multiple of [`TF_EVERY`], so each
+/// scene has the transforms of its own cycle).
+pub const SCENE_EVERY: u64 = 100;
 
 /// Writes a trial's records to one MCAP file.
 pub struct McapSink<R> {
     w: Writer<BufWriter<File>>,
-    channels: [u16; 4],
-    seq: [u32; 4],
+    channels: [u16; 6],
+    seq: [u32; 6],
+    view: Option<crate::view::ArmView>,
     buf: Vec<u8>,
     last_flush: Instant,
     timed_flushes: u64,
@@ -41,7 +53,12 @@ pub struct McapSink<R> {
 impl<R: Serialize + JsonSchema> McapSink<R> {
     /// Create `path`, with the channels and the `trial` metadata (config, versions),
     /// sealed with its checksum.
-    pub fn create(path: &Path, metadata: &BTreeMap<String, String>) -> Result<McapSink<R>, String> {
+    /// `view`: the arm's view to log beside the records (None: records only).
+    pub fn create(
+        path: &Path,
+        metadata: &BTreeMap<String, String>,
+        view: Option<crate::view::ArmView>,
+    ) -> Result<McapSink<R>, String> {
         let at = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
         let f = File::create(path).map_err(|e| at(&e))?;
         let opts = WriteOptions::new()
@@ -61,8 +78,10 @@ impl<R: Serialize + JsonSchema> McapSink<R> {
             ("TimingRecord", schema::of::<TimingRecord>()),
             ("CanRecord", schema::of::<CanRecord>()),
             ("Event", schema::of::<EventRecord>()),
+            (live::foxglove::FRAME_TRANSFORMS, live::foxglove::schema_of::<live::foxglove::FrameTransforms>()),
+            (live::foxglove::SCENE_UPDATE, live::foxglove::schema_of::<live::foxglove::SceneUpdate>()),
         ];
-        let mut channels = [0u16; 4];
+        let mut channels = [0u16; 6];
         for (k, (name, s)) in schemas.iter().enumerate() {
             let sid = w.add_schema(name, "jsonschema", s.as_bytes()).map_err(|e| at(&e))?;
             channels[k] = w.add_channel(sid, TOPICS[k], "json", &BTreeMap::new()).map_err(|e| at(&e))?;
@@ -74,7 +93,8 @@ impl<R: Serialize + JsonSchema> McapSink<R> {
         Ok(McapSink {
             w,
             channels,
-            seq: [0; 4],
+            seq: [0; 6],
+            view,
             buf: Vec::with_capacity(1024),
             last_flush: Instant::now(),
             timed_flushes: 0,
@@ -87,7 +107,36 @@ impl<R: Serialize + JsonSchema> McapSink<R> {
 impl<R: Serialize + JsonSchema + Send + 'static> TrialSink<R> for McapSink<R> {
     /// Every trial writes its log.
     fn for_trial(t: &TrialInfo<'_>) -> Result<Option<Self>, String> {
-        McapSink::create(t.log_path, t.metadata).map(Some)
+        McapSink::create(t.log_path, t.metadata, Some(crate::view::ArmView::of(t.setup))).map(Some)
+    }
+}
+
+impl<R> McapSink<R> {
+    /// The view's messages for record `r`, on their cycles.
+    fn view_messages<C: Serialize>(
+        &mut self,
+        view: &crate::view::ArmView,
+        r: &ControlRecord<C>,
+        ns: u64,
+    ) -> Result<(), String> {
+        if r.cycle.is_multiple_of(TF_EVERY) {
+            self.buf.clear();
+            serde_json::to_writer(&mut self.buf, &view.transforms(r)).map_err(|e| e.to_string())?;
+            self.put(4, ns)?;
+        }
+        if r.cycle.is_multiple_of(SCENE_EVERY) {
+            self.buf.clear();
+            serde_json::to_writer(&mut self.buf, &view.scene(r)).map_err(|e| e.to_string())?;
+            self.put(5, ns)?;
+        }
+        Ok(())
+    }
+
+    /// Write `self.buf` as the next message of channel `k`.
+    fn put(&mut self, k: usize, ns: u64) -> Result<(), String> {
+        let header = MessageHeader { channel_id: self.channels[k], sequence: self.seq[k], log_time: ns, publish_time: ns };
+        self.seq[k] = self.seq[k].wrapping_add(1);
+        self.w.write_to_known_channel(&header, &self.buf).map_err(|e| format!("{}: {e}", self.path.display()))
     }
 }
 
@@ -105,10 +154,15 @@ impl<R: Serialize + JsonSchema> Sink<R> for McapSink<R> {
             LogItem::Event(r) => (3, serde_json::to_writer(&mut self.buf, r)),
         };
         r.map_err(|e| e.to_string())?;
-        let ns = (item.t().max(0.0) * 1e9) as u64;
-        let header = MessageHeader { channel_id: self.channels[k], sequence: self.seq[k], log_time: ns, publish_time: ns };
-        self.seq[k] = self.seq[k].wrapping_add(1);
-        self.w.write_to_known_channel(&header, &self.buf).map_err(|e| format!("{}: {e}", self.path.display()))
+        let ns = crate::view::log_time_ns(item.t());
+        self.put(k, ns)?;
+        if let (LogItem::Control(r), Some(mut view)) = (item, self.view.take()) {
+            view.observe(r);
+            let written = self.view_messages(&view, r, ns);
+            self.view = Some(view);
+            written?;
+        }
+        Ok(())
     }
 
     fn tick(&mut self) -> Result<(), String> {

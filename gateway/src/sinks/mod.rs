@@ -94,4 +94,6 @@ macro_rules! sinks {
 sinks! {
     /// The trial log file.
     mcap::McapSink,
+    /// The live view (Foxglove WebSocket), when `[sinks.live]` asks for it.
+    live::LiveSink,
 }
