@@ -7,4 +7,4 @@ pub mod foxglove;
 pub mod protocol;
 pub mod server;
 
-pub use server::{ChannelId, ChannelSpec, ClientReport, Config, Server, ServerStats};
+pub use server::{parse_addr, ChannelId, ChannelSpec, ClientReport, Config, Server, ServerStats, DEFAULT_ADDR};

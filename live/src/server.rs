@@ -47,6 +47,21 @@ impl Config {
     }
 }
 
+/// The default address: loopback, Foxglove's usual port.
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
+
+/// An address as a user writes it: `host:port` with a numeric host
+/// (`localhost` read as 127.0.0.1), or a port alone, on loopback.
+pub fn parse_addr(s: &str) -> Result<SocketAddr, String> {
+    let s = s.trim();
+    if let Ok(port) = s.parse::<u16>() {
+        return Ok(SocketAddr::from(([127, 0, 0, 1], port)));
+    }
+    s.replacen("localhost:", "127.0.0.1:", 1)
+        .parse()
+        .map_err(|_| format!("`{s}`: expected host:port with a numeric host (127.0.0.1:8765), or a port"))
+}
+
 /// What a channel is: the server gives it an id.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChannelSpec {
@@ -290,6 +305,19 @@ impl Server {
         let mut clients: Vec<ClientReport> = st.clients.values().map(Client::report).collect();
         clients.extend(st.gone.iter().cloned());
         ServerStats { accepted: st.accepted, refused: st.refused, closed_for_messages: st.closed_for_messages, clients }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn addresses_default_to_loopback() {
+        assert_eq!(parse_addr("9000").unwrap(), "127.0.0.1:9000".parse().unwrap());
+        assert_eq!(parse_addr("localhost:8765").unwrap(), "127.0.0.1:8765".parse().unwrap());
+        assert_eq!(parse_addr(" 0.0.0.0:8765").unwrap(), "0.0.0.0:8765".parse().unwrap());
+        assert!(parse_addr("example:80").is_err());
     }
 }
 

@@ -10,6 +10,7 @@ pub mod direct;
 pub mod emulator;
 pub mod faults;
 pub mod front;
+pub mod live_view;
 pub mod plant;
 pub mod run;
 

@@ -9,12 +9,17 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 const USAGE: &str = "\
 usage: sim_drive --iface IFACE --config FILE [--lockstep] [--fault SPEC]... [--seed N] [--truth FILE]
+                 [--live [ADDR]] [--live-rate HZ|all]
        sim_drive --export-eds
   --lockstep     every cycle (a SYNC, or a round of commands) advances the physics exactly one
                  period (default: real time)
   --fault SPEC   kind=drop|delay|freeze|fault|no-heartbeat|silent,node=N,at=CYCLE|at_s=S[,fraction=F][,cycles=K]
   --seed N       seed of the fault generator (default: [sim] seed)
   --truth FILE   write the plant's truth, one JSON line per SYNC
+  --live [ADDR]  serve the plant's truth to Foxglove (WebSocket; /truth, and /tf and /scene as
+                 the gateway's live view) on ADDR: host:port or a port (default 127.0.0.1:8765;
+                 another address than loopback is warned about); watch only
+  --live-rate R  rate of /truth and /tf: Hz, or `all` for every cycle (default 100)
   --export-eds   print the built-in generic profile (a CiA 306 EDS) and exit
 The drives are those of the set-up's [bus] protocol: CiA 402 (\"cia402\"), ODrive axes over
 CANSimple (\"odrive\") or MIT-mode motors (\"mit\"). Each CiA 402 drive serves the data sheet its [[drives]] table names: profile = \"generic\" (the default)
@@ -45,8 +50,17 @@ fn run() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (mut iface, mut config, mut lockstep, mut faults, mut seed, mut truth) =
         (None, None, false, Vec::new(), None, None);
-    let mut it = args.iter();
+    let (mut live, mut live_rate) = (None, None);
+    let mut it = args.iter().peekable();
     while let Some(a) = it.next() {
+        if a == "--live" {
+            // The address is optional: the next argument is it unless it is an option.
+            live = Some(match it.peek() {
+                Some(v) if !v.starts_with("--") => it.next().cloned().unwrap_or_default(),
+                _ => live::DEFAULT_ADDR.to_string(),
+            });
+            continue;
+        }
         let mut val = || it.next().cloned().ok_or(format!("{a} needs a value\n{USAGE}"));
         match a.as_str() {
             "--iface" => iface = Some(val()?),
@@ -55,6 +69,7 @@ fn run() -> Result<(), String> {
             "--fault" => faults.push(val()?),
             "--seed" => seed = Some(val()?.parse::<u64>().map_err(|e| format!("--seed: {e}"))?),
             "--truth" => truth = Some(val()?),
+            "--live-rate" => live_rate = Some(val()?),
             "--export-eds" => {
                 print!("{}", drivers::device::profile::GENERIC_EDS);
                 return Ok(());
@@ -87,11 +102,40 @@ fn run() -> Result<(), String> {
     let mut bus =
         SocketCanBus::open(&iface, &sim_drive::run::acceptance_of(&setup.models), false).map_err(|e| e.to_string())?;
     let mut emu = Emulator::try_new(cfg).map_err(|e| e.to_string())?;
+    let mut view = match &live {
+        Some(addr) => {
+            let addr = live::parse_addr(addr).map_err(|e| format!("--live: {e}"))?;
+            let every = match live_rate.as_deref() {
+                None => (0.01 / setup.period).round().max(1.0) as u64,
+                Some("all") => 1,
+                Some(r) => match r.parse::<f64>() {
+                    Ok(hz) if hz > 0.0 && hz <= 1.0 / setup.period * (1.0 + 1e-9) => {
+                        (1.0 / (hz * setup.period)).round().max(1.0) as u64
+                    }
+                    _ => {
+                        return Err(format!(
+                            "--live-rate {r}: Hz above 0 and at most {} Hz, or `all`",
+                            1.0 / setup.period
+                        ))
+                    }
+                },
+            };
+            let links = live::arm_view::Links { l1: setup.arm.l1, l2: setup.arm.l2 };
+            let v = sim_drive::live_view::TruthView::start(addr, every, setup.period, links)?;
+            eprintln!("sim_drive: live view of the plant's truth: ws://{}", v.local_addr());
+            Some(v)
+        }
+        None if live_rate.is_some() => return Err(format!("--live-rate needs --live\n{USAGE}")),
+        None => None,
+    };
     let mut truth_out = match &truth {
         Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| format!("{p}: {e}"))?)),
         None => None,
     };
     let truth_line = |t: &sim_drive::TruthRecord| {
+        if let Some(v) = view.as_mut() {
+            v.push(t);
+        }
         if let Some(w) = truth_out.as_mut() {
             let _ = serde_json::to_writer(&mut *w, t);
             let _ = w.write_all(b"\n");
@@ -103,6 +147,11 @@ fn run() -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     if let Some(mut w) = truth_out {
         w.flush().map_err(|e| format!("truth log: {e}"))?;
+    }
+    if let Some(v) = view.take() {
+        if v.dropped() > 0 {
+            eprintln!("sim_drive: live: {} truth records not taken by the view's ring", v.dropped());
+        }
     }
     println!("{}", serde_json::to_string(&summary).unwrap_or_default());
     Ok(())

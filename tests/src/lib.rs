@@ -51,6 +51,20 @@ pub fn workspace_bin(name: &str) -> std::path::PathBuf {
 /// single cycle (seen once in CI). Tests that time SDO transfers do not use it.
 pub const VM_SDO_SLACK: [&str; 2] = ["--set", "bus.sdo_timeout_ms=1000"];
 
+/// [`VM_SDO_SLACK`] and the heartbeat consumer times: the same VM stalls have
+/// outlasted the drives' 300 ms consumer time of the gateway's heartbeat (0x1016,
+/// EMCY 0x8130) and the master's of theirs. For tests whose subject is neither
+/// the set-up nor a lost heartbeat; the master-loss timing has its own tests
+/// (the SIGKILL ones, shipped values).
+pub const VM_CIA_SLACK: [&str; 6] = [
+    "--set",
+    "bus.sdo_timeout_ms=1000",
+    "--set",
+    "bus.gateway_heartbeat_timeout_ms=900",
+    "--set",
+    "bus.heartbeat_timeout_ms=2000",
+];
+
 /// The repository's root folder.
 pub fn repo_root() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

@@ -28,7 +28,7 @@ fn trial(iface: &str, dir: &Path, seconds: u32) -> Child {
     Command::new(workspace_bin("gateway"))
         .args(["trial", "--controller", "dahl", "--seconds", &seconds.to_string(), "--out", dir.to_str().unwrap()])
         .args(["--iface", iface])
-        .args(system_tests::VM_SDO_SLACK)
+        .args(system_tests::VM_CIA_SLACK)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

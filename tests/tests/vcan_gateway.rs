@@ -39,15 +39,8 @@ fn text(o: &Output) -> String {
 fn default_trial_over_vcan_matches_in_process() {
     let iface = vcan_ifaces(1)[0].clone();
     let (a, b) = (tmpdir("inproc"), tmpdir("vcan"));
-    // VM slack: this VM (QEMU without KVM) stalls whole at times for longer than
-    // the drives' 300 ms consumer time of the gateway's heartbeat (0x1016), which
-    // a lockstep trial would then end on; what is compared is the trajectory, and
-    // the master-loss timing has its own test (the SIGKILL one, shipped values).
-    let slack = [
-        &["--set", "bus.gateway_heartbeat_timeout_ms=900", "--set", "bus.heartbeat_timeout_ms=2000"][..],
-        &system_tests::VM_SDO_SLACK,
-    ]
-    .concat();
+    // VM slack (see `VM_CIA_SLACK`): what is compared is the trajectory.
+    let slack = system_tests::VM_CIA_SLACK;
     let o1 = gateway(&[&["trial", "--seconds", "4", "--out", a.to_str().unwrap()][..], &slack].concat());
     let o2 =
         gateway(&[&["trial", "--seconds", "4", "--out", b.to_str().unwrap(), "--iface", &iface][..], &slack].concat());
