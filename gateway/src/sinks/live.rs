@@ -29,8 +29,7 @@ use std::marker::PhantomData;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 
-/// The default address: loopback, Foxglove's usual port.
-pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
+pub use live::DEFAULT_ADDR;
 /// The default rate of the per-cycle channels, Hz: smooth plots, a tenth of the
 /// data.
 pub const DEFAULT_RATE_HZ: f64 = 100.0;
@@ -118,14 +117,7 @@ impl Rate {
 impl LiveSettings {
     /// The socket address: `host:port`, or a port on loopback.
     pub fn socket_addr(&self) -> Result<SocketAddr, String> {
-        let s = self.addr.trim();
-        if let Ok(port) = s.parse::<u16>() {
-            return Ok(SocketAddr::from(([127, 0, 0, 1], port)));
-        }
-        let with_localhost = s.replacen("localhost:", "127.0.0.1:", 1);
-        with_localhost.parse().map_err(|_| {
-            format!("sinks.live.addr: `{s}`: expected host:port with a numeric host (127.0.0.1:8765), or a port")
-        })
+        live::parse_addr(&self.addr).map_err(|e| format!("sinks.live.addr: {e}"))
     }
 }
 
@@ -276,12 +268,9 @@ mod tests {
     }
 
     #[test]
-    fn addresses_default_to_loopback() {
-        let s = |a: &str| LiveSettings { addr: a.into(), rate_hz: Rate::default(), max_clients: 8, queue: 16 };
-        assert_eq!(s("9000").socket_addr().unwrap(), "127.0.0.1:9000".parse().unwrap());
-        assert_eq!(s("localhost:8765").socket_addr().unwrap(), "127.0.0.1:8765".parse().unwrap());
-        assert_eq!(s("0.0.0.0:8765").socket_addr().unwrap(), "0.0.0.0:8765".parse().unwrap());
-        assert!(s("example:80").socket_addr().unwrap_err().starts_with("sinks.live.addr"));
+    fn a_bad_address_names_the_field() {
+        let s = LiveSettings { addr: "example:80".into(), rate_hz: Rate::default(), max_clients: 8, queue: 16 };
+        assert!(s.socket_addr().unwrap_err().starts_with("sinks.live.addr: `example:80`"));
     }
 
     #[test]
