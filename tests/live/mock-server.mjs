@@ -5,10 +5,12 @@
 // trajectory. It is not a test of the gateway; selftest.mjs runs watch.mjs
 // against it.
 //
-// Usage: node mock-server.mjs [--port P] [--seconds S] [--rate HZ|all] [--log FILE]
+// Usage: node mock-server.mjs [--port P] [--seconds S] [--rate HZ|all] [--log FILE] [--trials N]
 // Prints `mock: live view: ws://127.0.0.1:PORT` on stderr when listening, runs
 // S seconds of 1 kHz cycles on the wall clock, writes every cycle's
-// [cycle, t, q0, q1] to FILE (the stand-in for the MCAP log), then closes.
+// [cycle, t, q0, q1] to FILE (the stand-in for the MCAP log), then closes. With
+// --trials N, N such trials one after the other, each on channels of its own
+// (the log then holds the last).
 
 import wsProtocol from "@foxglove/ws-protocol";
 import { WebSocketServer } from "ws";
@@ -25,6 +27,7 @@ const port = Number(arg("--port", "0"));
 const seconds = Number(arg("--seconds", "3"));
 const rate = arg("--rate", "100");
 const logFile = arg("--log", undefined);
+const trials = Number(arg("--trials", "1"));
 const n = rate === "all" ? 1 : Math.round(1000 / Number(rate));
 const l1 = 0.45;
 const l2 = 0.45;
@@ -80,14 +83,16 @@ const tfSchema = {
 const timingSchema = { type: "object", properties: { cycle: { type: "integer" } }, required: ["cycle"] };
 
 const server = new FoxgloveServer({ name: "mock gateway", capabilities: [] });
-const ch = {
+// The channels of one trial: each trial advertises its own, as the gateway does.
+const advertiseAll = () => ({
   control: server.addChannel({ topic: "/control", encoding: "json", schemaName: "ControlRecord", schemaEncoding: "jsonschema", schema: JSON.stringify(controlSchema) }),
   timing: server.addChannel({ topic: "/timing", encoding: "json", schemaName: "TimingRecord", schemaEncoding: "jsonschema", schema: JSON.stringify(timingSchema) }),
   events: server.addChannel({ topic: "/events", encoding: "json", schemaName: "Event", schemaEncoding: "jsonschema", schema: "{}" }),
   tf: server.addChannel({ topic: "/tf", encoding: "json", schemaName: "foxglove.FrameTransforms", schemaEncoding: "jsonschema", schema: JSON.stringify(tfSchema) }),
   scene: server.addChannel({ topic: "/scene", encoding: "json", schemaName: "foxglove.SceneUpdate", schemaEncoding: "jsonschema", schema: "{}" }),
-};
-const channelIds = new Set(Object.values(ch));
+});
+let ch = advertiseAll();
+let channelIds = new Set(Object.values(ch));
 
 const wss = new WebSocketServer({
   host: "127.0.0.1",
@@ -150,18 +155,25 @@ wss.on("listening", () => {
 const enc = (o) => new TextEncoder().encode(JSON.stringify(o));
 const rot = (a) => ({ x: 0, y: 0, z: Math.sin(a / 2), w: Math.cos(a / 2) });
 
-async function run() {
+async function trial(k) {
+  if (k > 0) {
+    for (const id of channelIds) server.removeChannel(id);
+    ch = advertiseAll();
+    channelIds = new Set(Object.values(ch));
+  }
   const records = [];
   const total = Math.round(seconds * 1000);
   const start = performance.now();
   let cycle = 0;
   let lastScene = -Infinity;
+  // Each trial's arm moves differently, so a part of a stream names its trial.
+  const q0 = 0.3 + 0.1 * k;
   while (cycle < total) {
     // Catch up with the wall clock at 1 kHz, one batch per timer tick.
     const due = Math.min(total, Math.floor(performance.now() - start) + 1);
     for (; cycle < due; cycle++) {
       const t = cycle * 0.001;
-      const q = [0.3 + 0.5 * Math.sin(2 * t) + 1e-17 * cycle, -1.1 + 0.25 * Math.cos(3 * t) / 3];
+      const q = [q0 + 0.5 * Math.sin(2 * t) + 1e-17 * cycle, -1.1 + 0.25 * Math.cos(3 * t) / 3];
       records.push([cycle, t, q[0], q[1]]);
       const ts = BigInt(Math.trunc(t * 1e9));
       if (cycle % n === 0) {
@@ -183,6 +195,12 @@ async function run() {
     }
     await new Promise((r) => setTimeout(r, 1));
   }
+  return records;
+}
+
+async function run() {
+  let records = [];
+  for (let k = 0; k < trials; k++) records = await trial(k);
   if (logFile) {
     const fs = await import("node:fs");
     fs.writeFileSync(logFile, JSON.stringify(records));

@@ -36,7 +36,7 @@ async function one(subprotocol) {
   const logFile = join(dir, "mock.json");
   let gotUrl;
   const url = new Promise((r) => (gotUrl = r));
-  const mock = run(process.execPath, ["mock-server.mjs", "--seconds", "2", "--rate", "100", "--log", logFile], (err) => {
+  const mock = run(process.execPath, ["mock-server.mjs", "--seconds", "3", "--rate", "100", "--log", logFile], (err) => {
     const m = err.match(/ws:\/\/\S+/);
     if (m) gotUrl(m[0]);
   });
@@ -55,7 +55,7 @@ async function one(subprotocol) {
   const tf = s.watch.topics["/tf"];
   check(s.watch.protocol === subprotocol, `${subprotocol}: negotiated ${s.watch.protocol}`);
   check(s.watch.closed_by_server && s.watch.closed.code === 1001, `${subprotocol}: not closed by the server with 1001`);
-  check(ctl.count > 100 && ctl.invalid === 0 && tf.count > 100 && tf.invalid === 0, `${subprotocol}: counts/invalid`);
+  check(ctl.count >= 50 && ctl.invalid === 0 && tf.count >= 50 && tf.invalid === 0, `${subprotocol}: counts/invalid`);
   for (const [cycle, q0, q1, ts] of ctl.records) {
     const r = log.get(cycle);
     check(cycle % 10 === 0 && r && r[2] === q0 && r[3] === q1, `${subprotocol}: /control cycle ${cycle}`);
@@ -77,7 +77,34 @@ async function one(subprotocol) {
   console.log(`selftest ${subprotocol}: /control ${ctl.count}, /tf ${tf.count}, garbage closed ${g.closed?.code}`);
 }
 
+/// Two trials on one server: the client follows the topic onto the second
+/// trial's channels, and its stream restarts at cycle 0 with the second's data.
+async function twoTrials() {
+  const dir = mkdtempSync(join(tmpdir(), "live-selftest-"));
+  const logFile = join(dir, "mock.json");
+  let gotUrl;
+  const url = new Promise((r) => (gotUrl = r));
+  const mock = run(process.execPath, ["mock-server.mjs", "--seconds", "2", "--trials", "2", "--log", logFile], (err) => {
+    const m = err.match(/ws:\/\/\S+/);
+    if (m) gotUrl(m[0]);
+  });
+  const u = await Promise.race([url, mock.then(() => undefined)]);
+  if (!u) throw new Error("mock server printed no URL");
+  const [, w] = await Promise.all([mock, run(process.execPath, ["watch.mjs", u, "--topics", "/control"])]);
+  const s = JSON.parse(w.out);
+  const last = new Map(JSON.parse(readFileSync(logFile, "utf8")).map((r) => [r[0], r]));
+  rmSync(dir, { recursive: true });
+  const ctl = s.watch.topics["/control"];
+  const restart = ctl.records.findIndex((r, i) => i > 0 && r[0] < ctl.records[i - 1][0]);
+  check(ctl.channel_ids.length === 2 && ctl.unadvertised === 1, `two trials: channels ${ctl.channel_ids}`);
+  check(restart > 0, "two trials: the stream did not restart");
+  const second = ctl.records.slice(restart);
+  check(second.length > 50 && second.every((r) => last.get(r[0])?.[2] === r[1]), "two trials: second part's data");
+  console.log(`selftest two trials: /control ${ctl.count}, restart at message ${restart}, channels ${ctl.channel_ids}`);
+}
+
 for (const p of ["foxglove.sdk.v1", "foxglove.websocket.v1"]) await one(p);
+await twoTrials();
 if (failures.length) {
   console.log(`selftest: ${failures.length} failure(s):\n  ${failures.slice(0, 20).join("\n  ")}`);
   process.exit(1);

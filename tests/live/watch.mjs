@@ -12,7 +12,9 @@
 //
 // Watching: subscribes to the topics, decodes each message (JSON.parse) and
 // validates it against the schema its channel advertised (ajv), until the
-// server closes the connection (--until-close, the default) or S seconds.
+// server closes the connection (--until-close, the default) or S seconds. A
+// topic withdrawn and advertised anew on another channel (the next trial of one
+// command) is subscribed again, as a viewer does.
 //
 // Checks (each on its own connection, concurrently with the watch):
 //   garbage-text     text that is not JSON
@@ -169,12 +171,16 @@ function connect(label) {
     openedAt: undefined,
     protocol: undefined,
     serverInfo: undefined,
-    channels: new Map(), // id -> channel
+    channels: new Map(), // id -> channel, as advertised now
+    everAdvertised: [], // every channel advertised on this connection, with when
+    unadvertisedIds: [],
     byTopic: new Map(), // topic -> channel
     statuses: [],
     errors: [],
     closed: undefined, // { code, reason, at }
     onMessage: () => {},
+    onAdvertise: () => {},
+    onUnadvertise: () => {},
     waiters: [],
   };
   const wake = () => {
@@ -192,9 +198,21 @@ function connect(label) {
   });
   client.on("advertise", (chs) => {
     for (const ch of chs) {
+      c.everAdvertised.push({ ...ch, at: now() });
       c.channels.set(ch.id, ch);
       c.byTopic.set(ch.topic, ch);
     }
+    c.onAdvertise(chs);
+    wake();
+  });
+  client.on("unadvertise", (ids) => {
+    for (const id of ids) {
+      c.unadvertisedIds.push({ id, at: now() });
+      const ch = c.channels.get(id);
+      c.channels.delete(id);
+      if (ch && c.byTopic.get(ch.topic)?.id === id) c.byTopic.delete(ch.topic);
+    }
+    c.onUnadvertise(ids);
     wake();
   });
   client.on("status", (s) => {
@@ -237,13 +255,15 @@ function connectionSummary(c) {
     server_info: c.serverInfo
       ? { name: c.serverInfo.name, capabilities: c.serverInfo.capabilities, supportedEncodings: c.serverInfo.supportedEncodings }
       : null,
-    advertised: [...c.channels.values()].map((ch) => ({
+    advertised: c.everAdvertised.map((ch) => ({
       id: ch.id,
+      at: ch.at,
       topic: ch.topic,
       encoding: ch.encoding,
       schemaName: ch.schemaName,
       schemaEncoding: ch.schemaEncoding,
     })),
+    unadvertised: c.unadvertisedIds,
     statuses: c.statuses,
     errors: c.errors,
     closed: c.closed ?? null,
@@ -280,18 +300,38 @@ async function runWatch() {
   const c = connect("watch");
   await until(c, () => c.closed || opts.topics.every((t) => c.byTopic.has(t)), 10);
   const subs = new Map(); // subscription id -> topic state
+  // Subscribe to a topic's channel, with a validator from its schema. A server
+  // may withdraw a channel and advertise the topic anew (a new trial): the new
+  // channel is subscribed as a viewer would, and counted.
+  const take = (st, ch) => {
+    const v = compileSchema(ch);
+    Object.assign(st, {
+      advertised: true,
+      schemaName: ch.schemaName,
+      encoding: ch.encoding,
+      schemaEncoding: ch.schemaEncoding ?? null,
+      schema_dialect: v.dialect ?? null,
+      schema_error: st.schema_error ?? v.error ?? null,
+      schema_warnings: v.warnings ?? [],
+      validate: v.validate,
+    });
+    st.channel_ids.push(ch.id);
+    st.subscriptions.push({ channel_id: ch.id, at: now(), first_message_at: null, first_ts: null });
+    subs.set(c.client.subscribe(ch.id), { st, sub: st.subscriptions[st.subscriptions.length - 1] });
+  };
   for (const topic of opts.topics) {
-    const ch = c.byTopic.get(topic);
     const st = {
       topic,
-      channel_id: ch?.id ?? null,
-      advertised: ch !== undefined,
-      schemaName: ch?.schemaName ?? null,
-      encoding: ch?.encoding ?? null,
-      schemaEncoding: ch?.schemaEncoding ?? null,
+      channel_ids: [],
+      subscriptions: [],
+      advertised: false,
+      schemaName: null,
+      encoding: null,
+      schemaEncoding: null,
       schema_dialect: null,
       schema_error: null,
       schema_warnings: [],
+      unadvertised: 0,
       count: 0,
       undecodable: 0,
       invalid: 0,
@@ -302,17 +342,28 @@ async function runWatch() {
       records: [],
     };
     watch.topics[topic] = st;
-    if (!ch) continue;
-    const v = compileSchema(ch);
-    st.schema_dialect = v.dialect ?? null;
-    st.schema_error = v.error ?? null;
-    st.schema_warnings = v.warnings ?? [];
-    st.validate = v.validate;
-    subs.set(c.client.subscribe(ch.id), st);
+    const ch = c.byTopic.get(topic);
+    if (ch) take(st, ch);
   }
+  c.onAdvertise = (chs) => {
+    for (const ch of chs) {
+      const st = watch.topics[ch.topic];
+      if (st && !st.channel_ids.includes(ch.id)) take(st, ch);
+    }
+  };
+  c.onUnadvertise = (ids) => {
+    for (const st of Object.values(watch.topics)) {
+      if (ids.some((id) => st.channel_ids.includes(id))) st.unadvertised++;
+    }
+  };
   c.onMessage = (m) => {
-    const st = subs.get(m.subscriptionId);
-    if (!st) return;
+    const entry = subs.get(m.subscriptionId);
+    if (!entry) return;
+    const { st, sub } = entry;
+    if (sub.first_message_at === null) {
+      sub.first_message_at = now();
+      sub.first_ts = ns(m.timestamp);
+    }
     st.count++;
     if (st.last_ts !== null && m.timestamp < st.last_ts) st.non_monotonic++;
     st.last_ts = m.timestamp;

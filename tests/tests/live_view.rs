@@ -335,7 +335,6 @@ fn live_view_matches_the_log(subprotocol: &str) {
     assert_advertised(w, subprotocol);
     assert_eq!(w["closed_by_server"], true, "the server did not close the connection at the end: {}", w["closed"]);
     println!("{subprotocol}: closed by the server with {} at {:.2} s", w["closed"]["code"], f(&w["closed"]["at"]));
-    assert_closed_cleanly(&w["closed"], "at the command's end");
     let ctl = &w["topics"]["/control"];
     let tf = &w["topics"]["/tf"];
     assert_valid(ctl, "/control");
@@ -352,15 +351,14 @@ fn live_view_matches_the_log(subprotocol: &str) {
     let t = check_tf(tf, &log, subprotocol);
     assert_coverage(subprotocol, "/tf", t, total);
     let last = ctl["records"].as_array().unwrap().last().unwrap()[0].as_u64().unwrap();
-    println!(
-        "{subprotocol}: last /control cycle received {last}, the log's last {}",
-        log.control.last().unwrap().cycle
-    );
+    let last_due = log.control.iter().rev().find(|r| r.cycle % EVERY == 0).unwrap().cycle;
+    println!("{subprotocol}: last /control cycle received {last}, the log's last decimated cycle {last_due}");
     let counts = topic_counts(&mcap);
     println!("{subprotocol}: the log's messages per topic {counts:?}");
     for topic in ["/control", "/tf", "/scene"] {
         assert!(counts.get(topic).copied().unwrap_or(0) > 0, "the log has no {topic}: {counts:?}");
     }
+    assert_closed_cleanly(&w["closed"], "at the command's end");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -402,7 +400,6 @@ fn misbehaving_clients_are_closed_and_the_trial_goes_on() {
     let ctl = &w["topics"]["/control"];
     assert_valid(ctl, "/control");
     let watched_last = ctl["records"].as_array().unwrap().last().unwrap()[0].as_u64().unwrap();
-    assert_closed_cleanly(&w["closed"], "the watcher, at the command's end");
     let c = check_control(ctl, &log, "watcher beside misbehaving clients");
     assert_coverage("watcher beside misbehaving clients", "/control", c, log.control.len());
 
@@ -460,6 +457,7 @@ fn misbehaving_clients_are_closed_and_the_trial_goes_on() {
             "{name}: no `gateway: live:` line on stderr with what the client was told ({told:?}):\n{stderr}"
         );
     }
+    assert_closed_cleanly(&w["closed"], "the watcher, at the command's end");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -488,6 +486,18 @@ fn one_server_lives_through_both_trials() {
         }
         parts.last_mut().unwrap().push(r);
     }
+    for (i, p) in parts.iter().enumerate() {
+        let (a, b) = (&p[0][0], &p.last().unwrap()[0]);
+        println!("both trials: the stream's part {} has {} messages, cycles {a}..={b}", i + 1, p.len());
+    }
+    println!(
+        "both trials: /control channels subscribed {}, withdrawn {}; the connection ended {} at {:.2} s",
+        w["topics"]["/control"]["channel_ids"],
+        w["topics"]["/control"]["unadvertised"],
+        w["closed"],
+        f(&summary["elapsed_s"])
+    );
+    println!("the gateway's stderr:\n{stderr}");
     assert_eq!(parts.len(), 2, "the stream should restart once, for the second trial");
     let mut logs: Vec<(String, TrialLog)> = std::fs::read_dir(&dir)
         .unwrap()
