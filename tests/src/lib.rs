@@ -51,18 +51,23 @@ pub fn workspace_bin(name: &str) -> std::path::PathBuf {
 /// single cycle (seen once in CI). Tests that time SDO transfers do not use it.
 pub const VM_SDO_SLACK: [&str; 2] = ["--set", "bus.sdo_timeout_ms=1000"];
 
-/// [`VM_SDO_SLACK`] and the heartbeat consumer times: the same VM stalls have
-/// outlasted the drives' 300 ms consumer time of the gateway's heartbeat (0x1016,
-/// EMCY 0x8130) and the master's of theirs. For tests whose subject is neither
-/// the set-up nor a lost heartbeat; the master-loss timing has its own tests
-/// (the SIGKILL ones, shipped values).
-pub const VM_CIA_SLACK: [&str; 6] = [
+/// [`VM_SDO_SLACK`], the heartbeat consumer times and the lockstep reply wait:
+/// the same VM stalls have outlasted the drives' 300 ms consumer time of the
+/// gateway's heartbeat (0x1016, EMCY 0x8130), the master's of theirs, and the
+/// 250 ms a lockstep cycle waits for its replies (a sample counted missing there
+/// changes the trajectory). The wait stays below the gateway heartbeat's 900 ms,
+/// so a healthy drive never loses the gateway first. For tests whose subject is
+/// neither the set-up nor a lost heartbeat or reply; the master-loss timing has
+/// its own tests (the SIGKILL ones, shipped values).
+pub const VM_CIA_SLACK: [&str; 8] = [
     "--set",
     "bus.sdo_timeout_ms=1000",
     "--set",
     "bus.gateway_heartbeat_timeout_ms=900",
     "--set",
     "bus.heartbeat_timeout_ms=2000",
+    "--set",
+    "runtime.lockstep_reply_timeout_ms=800",
 ];
 
 /// The repository's root folder.

@@ -60,7 +60,7 @@ fn read_until(
                 if v["op"] == "advertise" {
                     let subs: Vec<serde_json::Value> = v["channels"]
                         .as_array()
-                        .map(|a| a.iter().map(|c| c["id"].clone()).collect())
+                        .map(|a| a.iter().map(|c| c["id"].clone()).collect::<Vec<_>>())
                         .unwrap_or_default()
                         .into_iter()
                         .map(|id| {
