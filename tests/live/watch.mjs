@@ -393,6 +393,8 @@ async function runWatch() {
       st.records.push([ts, a.q?.[0] ?? null, a.q?.[1] ?? null, a.stamps]);
     } else if (topic === "/timing") {
       st.records.push([msg.cycle, ts]);
+    } else if (topic === "/events") {
+      st.records.push([ts, msg]);
     } else {
       st.records.push([ts]);
     }

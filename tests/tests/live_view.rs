@@ -295,6 +295,60 @@ fn check_tf(topic: &Value, log: &TrialLog, what: &str) -> (usize, usize) {
     (seen.len(), expected)
 }
 
+/// `/timing`: decimated like `/control`, each record one of the log's.
+fn check_timing(topic: &Value, log: &TrialLog, what: &str, total_cycles: usize) {
+    assert_valid(topic, "/timing");
+    let logged: HashSet<(u64, u64)> = log.timing.iter().map(|r| (r.cycle, t_ns(r.t))).collect();
+    let mut seen = HashSet::new();
+    for r in topic["records"].as_array().unwrap() {
+        let (cycle, ts) = (r[0].as_u64().unwrap(), ns(&r[1]));
+        assert_eq!(cycle % EVERY, 0, "{what}: /timing cycle {cycle} is not a multiple of {EVERY}");
+        assert!(logged.contains(&(cycle, ts)), "{what}: /timing cycle {cycle} at {ts} ns is not in the log");
+        seen.insert((cycle, ts));
+    }
+    let (lo, hi) = (seen.iter().map(|x| x.0).min().unwrap(), seen.iter().map(|x| x.0).max().unwrap());
+    let expected = logged.iter().filter(|(c, _)| c % EVERY == 0 && (lo..=hi).contains(c)).count();
+    assert_coverage(what, "/timing", (seen.len(), expected), total_cycles);
+}
+
+/// `/events`: every event of the log from the client's first `/control` on,
+/// each equal to the log's (the same JSON), stamped with its time.
+fn check_events(topic: &Value, log: &TrialLog, from_ns: u64, what: &str) {
+    assert_valid(topic, "/events");
+    let got: Vec<(u64, &Value)> = topic["records"].as_array().unwrap().iter().map(|r| (ns(&r[0]), &r[1])).collect();
+    let due: Vec<(u64, Value)> = log
+        .events
+        .iter()
+        .filter(|e| t_ns(e.t) >= from_ns)
+        .map(|e| (t_ns(e.t), serde_json::to_value(e).unwrap()))
+        .collect();
+    println!("{what}: /events received {}, the log has {} from the first /control received on", got.len(), due.len());
+    for (ts, e) in &due {
+        assert!(got.iter().any(|(t, g)| t == ts && *g == e), "{what}: event at {ts} ns not received: {e}");
+    }
+    for (ts, g) in &got {
+        assert!(
+            log.events.iter().any(|e| t_ns(e.t) == *ts && serde_json::to_value(e).unwrap() == **g),
+            "{what}: received event at {ts} ns is not the log's: {g}"
+        );
+    }
+}
+
+/// `/scene`: at most 20 Hz, on cycles that carry `/tf`.
+fn check_scene(topic: &Value, log: &TrialLog, what: &str) {
+    assert_valid(topic, "/scene");
+    let by_ns: HashMap<u64, u64> = log.control.iter().map(|r| (t_ns(r.t), r.cycle)).collect();
+    let stamps: Vec<u64> = topic["records"].as_array().unwrap().iter().map(|r| ns(&r[0])).collect();
+    for ts in &stamps {
+        let cycle = by_ns.get(ts).unwrap_or_else(|| panic!("{what}: /scene at {ts} ns is no cycle's time"));
+        assert_eq!(cycle % EVERY, 0, "{what}: /scene at cycle {cycle}, not one of /tf's");
+    }
+    let gap = stamps.windows(2).map(|w| w[1].saturating_sub(w[0])).min().unwrap_or(u64::MAX);
+    println!("{what}: /scene received {}, shortest interval {:.1} ms", stamps.len(), gap as f64 * 1e-6);
+    // 50 ms less a nanosecond: the stamps are truncated from f64 times.
+    assert!(gap >= 49_999_999, "{what}: /scene faster than 20 Hz: {gap} ns between two");
+}
+
 /// l1 and l2 of the embedded default set-up (the one `gateway trial` runs).
 fn link_lengths() -> (f64, f64) {
     let text = std::fs::read_to_string(repo_root().join("config/cicese-arm.toml")).unwrap();
@@ -324,7 +378,14 @@ fn live_view_matches_the_log(subprotocol: &str) {
     require_client();
     let seconds = 4.0;
     let trial = start_trial(subprotocol, Some("dahl"), seconds, "100");
-    let client = spawn_client(&[&trial.url, "--subprotocol", subprotocol, "--topics", "/control,/tf", "--until-close"]);
+    let client = spawn_client(&[
+        &trial.url,
+        "--subprotocol",
+        subprotocol,
+        "--topics",
+        "/control,/tf,/timing,/events,/scene",
+        "--until-close",
+    ]);
     let summary = client_summary(client);
     let (status, stderr, dir) = trial.finish(Duration::from_secs(90));
     assert!(status.success(), "gateway trial failed ({status}):\n{stderr}");
@@ -353,6 +414,9 @@ fn live_view_matches_the_log(subprotocol: &str) {
     let last = ctl["records"].as_array().unwrap().last().unwrap()[0].as_u64().unwrap();
     let last_due = log.control.iter().rev().find(|r| r.cycle % EVERY == 0).unwrap().cycle;
     println!("{subprotocol}: last /control cycle received {last}, the log's last decimated cycle {last_due}");
+    check_timing(&w["topics"]["/timing"], &log, subprotocol, total);
+    check_events(&w["topics"]["/events"], &log, ns(&ctl["records"][0][3]), subprotocol);
+    check_scene(&w["topics"]["/scene"], &log, subprotocol);
     let counts = topic_counts(&mcap);
     println!("{subprotocol}: the log's messages per topic {counts:?}");
     for topic in ["/control", "/tf", "/scene"] {
