@@ -16,6 +16,7 @@ pub mod metrics;
 pub mod probe;
 pub mod protocols;
 pub mod record;
+pub mod replay;
 pub mod report;
 pub mod rt;
 pub mod run;

@@ -55,6 +55,14 @@ enum Command {
     /// Prints the fit with uncertainties and a [control.friction] snippet for the
     /// config.
     Identify(IdentifyArgs),
+    /// Run a controller again on a trial's logged measurements and compare its
+    /// torques with the logged ones.
+    ///
+    /// As logged (the log's config and controller), or as now configured
+    /// (--config, --controller): a regression check of a code or gain change
+    /// against real trials. Prints max and RMS difference and the first cycle that
+    /// differs; writes a figure with --out.
+    Replay(ReplayArgs),
     /// Print a shell completion script on stdout.
     Completions {
         /// The shell to complete for.
@@ -199,6 +207,26 @@ struct ReportArgs {
 }
 
 #[derive(clap::Args)]
+struct ReplayArgs {
+    /// Trial log to replay (a truncated one replays what it holds).
+    #[arg(value_name = "FILE.mcap")]
+    file: PathBuf,
+    /// Replay with this set-up instead of the log's own.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Replay this controller instead of the log's.
+    #[arg(long, value_parser = controllers())]
+    controller: Option<Controllers>,
+    /// Print the result as one JSON object (max_abs_diff_nm, rms_diff_nm,
+    /// first_differing_cycle, cycles).
+    #[arg(long)]
+    json: bool,
+    /// Write the figure (replay.png: the torque difference per joint) to DIR.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
 struct IdentifyArgs {
     /// Trial log to fit.
     #[arg(value_name = "FILE.mcap")]
@@ -232,7 +260,11 @@ fn main() -> ExitCode {
     let command = Cli::parse().command;
     if matches!(
         command,
-        Command::CheckConfig(_) | Command::Report(_) | Command::Identify(_) | Command::Completions { .. }
+        Command::CheckConfig(_)
+            | Command::Report(_)
+            | Command::Identify(_)
+            | Command::Replay(_)
+            | Command::Completions { .. }
     ) {
         // A reader that stops early (`gateway check-config … | head`) ends these
         // commands' output, as for any command-line tool, instead of a panic on
@@ -248,6 +280,7 @@ fn main() -> ExitCode {
         Command::CheckConfig(a) => check_config(a),
         Command::Report(a) => report(a),
         Command::Identify(a) => identify(a),
+        Command::Replay(a) => replay(a),
         Command::Probe(a) => gateway::probe::run(a),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "gateway", &mut std::io::stdout());
@@ -340,6 +373,53 @@ fn report(a: ReportArgs) -> Result<(), String> {
     }
     print!("{}", r.markdown);
     println!("wrote {} files to {}", r.files.len(), out.display());
+    Ok(())
+}
+
+fn replay(a: ReplayArgs) -> Result<(), String> {
+    let log = gateway::log::read_log_with(&a.file, false)?;
+    let setup = match &a.config {
+        Some(p) => Some(Setup::load(p).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let kind = match a.controller {
+        Some(c) if c.0.len() == 1 => Some(c.0[0]),
+        Some(_) => return Err("replay: choose one --controller".into()),
+        None => None,
+    };
+    let r =
+        gateway::replay::replay_log(&log, setup.as_ref(), kind).map_err(|e| format!("{}: {e}", a.file.display()))?;
+    if log.state != gateway::log::LogState::Complete {
+        eprintln!(
+            "gateway: note: {}: the log is {}: replaying the {} records it holds",
+            a.file.display(),
+            log.state.name(),
+            log.control.len()
+        );
+    }
+    if let Some(why) = &r.ended_early {
+        eprintln!("gateway: note: replay ended early: {why}");
+    }
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let path = dir.join("replay.png");
+        let title = format!("{}: {} replayed, torque difference", a.file.display(), r.controller);
+        gateway::replay::figure(&r, &path, &title)?;
+        eprintln!("gateway: wrote {}", path.display());
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+    } else {
+        let first = r.first_differing_cycle.map_or("none".to_string(), |c| c.to_string());
+        println!(
+            "{}: {} replayed over {} cycles: max |Δτ| {:.3e} N·m, RMS {:.3e} N·m, first differing cycle {first}",
+            a.file.display(),
+            r.controller,
+            r.cycles,
+            r.max_abs_diff_nm,
+            r.rms_diff_nm
+        );
+    }
     Ok(())
 }
 

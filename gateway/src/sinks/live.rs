@@ -142,6 +142,12 @@ fn server_for(s: &LiveSettings) -> Result<Arc<Server>, String> {
     Ok(srv)
 }
 
+/// The figures of every live server of the process (viewers, what each was
+/// sent and lost).
+pub fn server_stats() -> Vec<live::ServerStats> {
+    SERVERS.lock().unwrap_or_else(|e| e.into_inner()).iter().map(|(_, s)| s.stats()).collect()
+}
+
 /// Close every live server of the process: each viewer is told it goes away.
 /// Called when the command's trials are over.
 pub fn close_servers() {

@@ -113,6 +113,7 @@ struct Figures {
     rss_peak_mb: Vec<f64>,
     received: Vec<f64>,
     overruns: Vec<f64>,
+    dropped: Vec<f64>,
 }
 
 fn pct(v: &mut [f64], p: f64) -> f64 {
@@ -158,12 +159,21 @@ fn run_case(e: &EmulatedSetup, case: &Case, seconds: f64, rate: &str, f: &mut Fi
             }
         })
     };
+    let dropped_before: u64 = gateway::sinks::live::server_stats().iter().map(|s| s.dropped()).sum();
     let r = run_trial(&spec, Arc::new(AtomicBool::new(false)), |_| {}).expect("trial");
     sampling.store(false, Ordering::Relaxed);
     let _ = sampler.join();
     quit.store(true, Ordering::Relaxed);
     for v in viewers {
         let _ = v.join();
+    }
+    // The viewers' own connections close on their side; give the server a moment
+    // to file their reports.
+    std::thread::sleep(Duration::from_millis(200));
+    let dropped_after: u64 = gateway::sinks::live::server_stats().iter().map(|s| s.dropped()).sum();
+    f.dropped.push(dropped_after.saturating_sub(dropped_before) as f64);
+    for w in &r.warnings {
+        eprintln!("bench_live: {}: {w}", case.name);
     }
     assert_eq!(r.outcome.reason, gateway::log::StopReason::Completed, "{}: the trial did not complete", case.name);
     let log = gateway::log::read_log_with(&r.log_path, false).expect("log");
@@ -209,12 +219,20 @@ fn main() {
         started.elapsed().as_secs_f64()
     );
     println!(
-        "  {:<28} {:>12} {:>12} {:>12} {:>12} {:>12} {:>10} {:>14}",
-        "case", "late med µs", "late p99 µs", "CPU med µs", "CPU p99 µs", "peak RSS MB", "overruns", "msgs received"
+        "  {:<28} {:>12} {:>12} {:>12} {:>12} {:>12} {:>10} {:>14} {:>14}",
+        "case",
+        "late med µs",
+        "late p99 µs",
+        "CPU med µs",
+        "CPU p99 µs",
+        "peak RSS MB",
+        "overruns",
+        "msgs received",
+        "msgs dropped"
     );
     for (case, f) in cases.iter().zip(&figures) {
         println!(
-            "  {:<28} {:>12.1} {:>12.1} {:>12.2} {:>12.2} {:>12.1} {:>10.0} {:>14.0}",
+            "  {:<28} {:>12.1} {:>12.1} {:>12.2} {:>12.2} {:>12.1} {:>10.0} {:>14.0} {:>14.0}",
             case.name,
             median(&f.late_median),
             median(&f.late_p99),
@@ -222,7 +240,8 @@ fn main() {
             median(&f.cpu_p99),
             median(&f.rss_peak_mb),
             median(&f.overruns),
-            median(&f.received)
+            median(&f.received),
+            median(&f.dropped)
         );
     }
     let ratio = |k: usize, g: fn(&Figures) -> &Vec<f64>| median(g(&figures[k])) / median(g(&figures[0]));
