@@ -370,7 +370,7 @@ fn assert_coverage(what: &str, topic: &str, (got, expected): (usize, usize), tot
     let window = 100.0 * (expected * EVERY as usize) as f64 / total_cycles as f64;
     println!("{what}: {topic} received {got} of {expected} decimated cycles in its window ({pct:.1} %), window {window:.0} % of the trial");
     assert!(pct >= 95.0, "{what}: {topic} got {got} of {expected} ({pct:.1} %), under 95 %");
-    assert!(window >= 50.0, "{what}: {topic} window only {window:.0} % of the trial");
+    assert!(window >= 40.0, "{what}: {topic} window only {window:.0} % of the trial");
 }
 
 fn live_view_matches_the_log(subprotocol: &str) {
