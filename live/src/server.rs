@@ -449,7 +449,14 @@ async fn connection(
             };
             let Some(msg) = msg else { break };
             let closing = matches!(msg, Message::Close(_));
-            if sink.send(msg).await.is_err() || closing {
+            let sent = sink.send(msg).await;
+            if closing {
+                // After the client's own close the library has queued its answer
+                // and refuses to send another (SendAfterClosing): a flush writes it.
+                let _ = sink.flush().await;
+                break;
+            }
+            if sent.is_err() {
                 break;
             }
         }
@@ -468,7 +475,12 @@ async fn connection(
                 }
             };
             let parsed = match msg {
-                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                None | Some(Err(_)) => break,
+                Some(Ok(Message::Close(_))) => {
+                    // Answered by the writer (the library's queued close reply).
+                    let _ = control_tx.try_send(Message::Close(None));
+                    break;
+                }
                 Some(Ok(Message::Text(t))) => protocol::parse_client_text(t.as_str()),
                 Some(Ok(Message::Binary(b))) => protocol::parse_client_binary(&b),
                 Some(Ok(_)) => continue, // ping, pong: the library answers pings itself
@@ -523,9 +535,15 @@ async fn connection(
         }
     };
 
+    // The reader ends first (the client left, misbehaved, or the server stops):
+    // the writer then gets a bounded time to send what it was handed last (the
+    // close frame); a writer that ends first (the socket failed) ends the reader.
+    tokio::pin!(writer);
     tokio::select! {
-        _ = writer => {}
-        _ = reader => {}
+        _ = &mut writer => {}
+        _ = reader => {
+            let _ = tokio::time::timeout(Duration::from_secs(1), writer).await;
+        }
     }
     let mut st = inner.state();
     if let Some(c) = st.clients.remove(&id) {

@@ -156,11 +156,13 @@ impl<R: Serialize + JsonSchema> Sink<R> for McapSink<R> {
         r.map_err(|e| e.to_string())?;
         let ns = crate::view::log_time_ns(item.t());
         self.put(k, ns)?;
-        if let (LogItem::Control(r), Some(mut view)) = (item, self.view.take()) {
-            view.observe(r);
-            let written = self.view_messages(&view, r, ns);
-            self.view = Some(view);
-            written?;
+        if let LogItem::Control(r) = item {
+            if let Some(mut view) = self.view.take() {
+                view.observe(r);
+                let written = self.view_messages(&view, r, ns);
+                self.view = Some(view);
+                written?;
+            }
         }
         Ok(())
     }
