@@ -33,11 +33,11 @@ const COLOURS: [RGBColor; 6] = [
 /// Figure size in pixels.
 pub const SIZE: (u32, u32) = (1000, 600);
 
-fn err<E: std::fmt::Debug>(e: E) -> String {
+pub(super) fn err<E: std::fmt::Debug>(e: E) -> String {
     format!("plot: {e:?}")
 }
 
-fn register_font() {
+pub(super) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // The bundled font is valid; a failure would only cost the labels.

@@ -2,6 +2,7 @@
 //! and the figures, for one log or several side by side.
 
 pub mod figures;
+pub mod scene;
 pub mod summary;
 
 use crate::config::Setup;
@@ -313,8 +314,41 @@ pub fn report(logs: &[PathBuf], out: &Path, steady_from: Option<f64>) -> Result<
     }
     let loaded: Vec<Loaded> = logs.iter().map(|p| load(p, steady_from)).collect::<Result<_, _>>()?;
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let notes: Vec<String> = loaded.iter().flat_map(|l| l.reviewed.notes.iter().cloned()).collect();
+    let mut notes: Vec<String> = loaded.iter().flat_map(|l| l.reviewed.notes.iter().cloned()).collect();
     let trials: Vec<TrialSummary> = loaded.iter().map(|l| l.reviewed.summary.clone()).collect();
+    // Labels: the controller, and the file name when two logs share a controller.
+    let names: Vec<String> = loaded.iter().map(|l| l.log.verified("controller").unwrap_or("?").to_string()).collect();
+    let labels: Vec<String> = loaded
+        .iter()
+        .zip(&names)
+        .map(|(l, n)| {
+            let dup = names.iter().filter(|m| *m == n).count() > 1;
+            let stem = Path::new(&l.file).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+            if dup {
+                format!("{n} ({stem})")
+            } else {
+                n.clone()
+            }
+        })
+        .collect();
+    // The arm's scene cannot be overlaid like a curve: one picture per log that
+    // has one (`scene`, or `scene_<label>` beside other logs). Drawn first, so that
+    // what it could not place is among the notes.
+    let mut scene_files = Vec::new();
+    for (l, label) in loaded.iter().zip(&labels) {
+        let Some(snap) = &l.log.scene else { continue };
+        let (name, label) =
+            if loaded.len() == 1 { ("scene".to_string(), None) } else { (scene_name(label), Some(label.as_str())) };
+        // The scene is the log's word, drawn as far as it goes: a picture that
+        // cannot be drawn costs that picture, not the report.
+        match scene::draw_files(out, &name, snap, label) {
+            Ok((written, problems)) => {
+                scene_files.extend(written);
+                notes.extend(problems.into_iter().map(|p| format!("{}: {p}", l.file)));
+            }
+            Err(e) => notes.push(format!("{}: no scene picture: {e}", l.file)),
+        }
+    }
     let markdown = markdown(&trials, &notes);
     let mut files = Vec::new();
     let md = out.join("summary.md");
@@ -325,21 +359,24 @@ pub fn report(logs: &[PathBuf], out: &Path, steady_from: Option<f64>) -> Result<
     std::fs::write(&json, serde_json::to_string_pretty(&body).map_err(|e| e.to_string())?)
         .map_err(|e| format!("{}: {e}", json.display()))?;
     files.push(json);
-    // Labels: the controller, and the file name when two logs share a controller.
-    let names: Vec<String> = loaded.iter().map(|l| l.log.verified("controller").unwrap_or("?").to_string()).collect();
-    let traces: Vec<Trace> = loaded
-        .iter()
-        .zip(&names)
-        .map(|(l, n)| {
-            let dup = names.iter().filter(|m| *m == n).count() > 1;
-            let stem = Path::new(&l.file).file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-            Trace { label: if dup { format!("{n} ({stem})") } else { n.clone() }, log: &l.log }
-        })
-        .collect();
+    let traces: Vec<Trace> =
+        loaded.iter().zip(&labels).map(|(l, label)| Trace { label: label.clone(), log: &l.log }).collect();
     // The set-up's figures (the contour under the path, the torque limits) from the
     // first log's verified config, or not at all.
     let first = loaded[0].reviewed.setup.as_ref();
     let contour = first.map(|s| s.contour.get());
     files.extend(draw_all(out, &traces, contour, first.map(|s| s.limits.torque_max), trials[0].steady_from)?);
+    files.extend(scene_files);
     Ok(Report { trials, markdown, files, notes })
+}
+
+/// A scene picture's file name beside other logs': `scene_` and the log's label,
+/// in letters, digits and underscores (`dahl (run2)` → `scene_dahl_run2`).
+fn scene_name(label: &str) -> String {
+    let mut name = String::from("scene");
+    for word in label.split(|c: char| !c.is_ascii_alphanumeric()).filter(|w| !w.is_empty()) {
+        name.push('_');
+        name.push_str(word);
+    }
+    name
 }
