@@ -3,9 +3,10 @@
 //! same angles give the same messages, live or written to a log.
 //!
 //! Frames: `base` (the shoulder axis, z up out of the arm's plane) → `link1`
-//! (rotated by q1 about z) → `link2` (at l1 along link1's x, rotated by q2) →
-//! `tip` (at l2 along link2's x), the forward kinematics y = (l1 c1 + l2 c12,
-//! l1 s1 + l2 s12).
+//! (rotated by q1 − 90° about z: the arm's q1 is measured from the downward
+//! vertical, so link1's x axis, along the link, points down at q1 = 0) → `link2`
+//! (at l1 along link1's x, rotated by q2) → `tip` (at l2 along link2's x): the
+//! paper's forward kinematics (5), y = (l1 s1 + l2 s12, −l1 c1 − l2 c12).
 
 use crate::foxglove::*;
 use std::collections::VecDeque;
@@ -23,19 +24,22 @@ pub struct Links {
 }
 
 impl Links {
-    /// The tip at angles `q`, m.
+    /// The tip at angles `q`, m: (5).
     pub fn tip(&self, q: [f64; 2]) -> [f64; 2] {
         let (s1, c1) = q[0].sin_cos();
         let (s12, c12) = (q[0] + q[1]).sin_cos();
-        [self.l1 * c1 + self.l2 * c12, self.l1 * s1 + self.l2 * s12]
+        [self.l1 * s1 + self.l2 * s12, -self.l1 * c1 - self.l2 * c12]
     }
 
     /// The elbow at angles `q`, m.
     pub fn elbow(&self, q: [f64; 2]) -> [f64; 2] {
         let (s1, c1) = q[0].sin_cos();
-        [self.l1 * c1, self.l1 * s1]
+        [self.l1 * s1, -self.l1 * c1]
     }
 }
+
+/// The rotation of `link1` in `base` at q1 = 0: the link hangs down.
+pub const LINK1_AT_ZERO: f64 = -std::f64::consts::FRAC_PI_2;
 
 /// base → link1 → link2 → tip at angles `q` (rad), stamped `ns`.
 pub fn transforms(ns: u64, q: [f64; 2], links: &Links) -> FrameTransforms {
@@ -49,7 +53,7 @@ pub fn transforms(ns: u64, q: [f64; 2], links: &Links) -> FrameTransforms {
     };
     FrameTransforms {
         transforms: vec![
-            frame(BASE, "link1", 0.0, q[0]),
+            frame(BASE, "link1", 0.0, q[0] + LINK1_AT_ZERO),
             frame("link1", "link2", links.l1, q[1]),
             frame("link2", "tip", links.l2, 0.0),
         ],
@@ -207,8 +211,10 @@ mod tests {
                 y += heading.sin() * t.translation.x + heading.cos() * t.translation.y;
                 heading += t.rotation.z_angle();
             }
-            let tip = links.tip([a, b]);
+            // (5), written out: y = (l1 s1 + l2 s12, −l1 c1 − l2 c12).
+            let tip = [0.45 * a.sin() + 0.45 * (a + b).sin(), -0.45 * a.cos() - 0.45 * (a + b).cos()];
             assert!((x - tip[0]).abs() < 1e-12 && (y - tip[1]).abs() < 1e-12, "{:?} vs {tip:?}", (x, y));
+            assert_eq!(links.tip([a, b]), tip);
             assert_eq!(tf.transforms[2].child_frame_id, "tip");
         }
     }

@@ -274,7 +274,12 @@ fn check_tf(topic: &Value, log: &TrialLog, what: &str) -> (usize, usize) {
         assert!(seen.insert(m.cycle), "{what}: /tf for cycle {} received twice", m.cycle);
         assert!(!r[1].is_null() && !r[2].is_null(), "{what}: /tf at {ts} ns lacks base>link1 or link1>link2");
         for j in 0..2 {
-            let d = (f(&r[1 + j]) - m.q[j]).abs();
+            // base → link1 turns by q1 − 90° (q1 is measured from the downward
+            // vertical), link1 → link2 by q2; the difference taken modulo a turn.
+            let offset = if j == 0 { live::arm_view::LINK1_AT_ZERO } else { 0.0 };
+            let d = (f(&r[1 + j]) - offset - m.q[j] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            let d = d.abs();
             worst = worst.max(d);
             assert!(d <= 1e-12, "{what}: /tf q{} at cycle {}: {} vs the log's {}", j + 1, m.cycle, r[1 + j], m.q[j]);
         }

@@ -106,8 +106,11 @@ fn sim_drive_serves_the_plants_truth_live() {
         for (k, t) in v["transforms"].as_array().unwrap()[..2].iter().enumerate() {
             let (z, w) = (t["rotation"]["z"].as_f64().unwrap(), t["rotation"]["w"].as_f64().unwrap());
             let q = r["q"][k].as_f64().unwrap();
-            let back = 2.0 * z.atan2(w);
-            assert!((back - q).abs() < 1e-12, "joint {}: /tf {back} vs /truth {q} at {ns} ns", k + 1);
+            // base → link1 turns by q1 − 90° (q1 from the downward vertical).
+            let offset = if k == 0 { live::arm_view::LINK1_AT_ZERO } else { 0.0 };
+            let back = 2.0 * z.atan2(w) - offset;
+            let d = (back - q + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            assert!(d.abs() < 1e-12, "joint {}: /tf {back} vs /truth {q} at {ns} ns", k + 1);
         }
         matched += 1;
     }

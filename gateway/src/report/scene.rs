@@ -801,8 +801,6 @@ mod tests {
     /// The drawn arm ends where the log says its tip is: the link2 cylinder's
     /// far end at the forward kinematics (5) of the logged angles.
     #[test]
-    #[ignore = "live::arm_view::transforms turns link1 by q1 from base +x, while the arm's q1 is measured from the \
-                downward vertical (arm::forward, (5)): the /tf arm is drawn 90° off its logged tip"]
     fn the_drawn_tip_is_the_forward_kinematics() {
         for q in [[1.0471975511965976, 1.7453292519943295], [-2.5, 0.4], [0.2, -1.9]] {
             let (setup, snap, _) = snapshot(q, 0.5);
