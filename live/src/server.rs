@@ -308,19 +308,6 @@ impl Server {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn addresses_default_to_loopback() {
-        assert_eq!(parse_addr("9000").unwrap(), "127.0.0.1:9000".parse().unwrap());
-        assert_eq!(parse_addr("localhost:8765").unwrap(), "127.0.0.1:8765".parse().unwrap());
-        assert_eq!(parse_addr(" 0.0.0.0:8765").unwrap(), "0.0.0.0:8765".parse().unwrap());
-        assert!(parse_addr("example:80").is_err());
-    }
-}
-
 impl Drop for Server {
     fn drop(&mut self) {
         let _ = self.stop.send(true);
@@ -580,4 +567,17 @@ fn subscribe(inner: &Inner, client: u64, subs: &[protocol::Subscription]) -> Vec
         }
     }
     answers
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn addresses_default_to_loopback() {
+        assert_eq!(parse_addr("9000").unwrap(), "127.0.0.1:9000".parse().unwrap());
+        assert_eq!(parse_addr("localhost:8765").unwrap(), "127.0.0.1:8765".parse().unwrap());
+        assert_eq!(parse_addr(" 0.0.0.0:8765").unwrap(), "0.0.0.0:8765".parse().unwrap());
+        assert!(parse_addr("example:80").is_err());
+    }
 }
