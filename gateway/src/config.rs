@@ -829,14 +829,15 @@ impl Setup {
     /// passing sin q2 = 0, which `limits.min_sin_q2` forbids). At least one elbow must
     /// be able to follow it: postures within the joint limits and the singularity
     /// margin all along, and torque enough at the field's speed
-    /// ([`Setup::contour_torque`]).
+    /// ([`Setup::contour_torque`]) within [`FEED_FORWARD_SHARE`] of each limit, the rest
+    /// left to the feedback.
     fn elbow_problems(&self, out: &mut Vec<Problem>) {
         let mut reasons = Vec::new();
         let mut torque_short = Vec::new();
         for elbow in ELBOWS {
             match self.contour_postures(elbow) {
                 Err(why) => reasons.push(format!("with q2 {}: {why}", elbow_name(elbow))),
-                Ok(postures) => match self.contour_torque(&postures) {
+                Ok(postures) => match self.contour_torque_within(&postures, FEED_FORWARD_SHARE) {
                     Some(need) => torque_short.push(need),
                     None => return,
                 },
@@ -912,13 +913,19 @@ impl Setup {
     /// if any joint needs more than `limits.torque_max` somewhere on it.
     ///
     /// At each posture the tip moves at ẏ = v(y), so q̇ = J⁻¹v; it accelerates at
-    /// ÿ = (∂v/∂y) v (the field's own acceleration along its flow: c0²/r0 towards the
-    /// centre on a circle), so q̈ = J⁻¹(ÿ − J̇q̇). The torque (2) asks is then
+    /// ÿ = (∂v/∂y) v (the field's own acceleration along its flow: c0²κ towards the
+    /// inside where the contour's curvature is κ, c0²/r0 on a circle), so
+    /// q̈ = J⁻¹(ÿ − J̇q̇). The torque (2) asks is then
     /// M q̈ + C q̇ (inertia) + g(q) (gravity) + Fv q̇ + fc (viscous and Coulomb friction,
     /// the controller's estimates, Coulomb at its full level since the sign flips
     /// where q̇ does). Feedback needs headroom beyond this, so this is a lower bound:
     /// a contour refused here cannot be followed at all.
     pub fn contour_torque(&self, postures: &[(Vec2, Vec2)]) -> Option<TorqueNeed> {
+        self.contour_torque_within(postures, 1.0)
+    }
+
+    /// As [`Setup::contour_torque`], against the fraction `share` of each limit.
+    pub fn contour_torque_within(&self, postures: &[(Vec2, Vec2)], share: f64) -> Option<TorqueNeed> {
         let (a, fr) = (&self.arm, &self.control.friction);
         let mut worst: Option<TorqueNeed> = None;
         for (y, q) in postures {
@@ -926,6 +933,9 @@ impl Setup {
             let v = self.contour.velocity(y);
             let qd = j_inv * v;
             let ydd = self.contour.jacobian(y) * v;
+            // The curvature of the path the field takes here: |v × ÿ| / |v|³.
+            let speed3 = v.norm().powi(3);
+            let curvature = if speed3 > 0.0 { (v.x * ydd.y - v.y * ydd.x).abs() / speed3 } else { 0.0 };
             let qdd = j_inv * (ydd - arm::jacobian_dot(a, q, &qd) * qd);
             let inertia = arm::inertia(a, q) * qdd + arm::coriolis(a, q, &qd) * qd;
             let gravity = arm::gravity(a, q);
@@ -941,6 +951,8 @@ impl Setup {
                     gravity: gravity[i],
                     friction: viscous.abs() + fr.fc[i],
                     limit: self.limits.torque_max[i],
+                    curvature,
+                    share,
                 };
                 if here.excess() > 0.0 && worst.as_ref().is_none_or(|w| here.excess() > w.excess()) {
                     worst = Some(here);
@@ -1171,6 +1183,14 @@ const RING_CAPACITY_MAX: f64 = (1u64 << 22) as f64;
 /// Polyline segments the contour checks sample: 1° steps on a circle.
 const CONTOUR_SEGMENTS: usize = 360;
 
+/// The share of each joint's `limits.torque_max` that following the contour may
+/// take (inertia, gravity and friction at the field's speed, by the controller's
+/// model): the rest is the feedback's. Kv ω̃ + Ki ξ must correct what the model gets
+/// wrong; with a quarter of the limit left, estimates up to a third off the
+/// feed-forward (inertia or friction) are still corrected without saturating. The
+/// paper's circle takes 40 % of joint 1's.
+pub const FEED_FORWARD_SHARE: f64 = 0.75;
+
 /// The two elbows: q2 > 0 and q2 < 0.
 const ELBOWS: [f64; 2] = [1.0, -1.0];
 
@@ -1238,12 +1258,16 @@ pub struct TorqueNeed {
     pub friction: f64,
     /// `limits.torque_max` of the joint, N·m.
     pub limit: f64,
+    /// The path's curvature there, 1/m (the tip accelerates at speed²·curvature).
+    pub curvature: f64,
+    /// The fraction of the limit the need was held against.
+    pub share: f64,
 }
 
 impl TorqueNeed {
-    /// By how much the need exceeds the limit, as a fraction of the limit.
+    /// By how much the need exceeds the usable part of the limit, as a fraction of it.
     pub fn excess(&self) -> f64 {
-        self.need / self.limit - 1.0
+        self.need / (self.share * self.limit) - 1.0
     }
 
     fn problem(&self, s: &Setup) -> Problem {
@@ -1252,18 +1276,24 @@ impl TorqueNeed {
             line: None,
             message: format!(
                 "following the {} contour at the field's {:.2} m/s needs about {:.1} N·m at joint {} near \
-                 ({:.3}, {:.3}) m (inertia {:.1}, gravity {:.1}, friction {:.1} N·m), above the limit of {} N·m, on \
-                 every elbow that can follow it: slow the contour or raise the limit",
+                 ({:.3}, {:.3}) m, where its curvature is {} 1/m (tip acceleration {} m/s²; inertia {:.1}, gravity \
+                 {:.1}, friction {:.1} N·m), above {} % of the limit of {} N·m (= {} N·m; the rest is the feedback's, \
+                 to correct the model's errors) on every elbow that can follow it: slow the contour, widen its \
+                 bends or raise the limit",
                 s.contour.kind(),
                 self.speed,
                 self.need,
                 self.joint + 1,
                 self.at[0],
                 self.at[1],
+                sig(self.curvature),
+                sig(self.speed * self.speed * self.curvature),
                 self.inertia,
                 self.gravity,
                 self.friction,
-                self.limit
+                sig(self.share * 100.0),
+                self.limit,
+                sig(self.share * self.limit)
             ),
         }
     }

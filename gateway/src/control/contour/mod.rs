@@ -100,9 +100,18 @@ macro_rules! contours {
     };
 }
 
+/// The closed-curve machinery the signed-distance contours share (not a contour).
+pub mod curve;
+
 contours! {
     /// The circle of the paper's experiment (Fig. 4).
     Circle(circle::CircleField) = "circle",
+    /// An ellipse: centre, semi-axes, rotation.
+    Ellipse(ellipse::Ellipse) = "ellipse",
+    /// A superellipse |x/a|ⁿ + |y/b|ⁿ = 1 (n = 4: a rounded rectangle).
+    Superellipse(superellipse::Superellipse) = "superellipse",
+    /// A closed periodic cubic spline through the set-up's points.
+    Spline(spline::Spline) = "spline",
 }
 
 #[cfg(test)]
