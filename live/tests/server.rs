@@ -90,8 +90,23 @@ fn clients_without_the_subprotocol_or_past_the_cap_are_refused() {
         let e = connect(&s, "chat").await.unwrap_err();
         assert!(e.contains("400"), "{e}");
         let _first = connect(&s, "foxglove.sdk.v1").await.unwrap();
+        // The server files a client once its side of the handshake is done, which
+        // may be after the client's: wait for it, so the cap is what is tested.
+        for _ in 0..500 {
+            if s.client_count() == 1 {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
         let e = connect(&s, "foxglove.sdk.v1").await.unwrap_err();
         assert!(e.contains("503"), "{e}");
+        // Counted by the server's task after it answered: wait for the count.
+        for _ in 0..500 {
+            if s.stats().refused >= 2 {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
     });
     assert_eq!(s.stats().refused, 2);
 }
