@@ -829,15 +829,16 @@ impl Setup {
     /// passing sin q2 = 0, which `limits.min_sin_q2` forbids). At least one elbow must
     /// be able to follow it: postures within the joint limits and the singularity
     /// margin all along, and torque enough at the field's speed
-    /// ([`Setup::contour_torque`]) within [`FEED_FORWARD_SHARE`] of each limit, the rest
-    /// left to the feedback.
+    /// ([`Setup::contour_torque`]) within each limit. Within the limit but above
+    /// [`FEED_FORWARD_SHARE`] of it the set-up runs (the model may be good enough)
+    /// and [`Setup::cautions`] says so.
     fn elbow_problems(&self, out: &mut Vec<Problem>) {
         let mut reasons = Vec::new();
         let mut torque_short = Vec::new();
         for elbow in ELBOWS {
             match self.contour_postures(elbow) {
                 Err(why) => reasons.push(format!("with q2 {}: {why}", elbow_name(elbow))),
-                Ok(postures) => match self.contour_torque_within(&postures, FEED_FORWARD_SHARE) {
+                Ok(postures) => match self.contour_torque(&postures) {
                     Some(need) => torque_short.push(need),
                     None => return,
                 },
@@ -852,6 +853,35 @@ impl Setup {
                 message: format!("neither elbow can follow the contour: {}", reasons.join("; ")),
             });
         }
+    }
+
+    /// What a set-up that runs should still hear before it does: the contour takes
+    /// more than [`FEED_FORWARD_SHARE`] of a joint's limit on every elbow that can
+    /// follow it, so the feedback has little left to correct the model's errors
+    /// (an exact model, as in the emulator, needs none; a real arm's does). Empty for
+    /// a set-up with problems: those are reported instead.
+    pub fn cautions(&self) -> Vec<String> {
+        if !self.problems().is_empty() {
+            return Vec::new();
+        }
+        let mut short = Vec::new();
+        for elbow in ELBOWS {
+            if let Ok(postures) = self.contour_postures(elbow) {
+                match self.contour_torque_within(&postures, FEED_FORWARD_SHARE) {
+                    Some(need) => short.push(need),
+                    None => return Vec::new(),
+                }
+            }
+        }
+        short
+            .into_iter()
+            .min_by(|a, b| a.excess().total_cmp(&b.excess()))
+            .map(|need| {
+                let p = need.problem(self);
+                format!("{}: {}", p.field, p.message)
+            })
+            .into_iter()
+            .collect()
     }
 
     /// Postures along the contour polyline with the elbow on `elbow`'s side, joint
@@ -1277,9 +1307,8 @@ impl TorqueNeed {
             message: format!(
                 "following the {} contour at the field's {:.2} m/s needs about {:.1} N·m at joint {} near \
                  ({:.3}, {:.3}) m, where its curvature is {} 1/m (tip acceleration {} m/s²; inertia {:.1}, gravity \
-                 {:.1}, friction {:.1} N·m), above {} % of the limit of {} N·m (= {} N·m; the rest is the feedback's, \
-                 to correct the model's errors) on every elbow that can follow it: slow the contour, widen its \
-                 bends or raise the limit",
+                 {:.1}, friction {:.1} N·m), above {} % of the limit of {} N·m (= {} N·m{}) on every elbow that can \
+                 follow it: slow the contour, widen its bends or raise the limit",
                 s.contour.kind(),
                 self.speed,
                 self.need,
@@ -1293,7 +1322,8 @@ impl TorqueNeed {
                 self.friction,
                 sig(self.share * 100.0),
                 self.limit,
-                sig(self.share * self.limit)
+                sig(self.share * self.limit),
+                if self.share < 1.0 { "; the rest is the feedback's, to correct the model's errors" } else { "" }
             ),
         }
     }

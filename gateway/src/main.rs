@@ -539,6 +539,9 @@ fn execute(p: Plan) -> Result<(), String> {
         Drives::Hardware(i) => format!("drives on {i}, {pacing}"),
     };
     println!("{}: {seconds} s at {} Hz, {where_}", setup.name, 1.0 / setup.period);
+    for c in setup.cautions() {
+        eprintln!("gateway: caution: {c}");
+    }
     let mut results: Vec<(ControllerKind, TrialResult)> = Vec::new();
     for inner in &loops {
         let spec = TrialSpec {
@@ -688,6 +691,9 @@ fn check_config(a: CheckConfigArgs) -> Result<(), String> {
         for line in (p.describe)(&setup) {
             println!("  {line}");
         }
+    }
+    for c in setup.cautions() {
+        println!("  caution: {c}");
     }
     Ok(())
 }

@@ -289,6 +289,32 @@ fn a_contour_round_the_base_is_refused() {
     assert!(msg.contains("goes round the base"), "{msg}");
 }
 
+/// Torque past the limit refuses the set-up; past three quarters of it the set-up
+/// runs with a caution (an exact model needs no feedback headroom, a real arm's
+/// does). The paper's circle needs about 79 N·m at joint 1 (inertia, gravity and
+/// the controller's friction estimates at 0.65 m/s).
+#[test]
+fn torque_past_the_limit_is_refused_and_past_three_quarters_is_a_caution() {
+    let limit = |t1: &str| with("torque_max = [200.0, 15.0]", &format!("torque_max = [{t1}, 15.0]"));
+    let roomy = EmulatedSetup::parse(&limit("200.0"), "test.toml").unwrap().setup;
+    assert_eq!(roomy.cautions(), Vec::<String>::new());
+    // 79 N·m against 100: runs, with the caution naming the field, the share and the need.
+    let tight = EmulatedSetup::parse(&limit("100.0"), "test.toml").unwrap_or_else(|e| panic!("{e}")).setup;
+    let cautions = tight.cautions();
+    assert_eq!(cautions.len(), 1, "{cautions:?}");
+    let c = &cautions[0];
+    assert!(c.starts_with("limits.torque_max[0]: "), "{c}");
+    assert!(c.contains("above 75 % of the limit of 100 N·m"), "{c}");
+    assert!(c.contains("the rest is the feedback's"), "{c}");
+    let need: f64 = c.split("needs about ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    assert!((75.0..100.0).contains(&need), "{c}");
+    // Against 70 N·m it cannot be followed at all.
+    let msg = errors(&limit("70.0"));
+    let line = reported(&msg, "limits.torque_max[0]", "above 100 % of the limit of 70 N·m");
+    assert!(line.is_some(), "{msg}");
+    assert!(!msg.contains("the rest is the feedback's"), "{msg}");
+}
+
 /// The torque the contour needs on the shipped set-ups leaves headroom for feedback:
 /// less than half of each joint's limit on either elbow.
 #[test]
