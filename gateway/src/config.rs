@@ -7,7 +7,7 @@
 //! gateway keeps them unread, and a set-up for real drives needs none of them.
 
 use crate::control::contour::{unreachable_points, Contour, ContourConfig};
-use crate::control::{FieldLoop, Gains};
+use crate::control::{BaselineGains, FieldLoop, Gains, OuterLoopSample};
 use crate::protocols;
 use crate::rt::RuntimeConfig;
 use arm::range::{above, sig, within};
@@ -70,6 +70,9 @@ pub struct Setup {
     /// `[[faults]]`: the emulator's; not read here.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub faults: Option<toml::Value>,
+    /// `[[disturbances]]`: the emulator's (forces and holds on the plant); not read here.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbances: Option<toml::Value>,
 }
 
 /// One `[[drives]]` table: the drive's id on the bus (`node`, which every
@@ -130,6 +133,25 @@ pub struct ControlSection {
     pub gains: Gains,
     /// The controller's friction estimates (Fv, fC, Σ0), not the plant's truth.
     pub friction: DahlParams,
+    /// Step every controller on the state predicted one period ahead, when its
+    /// torque acts (`control::delay`). Off by default: the paper's loop as printed.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub delay_compensation: bool,
+    /// Which sample's position (10) sets against the field's integral: `"current"`
+    /// (the default) or `"previous"` (`control::OuterLoopSample`).
+    #[serde(default, skip_serializing_if = "OuterLoopSample::is_current")]
+    pub outer_loop_sample: OuterLoopSample,
+    /// `[control.baseline]`: the trajectory baseline's gains; without the table,
+    /// the field loop's rates ([`BaselineGains::matching`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baseline: Option<BaselineGains>,
+}
+
+impl ControlSection {
+    /// The trajectory baseline's gains: `[control.baseline]`, or the field loop's rates.
+    pub fn baseline_gains(&self) -> BaselineGains {
+        self.baseline.unwrap_or_else(|| BaselineGains::matching(&self.gains))
+    }
 }
 
 /// `[limits]`: where the arm may be.
@@ -352,6 +374,8 @@ impl Setup {
             gains: self.control.gains,
             contour: self.contour.clone(),
             period: self.period,
+            outer_loop_sample: self.control.outer_loop_sample,
+            delay_compensation: self.control.delay_compensation,
         }
     }
 
@@ -394,6 +418,9 @@ impl Setup {
         for e in self.control.friction.problems() {
             bad(format!("control.friction.{}", e.field), e.reason);
         }
+        for (field, why) in self.control.baseline.map(|b| b.problems(t)).unwrap_or_default() {
+            bad(format!("control.baseline.{field}"), why);
+        }
         for (name, why) in self.contour.problems() {
             bad(format!("contour.{name}"), why);
         }
@@ -422,6 +449,7 @@ impl Setup {
         }
         self.field_rate_problems(out);
         self.stability_problems(out);
+        self.baseline_stability_problems(out);
     }
 
     /// Is `q` (rad) a posture the gateway may start from: inside the joint limits
@@ -1130,7 +1158,12 @@ impl Setup {
     /// elbow angle (M does not depend on q1), and the worst Kvᵢ·(M⁻¹)ᵢᵢ per joint.
     pub fn velocity_loop_ratio(&self) -> (f64, [f64; 2]) {
         let g = &self.control.gains;
-        let kv = Mat2::new(g.kv[0], 0.0, 0.0, g.kv[1]);
+        self.loop_ratio(g.kv, g.lambda().max())
+    }
+
+    /// [`Setup::velocity_loop_ratio`] for a velocity gain `kv` and rate `lambda_max`.
+    fn loop_ratio(&self, kv_diag: [f64; 2], lambda_max: f64) -> (f64, [f64; 2]) {
+        let kv = Mat2::new(kv_diag[0], 0.0, 0.0, kv_diag[1]);
         let (mut a_max, mut kv_over_m) = (0.0f64, [0.0f64; 2]);
         for k in 0..=72 {
             let q = Vec2::new(0.0, (k as f64 * 5.0).to_radians());
@@ -1138,12 +1171,46 @@ impl Setup {
                 continue;
             };
             let eig = (mi * kv).eigenvalues().map(|e| e.max()).unwrap_or(f64::INFINITY);
-            a_max = a_max.max(self.period * (eig + g.lambda().max()));
+            a_max = a_max.max(self.period * (eig + lambda_max));
             for (i, r) in kv_over_m.iter_mut().enumerate() {
-                *r = r.max(g.kv[i] * mi[(i, i)]);
+                *r = r.max(kv_diag[i] * mi[(i, i)]);
             }
         }
         (a_max, kv_over_m)
+    }
+
+    /// `[control.baseline]`'s gains against the same delayed-loop bound as the field
+    /// loop's ([`Setup::stability_problems`]): the tracker's sliding variable s obeys
+    /// M ṡ = −(C + K_D) s, as ω̃ + Λξ does in (16) with Kv, and q̃ follows at Λ, so
+    /// a = T·(λmax(M⁻¹K_D) + Λmax). Without the table the gains are the field loop's
+    /// rates (K_D = Kv, Λ = K), and a K faster than the field loop's own Λ is named.
+    fn baseline_stability_problems(&self, out: &mut Vec<Problem>) {
+        let b = self.control.baseline_gains();
+        if self.control.baseline.is_none() && out.iter().any(|p| p.field.starts_with("control.gains.kv")) {
+            return; // the same Kv, already refused
+        }
+        let (a, kd_over_m) = self.loop_ratio(b.kd, b.lambda().max());
+        let radius = delayed_loop_spectral_radius(a);
+        if radius >= 1.0 {
+            let i = if kd_over_m[1] > kd_over_m[0] { 1 } else { 0 };
+            out.push(Problem {
+                field: match self.control.baseline {
+                    Some(_) => format!("control.baseline.kd[{i}]"),
+                    None => "control.gains.k".into(),
+                },
+                line: None,
+                message: format!(
+                    "the trajectory baseline's joint loop{} is unstable in discrete time at T = {} ms: \
+                     T·(λmax(M⁻¹K_D) + Λ) = {:.2}; with the one-period PDO delay and differenced velocity the loop \
+                     has a pole of modulus {:.2} > 1 (stable only below {:.2}). Lower the gains or shorten the period",
+                    if self.control.baseline.is_some() { "" } else { " (Λ = K, K_D = Kv without [control.baseline])" },
+                    self.period * 1e3,
+                    a,
+                    radius,
+                    critical_gain_ratio()
+                ),
+            });
+        }
     }
 }
 

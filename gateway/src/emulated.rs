@@ -18,7 +18,7 @@ use sim_drive::front::mit::MitDrives;
 use sim_drive::front::odrive::OdriveDrives;
 use sim_drive::{EmulatorConfig, Pacing, Plant, PlantConfig};
 
-/// A set-up with its emulated plant, faults and emulator settings.
+/// A set-up with its emulated plant, faults, disturbances and emulator settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EmulatedSetup {
     /// The gateway's part.
@@ -49,14 +49,27 @@ impl EmulatedSetup {
         let mut sim_problems = sim.problems(setup.period, &setup.units(), setup.bus.heartbeat_timeout_ms);
         let nodes: Vec<u8> = setup.drives.iter().map(|d| d.node).collect();
         sim_problems.extend(sim_drive::config::fault_problems(&sim.faults, &nodes, &setup.bus.protocol));
+        if sim_problems.is_empty() && setup.arm.problems().is_empty() {
+            // The disturbances on the plant's arm (the set-up's `[arm]`): meaningful
+            // once the arm and each disturbance's own values are sane.
+            sim_problems.extend(sim.arm_problems(&setup.arm, setup.period));
+        }
         let sim_sane = sim_problems.is_empty();
-        problems.extend(sim_problems.into_iter().map(|(field, message)| Problem { field, line: None, message }));
+        problems.extend(sim_problems.into_iter().map(|(field, message)| {
+            let line = array_table_line(text, &field);
+            Problem { field, line, message }
+        }));
         let e = EmulatedSetup { setup, sim };
         // The start and the plant against the gateway's limits: meaningful when the
         // values are each sane, whatever the combined checks found (those are
         // reported beside these, as every problem is).
         if sim_sane && e.setup.value_problems().is_empty() {
-            problems.extend(e.cross_problems());
+            problems.extend(e.cross_problems().into_iter().map(|mut p| {
+                if p.field.starts_with("disturbances[") {
+                    p.line = array_table_line(text, &p.field);
+                }
+                p
+            }));
         }
         located(text, origin, problems)?;
         Ok(e)
@@ -79,6 +92,7 @@ impl EmulatedSetup {
             out.extend(self.start_elbow_problem());
         }
         out.extend(self.torque_limit_problems());
+        out.extend(self.disturbance_time_problems());
         out.extend(self.watchdog_problem());
         out.extend(self.can_timeout_problem());
         out
@@ -132,6 +146,34 @@ impl EmulatedSetup {
                      by the saturation stop",
                     max[i], peak[i]
                 ),
+            })
+            .collect()
+    }
+
+    /// A disturbance must begin within the set-up's own trial (`trial.seconds`; a
+    /// longer trial is `--set trial.seconds=…`), or it never acts and the trial
+    /// looks undisturbed. Its `at_s` is plant time, which leads the trial's control
+    /// time by the drives' enable sequence (a few cycles), so the bound is loose.
+    fn disturbance_time_problems(&self) -> Vec<Problem> {
+        let seconds = self.setup.trial.seconds;
+        self.sim
+            .disturbances
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| d.at_s + d.at_jitter_s >= seconds)
+            .map(|(i, d)| {
+                let (field, value) = if d.at_jitter_s > 0.0 {
+                    (format!("disturbances[{i}].at_jitter_s"), d.at_jitter_s)
+                } else {
+                    (format!("disturbances[{i}].at_s"), d.at_s)
+                };
+                let hi = if d.at_jitter_s > 0.0 { (seconds - d.at_s).max(0.0) } else { seconds };
+                let why = format!(
+                    "it must begin within the trial, trial.seconds = {} s (at_s + at_jitter_s before it), or it \
+                     never acts",
+                    sig(seconds)
+                );
+                Problem { field, line: None, message: arm::range::outside(value, 0.0, hi, "s", &why) }
             })
             .collect()
     }
@@ -195,6 +237,7 @@ impl EmulatedSetup {
             period: s.period,
             pacing: Pacing::Lockstep,
             faults: self.sim.faults.clone(),
+            disturbances: self.sim.disturbances.clone(),
             seed: self.sim.sim.seed,
         }
     }
@@ -246,6 +289,42 @@ impl EmulatedSetup {
             ),
         })
     }
+}
+
+/// The line of `field` when it lies in an array of tables: `disturbances[1].at_s`
+/// is the `at_s` key of the file's second `[[disturbances]]` table (its header when
+/// the key is not written, as for a missing one). `None` for any other field (and
+/// the set-up's own locator finds it), which would name the last table of the
+/// array for every entry.
+fn array_table_line(text: &str, field: &str) -> Option<usize> {
+    let (name, rest) = field.split_once('[')?;
+    let (index, rest) = rest.split_once(']')?;
+    let index: usize = index.parse().ok()?;
+    let key = rest.strip_prefix('.').and_then(|k| k.split(['.', '[']).next());
+    let header = format!("[[{name}]]");
+    let (mut seen, mut inside, mut header_line) = (0, false, None);
+    for (n, raw) in text.lines().enumerate() {
+        let line = raw.split('#').next().unwrap_or("").trim();
+        if line.starts_with('[') {
+            if inside {
+                break;
+            }
+            if line.replace(' ', "") == header {
+                inside = seen == index;
+                if inside {
+                    header_line = Some(n + 1);
+                }
+                seen += 1;
+            }
+            continue;
+        }
+        if let (true, Some(key), Some((k, _))) = (inside, key, line.split_once('=')) {
+            if k.trim() == key {
+                return Some(n + 1);
+            }
+        }
+    }
+    header_line
 }
 
 /// What an in-process closed loop produced.
@@ -301,4 +380,49 @@ pub fn run_in_process<C: Controller>(
         }
     }
     LoopOutcome { records, stopped: None }
+}
+
+/// The plant's account of a disturbance, as the gateway logs it (a copy: nothing
+/// allocates, so it may run in the loop).
+pub fn plant_event(e: &sim_drive::disturbances::DisturbanceEvent) -> crate::log::PlantEvent {
+    use crate::log::{DisturbanceKind as K, PlantEvent};
+    use sim_drive::disturbances::{DisturbanceEvent as D, DisturbanceKind, Effect};
+    let kind = |k: DisturbanceKind| match k {
+        DisturbanceKind::TipForce => K::TipForce,
+        DisturbanceKind::HoldTip => K::HoldTip,
+        DisturbanceKind::HoldJoint => K::HoldJoint,
+        DisturbanceKind::Payload => K::Payload,
+    };
+    match *e {
+        D::Started { index, t, effect, tip } => PlantEvent::DisturbanceStarted {
+            index,
+            kind: kind(effect.kind()),
+            plant_t: t,
+            tip,
+            force_n: match effect {
+                Effect::TipForce { force } => force,
+                _ => [0.0; 2],
+            },
+        },
+        D::Ended { index, t, kind: k, peak_force_n, peak_deflection_m, tip } => {
+            PlantEvent::DisturbanceEnded { index, kind: kind(k), plant_t: t, tip, peak_force_n, peak_deflection_m }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::array_table_line;
+
+    #[test]
+    fn a_field_of_an_array_of_tables_is_found_in_its_own_table() {
+        let text = "[sim]\nseed = 1\n\n[[disturbances]]\nkind = \"hold_tip\"\nat_s = 1.0\n\n[[ disturbances ]]  # the second\n\
+                    kind = \"tip_force\"\nat_s = 2.0\nforce_random = { magnitude = 3.0 }\n\n[runtime]\nat_s = 9\n";
+        assert_eq!(array_table_line(text, "disturbances[0].at_s"), Some(6));
+        assert_eq!(array_table_line(text, "disturbances[1].at_s"), Some(10));
+        assert_eq!(array_table_line(text, "disturbances[1].force_random.magnitude"), Some(11));
+        assert_eq!(array_table_line(text, "disturbances[1].duration_s"), Some(8), "not written: its table");
+        assert_eq!(array_table_line(text, "disturbances[2].at_s"), None);
+        assert_eq!(array_table_line(text, "plant.q0_deg[0]"), None);
+    }
 }

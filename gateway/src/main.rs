@@ -70,8 +70,10 @@ enum Command {
     },
 }
 
-/// Which controllers a trial runs: one by its registered name, or all of them in
-/// turn (`all`, or `both` as the paper's pair was called), for the comparison table.
+/// Which controllers a trial runs: one by its registered name, the paper's pair
+/// (`both`: the Dahl and the viscous-only velocity-field loops), or every
+/// registered one (`all`: the time-parameterised baselines too), in turn, for the
+/// comparison table.
 #[derive(Clone, Debug, PartialEq, Eq)]
 struct Controllers(Vec<ControllerKind>);
 
@@ -87,6 +89,7 @@ fn controllers() -> impl clap::builder::TypedValueParser<Value = Controllers> {
     let names = ControllerKind::ALL.iter().map(|k| k.name()).chain(["all", "both"]);
     clap::builder::PossibleValuesParser::new(names).map(|s: String| match ControllerKind::from_name(&s) {
         Some(k) => Controllers(vec![k]),
+        None if s == "both" => Controllers(vec![ControllerKind::Dahl, ControllerKind::Viscous]),
         None => Controllers(ControllerKind::ALL.to_vec()),
     })
 }
@@ -96,8 +99,9 @@ struct TrialArgs {
     /// Set-up to run (default: the embedded cicese-arm config).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Controller(s) to run: a name, or `all` (`both`) for each in turn.
-    #[arg(long, value_parser = controllers(), default_value = "all")]
+    /// Controller(s) to run: a name, `both` (the paper's two loops) or `all` (the
+    /// trajectory baselines too), each in turn.
+    #[arg(long, value_parser = controllers(), default_value = "both")]
     controller: Controllers,
     /// Trial length in seconds (default: the config's [trial] seconds).
     #[arg(long, value_name = "S", value_parser = positive_seconds, allow_negative_numbers = true)]
@@ -526,8 +530,11 @@ fn execute(p: Plan) -> Result<(), String> {
     #[cfg(feature = "emulator")]
     let p_sim = p.sim.clone();
     let Plan { setup, text, drives, inner: loops, seconds, out, realtime, .. } = p;
-    // The paper's figures are a reference only for the paper's arm.
-    let papers_arm = setup.arm == arm::ArmParams::CICESE;
+    // The paper's figures are a reference only for the paper's experiment: its arm
+    // on its circle, with its field, undisturbed.
+    let papers_arm = setup.arm == arm::ArmParams::CICESE
+        && setup.contour == gateway::config::Setup::embedded_default().contour
+        && setup.disturbances.is_none();
     let stop = Arc::new(AtomicBool::new(false));
     watch_signals(stop.clone());
     let pacing = if realtime { "real time" } else { "lockstep" };
@@ -611,7 +618,7 @@ fn print_table(results: &[(ControllerKind, TrialResult)], seconds: f64, papers_a
     println!();
     println!("steady state (t ≥ {:.1} s, from the logged /control records)", seconds / 2.0);
     println!(
-        "  {:<9} {:>12} {:>10} {:>12}   {:<8} {:>8} {:>9}  log",
+        "  {:<16} {:>12} {:>10} {:>12}   {:<8} {:>8} {:>9}  log",
         "loop", "peak |e_c|", "RMS e_c", "paper peak", "end", "records", "wall"
     );
     for (inner, r) in results {
@@ -621,7 +628,7 @@ fn print_table(results: &[(ControllerKind, TrialResult)], seconds: f64, papers_a
         });
         let end = if r.outcome.reason == gateway::log::StopReason::Completed { "complete" } else { "stopped" };
         println!(
-            "  {:<9} {:>12} {:>10} {:>12}   {:<8} {:>8} {:>7.2} s  {} ({} kB)",
+            "  {:<16} {:>12} {:>10} {:>12}   {:<8} {:>8} {:>7.2} s  {} ({} kB)",
             inner.name(),
             peak,
             rms,
@@ -641,7 +648,7 @@ fn print_table(results: &[(ControllerKind, TrialResult)], seconds: f64, papers_a
             _ => "-".into(),
         };
         let paper = if papers_arm { "64.16 %" } else { "–" };
-        println!("  {:<9} {:>10.1} % {:>10} {:>12}", "better", improvement_percent(v, d), rms_imp, paper);
+        println!("  {:<16} {:>10.1} % {:>10} {:>12}", "better", improvement_percent(v, d), rms_imp, paper);
     }
 }
 

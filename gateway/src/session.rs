@@ -84,7 +84,12 @@ pub struct Session<B: Bus, C: Controller> {
     stop_after: Option<u64>,
     reply_wait: ReplyWait,
     bus_faults: BusFaultLog,
+    plant_events: Option<PlantEvents>,
 }
+
+/// Where an in-process plant's events come from: called each cycle until it has
+/// none. It must neither block nor allocate (a ring's pop, a copy).
+pub type PlantEvents = Box<dyn FnMut() -> Option<crate::log::PlantEvent> + Send>;
 
 /// What [`Session::read`] leaves for the rest of the cycle.
 struct Read {
@@ -134,7 +139,16 @@ impl<B: Bus, C: Controller> Session<B, C> {
             stop_after: None,
             reply_wait: setup.runtime.reply_wait,
             bus_faults: BusFaultLog::new(),
+            plant_events: None,
         })
+    }
+
+    /// Log what `source` hands over (an in-process emulator's disturbances) in
+    /// `/events`, at the cycle it arrives. Only logged: the supervisor judges the
+    /// drives and the arm's state, never the plant's own account of itself.
+    pub fn with_plant_events(mut self, source: PlantEvents) -> Self {
+        self.plant_events = Some(source);
+        self
     }
 
     /// The bus (to read an in-process emulator's truth afterwards).
@@ -245,6 +259,12 @@ impl<B: Bus, C: Controller> Session<B, C> {
             if let Some(r) = stop {
                 self.begin_stop(r);
             }
+        }
+        while let Some(e) = self.plant_events.as_mut().and_then(|next| next()) {
+            // On /control's clock (cycles × period, as the plant steps in process):
+            // the cycle it arrived at, within a period of when it happened.
+            let t = self.control_cycles as f64 * self.period;
+            self.push(LogItem::Event(EventRecord { t, event: Event::Plant(e) }));
         }
     }
 

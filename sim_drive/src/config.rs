@@ -1,11 +1,12 @@
 //! The emulator's sections of a set-up file, parsed and validated here: `[plant]`
-//! (the arm's truth behind the drives), `[sim]`, `[[faults]]`.
+//! (the arm's truth behind the drives), `[sim]`, `[[faults]]`, `[[disturbances]]`.
 //!
 //! The file is shared with the gateway (`config/*.toml`), which reads its own
 //! sections and leaves these unread. Every section here is strict
 //! (`deny_unknown_fields`); [`SimSections::problems`] lists every value that
 //! cannot work, by dotted field path, for the caller to locate in the file.
 
+use crate::disturbances::{self, DisturbanceSpec};
 use crate::emulator::DriveModels;
 use crate::faults::FaultSpec;
 use crate::front::cia402::CiaDrives;
@@ -28,7 +29,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimSection {
-    /// Seed of the fault generator.
+    /// Seed of the fault generator and of the disturbances' random elements.
     pub seed: u64,
     /// A manufacturer-specific watchdog no standard drive has unless configured:
     /// quick stop with EMCY 0x8250 after this many SYNCs without an RPDO; 0 = off.
@@ -74,6 +75,9 @@ pub struct SimSections {
     /// Faults to inject.
     #[serde(default)]
     pub faults: Vec<FaultSpec>,
+    /// Disturbances in the plant (forces, holds, payloads).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub disturbances: Vec<DisturbanceSpec>,
 }
 
 impl SimSections {
@@ -114,11 +118,19 @@ impl SimSections {
         for (k, f) in self.faults.iter().enumerate() {
             bad(format!("faults[{k}]"), f.check().err());
         }
+        out.extend(disturbances::problems(&self.disturbances, period));
         if out.is_empty() {
             // Computed from the values above; only meaningful once each is sane.
             out.extend(self.stiffness_problems(period));
         }
         out
+    }
+
+    /// What the disturbances cannot do on this `arm` (the plant's, from the set-up's
+    /// `[arm]`), each value sane: payloads beyond a link's mass, a hand too stiff for
+    /// the RK4 sub-step. As (dotted field path, why).
+    pub fn arm_problems(&self, arm: &ArmParams, period: f64) -> Vec<(String, String)> {
+        disturbances::plant_problems(&self.disturbances, arm, period, self.plant.substeps)
     }
 
     /// The bristle state is integrated by RK4 with the rest of the plant (see
@@ -412,6 +424,9 @@ impl SimSetup {
             {
                 return Err(format!("{origin}: {field}: {why}"));
             }
+        }
+        if let Some((field, why)) = raw.sections.arm_problems(&raw.arm, raw.period).into_iter().next() {
+            return Err(format!("{origin}: {field}: {why}"));
         }
         let nodes = models.nodes();
         if nodes[0] == nodes[1] {

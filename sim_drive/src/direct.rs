@@ -3,7 +3,8 @@
 //! emulator code as over vcan and the memory bus, without thread hand-offs, so an
 //! in-process lockstep trial runs as fast as the physics allows.
 
-use crate::emulator::{Emulator, EmulatorConfig, Summary};
+use crate::disturbances::DisturbanceEvent;
+use crate::emulator::{Emulator, EmulatorConfig, EmulatorEvent, Summary};
 use drivers::bus::{Bus, BusError, BusStats, Incoming};
 use drivers::time::{Duration, Instant};
 use drivers::Frame;
@@ -15,6 +16,8 @@ pub struct DirectBus {
     rx: VecDeque<Frame>,
     start: std::time::Instant,
     stats: BusStats,
+    disturbances: Option<rtrb::Producer<DisturbanceEvent>>,
+    disturbances_dropped: u64,
 }
 
 impl DirectBus {
@@ -25,6 +28,8 @@ impl DirectBus {
             rx: VecDeque::with_capacity(256),
             start: std::time::Instant::now(),
             stats: BusStats::default(),
+            disturbances: None,
+            disturbances_dropped: 0,
         };
         b.collect();
         b
@@ -34,11 +39,34 @@ impl DirectBus {
         Instant::ZERO + Duration::from(self.start.elapsed())
     }
 
+    /// Hand each disturbance's start and end to `ring` as it happens (for the
+    /// owner's log: the bus's user runs in this thread, the ring's reader need
+    /// not). Pushing never waits or allocates; a full ring drops the event,
+    /// counted ([`DirectBus::disturbance_events_dropped`]). The drives' own events
+    /// (connection losses) are not passed on: the gateway sees their effects on the
+    /// bus and logs its own.
+    pub fn with_disturbance_events(mut self, ring: rtrb::Producer<DisturbanceEvent>) -> DirectBus {
+        self.disturbances = Some(ring);
+        self
+    }
+
+    /// Disturbance events a full ring could not take.
+    pub fn disturbance_events_dropped(&self) -> u64 {
+        self.disturbances_dropped
+    }
+
     fn collect(&mut self) {
         while let Some(f) = self.emu.poll_frame() {
             self.rx.push_back(f);
         }
         while self.emu.poll_truth().is_some() {}
+        while let Some((_, e)) = self.emu.poll_event() {
+            if let (EmulatorEvent::Disturbance(d), Some(ring)) = (e, self.disturbances.as_mut()) {
+                if ring.push(d).is_err() {
+                    self.disturbances_dropped += 1;
+                }
+            }
+        }
     }
 
     /// The emulator (plant truth, drive states).

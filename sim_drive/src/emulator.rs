@@ -5,6 +5,7 @@
 //! Frames and time in, frames out; the same object runs over vcan, over the
 //! in-memory bus and in tests.
 
+use crate::disturbances::{DisturbanceEvent, DisturbanceSpec, Schedule};
 use crate::faults::{FaultKind, FaultSpec};
 use crate::front::cia402::{CiaDrives, CiaFront};
 use crate::front::mit::{MitDrives, MitFront};
@@ -68,7 +69,9 @@ pub struct EmulatorConfig {
     pub pacing: Pacing,
     /// Faults to inject.
     pub faults: Vec<FaultSpec>,
-    /// Seed of the fault generator.
+    /// Disturbances in the plant.
+    pub disturbances: Vec<DisturbanceSpec>,
+    /// Seed of the fault generator and of the disturbances' random elements.
     pub seed: u64,
 }
 
@@ -79,7 +82,7 @@ impl EmulatorConfig {
     }
 
     /// The emulator a `sim_drive` set-up file describes: its drives, profiles and
-    /// `[sim]`, `[[faults]]` sections, paced as `pacing`.
+    /// `[sim]`, `[[faults]]`, `[[disturbances]]` sections, paced as `pacing`.
     pub fn from_setup(setup: &crate::config::SimSetup, pacing: Pacing) -> EmulatorConfig {
         EmulatorConfig {
             arm: setup.arm,
@@ -88,6 +91,7 @@ impl EmulatorConfig {
             period: setup.period,
             pacing,
             faults: setup.sections.faults.clone(),
+            disturbances: setup.sections.disturbances.clone(),
             seed: setup.sections.sim.seed,
         }
     }
@@ -137,6 +141,15 @@ pub struct TruthRecord {
     pub tau: [f64; 2],
     /// Encoder counts sent (CiA 402), or the plant's counts at its resolution.
     pub counts: [i32; 2],
+    /// The `[[disturbances]]` acting at the end of the period that ended here: bit
+    /// i for entry i.
+    pub disturbances: u16,
+    /// The force on the tip from outside (tip forces, a hand holding it), N, base
+    /// frame.
+    pub f_ext: [f64; 2],
+    /// Joint torques from outside the motors, N·m: Jᵀ f_ext plus, on a blocked
+    /// joint, the obstacle's torque that keeps it still.
+    pub tau_ext: [f64; 2],
 }
 
 /// Something a drive noticed, for the emulator's log.
@@ -148,6 +161,8 @@ pub enum EmulatorEvent {
     Odrive(AxisEvent),
     /// An MIT-mode motor's (motor mode, its CAN timeout, a silent master).
     Mit(MitEvent),
+    /// A disturbance in the plant began or ended (node 0: no drive's).
+    Disturbance(DisturbanceEvent),
 }
 
 impl std::fmt::Display for EmulatorEvent {
@@ -173,6 +188,7 @@ impl std::fmt::Display for EmulatorEvent {
                 write!(f, "no frame from the master and no CAN timeout set: the motor keeps applying {torque_nm} N·m")
             }
             EmulatorEvent::Mit(e) => write!(f, "{e:?}"),
+            EmulatorEvent::Disturbance(e) => write!(f, "{e}"),
         }
     }
 }
@@ -186,6 +202,9 @@ pub enum EmulatorError {
     /// The drives' description does not work (an unknown model).
     #[error("{0}")]
     Drives(String),
+    /// The disturbances cannot be kept (too many).
+    #[error("{0}")]
+    Disturbances(String),
 }
 
 // One per emulator, never moved in a hot path: the size difference is harmless.
@@ -226,7 +245,10 @@ impl Emulator {
     /// Two drives that have just powered up, or why a drive's profile cannot be
     /// served (naming the data sheet and line).
     pub fn try_new(cfg: EmulatorConfig) -> Result<Emulator, EmulatorError> {
-        let plant = Plant::new(cfg.arm, &cfg.plant, cfg.period);
+        let mut plant = Plant::new(cfg.arm, &cfg.plant, cfg.period);
+        plant.set_disturbances(
+            Schedule::resolve(&cfg.disturbances, cfg.seed, &cfg.arm).map_err(EmulatorError::Disturbances)?,
+        );
         let mut core = Core::new(plant, cfg.period, cfg.pacing, cfg.faults.clone(), cfg.seed);
         let front = match &cfg.drives {
             DriveModels::Cia402(d) => {
@@ -294,8 +316,8 @@ impl Emulator {
         self.core.truth.pop_front()
     }
 
-    /// The next thing a drive noticed (a connection loss): (node, event), for the
-    /// emulator's log.
+    /// The next thing a drive noticed (a connection loss), or a disturbance's start
+    /// or end (node 0): (node, event), for the emulator's log.
     pub fn poll_event(&mut self) -> Option<(u8, EmulatorEvent)> {
         self.core.events.pop_front()
     }
@@ -303,6 +325,7 @@ impl Emulator {
     /// Move the drives' frames to the bus, through the active faults; `stepped`:
     /// a cycle began, so held-back samples whose delay ran out go first.
     fn collect(&mut self, stepped: bool) {
+        self.core.take_disturbance_events();
         let cycle = self.core.cycle();
         if stepped {
             // Release samples whose delay has run out, before this cycle's own.
@@ -433,6 +456,7 @@ mod tests {
             period: PERIOD.as_secs_f64(),
             pacing: Pacing::Lockstep,
             faults,
+            disturbances: Vec::new(),
             seed: 1,
         }
     }

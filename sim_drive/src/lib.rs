@@ -3,10 +3,12 @@
 //! `plant` is the arm with friction as a sampled system, the way two CiA 402 drives
 //! in cyclic synchronous torque mode see it: torque applied at a SYNC, held for one
 //! period, encoder counts latched at the next SYNC. `emulator` puts two device-side
-//! CiA 402 state machines from `drivers` in front of it, with fault injection.
+//! CiA 402 state machines from `drivers` in front of it, with fault injection;
+//! `disturbances` is what the world does to the arm (forces, holds, payloads).
 
 pub mod config;
 pub mod direct;
+pub mod disturbances;
 pub mod emulator;
 pub mod faults;
 pub mod front;
@@ -14,6 +16,7 @@ pub mod live_view;
 pub mod plant;
 pub mod run;
 
+pub use disturbances::{DisturbanceKind, DisturbanceSpec};
 pub use emulator::{Emulator, EmulatorConfig, Pacing, Summary, TruthRecord};
 pub use faults::{FaultKind, FaultSpec};
 pub use plant::{Plant, PlantConfig, PlantState};

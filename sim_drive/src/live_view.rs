@@ -140,9 +140,12 @@ fn truth_schema() -> String {
             "qd": arr("True velocities, rad/s"),
             "z": arr("Friction state z"),
             "tau": arr("Torque acting for the coming period, N·m"),
-            "counts": {"type": "array", "items": {"type": "integer"}, "minItems": 2, "maxItems": 2, "description": "Encoder counts"}
+            "counts": {"type": "array", "items": {"type": "integer"}, "minItems": 2, "maxItems": 2, "description": "Encoder counts"},
+            "disturbances": {"type": "integer", "description": "The [[disturbances]] acting: bit i for entry i"},
+            "f_ext": arr("Force on the tip from outside (tip forces, a hand holding it), N, base frame"),
+            "tau_ext": arr("Joint torques from outside the motors (J^T f_ext, a blocked joint's obstacle), N·m")
         },
-        "required": ["sync", "t", "q", "qd", "z", "tau", "counts"]
+        "required": ["sync", "t", "q", "qd", "z", "tau", "counts", "disturbances", "f_ext", "tau_ext"]
     })
     .to_string()
 }

@@ -14,7 +14,8 @@ usage: sim_drive --iface IFACE --config FILE [--lockstep] [--fault SPEC]... [--s
   --lockstep     every cycle (a SYNC, or a round of commands) advances the physics exactly one
                  period (default: real time)
   --fault SPEC   kind=drop|delay|freeze|fault|no-heartbeat|silent,node=N,at=CYCLE|at_s=S[,fraction=F][,cycles=K]
-  --seed N       seed of the fault generator (default: [sim] seed)
+  --seed N       seed of the fault generator and of the disturbances' random elements
+                 (default: [sim] seed)
   --truth FILE   write the plant's truth, one JSON line per SYNC
   --live [ADDR]  serve the plant's truth to Foxglove (WebSocket; /truth, and /tf and /scene as
                  the gateway's live view) on ADDR: host:port or a port (default 127.0.0.1:8765;
@@ -27,8 +28,13 @@ or an EDS/DCF path relative to the config file. The drives behave as standard Ci
 drives: [sim] vendor_rpdo_watchdog_syncs / vendor_rpdo_watchdog_ms turn on a manufacturer-specific
 RPDO watchdog (default off), sdo_reply_delay_ms delays every SDO reply (default 0);
 mit_can_timeout_ms is the MIT-mode firmware's CAN timeout (default 0: off, the last command stays).
-Prints each connection loss a drive notices on stderr, and a JSON summary line on exit
-(SIGINT/SIGTERM end it cleanly).";
+[[disturbances]] act on the plant (plant time at_s from the first cycle): kind = \"tip_force\"
+(force = [F1, F2] N or force_random = { magnitude = N }, duration_s), \"hold_tip\" (duration_s; a
+stiff hand at the grab point: stiffness_n_m, damping_n_s_m, max_force_n), \"hold_joint\"
+(joint = 1|2, duration_s), \"payload\" (mass_kg, from at_s on); at_jitter_s delays the onset at
+random. The truth records carry the active ones, f_ext and tau_ext.
+Prints each connection loss a drive notices and each disturbance's start and end on stderr, and
+a JSON summary line on exit (SIGINT/SIGTERM end it cleanly).";
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -141,8 +147,11 @@ fn run() -> Result<(), String> {
             let _ = w.write_all(b"\n");
         }
     };
-    let summary = sim_drive::run::serve_logged(&mut emu, &mut bus, &STOP, truth_line, |node, e, t| {
-        eprintln!("sim_drive: {:.3} s: node {node}: {e}", t.as_secs_f64());
+    let summary = sim_drive::run::serve_logged(&mut emu, &mut bus, &STOP, truth_line, |node, e, t| match e {
+        sim_drive::emulator::EmulatorEvent::Disturbance(_) => {
+            eprintln!("sim_drive: {:.3} s: plant: {e}", t.as_secs_f64())
+        }
+        _ => eprintln!("sim_drive: {:.3} s: node {node}: {e}", t.as_secs_f64()),
     })
     .map_err(|e| e.to_string())?;
     if let Some(mut w) = truth_out {

@@ -1,6 +1,8 @@
-//! The arm with friction, integrated between SYNCs.
+//! The arm with friction, integrated between SYNCs, and the disturbances the world
+//! puts on it ([`crate::disturbances`]).
 
-use arm::{coriolis, gravity, inertia, ArmParams, FrictionModel, Vec2};
+use crate::disturbances::{DisturbanceEvent, External, Schedule};
+use arm::{coriolis, gravity, inertia, ArmParams, FrictionModel, Mat2, Vec2};
 use serde::{Deserialize, Serialize};
 
 /// The plant's truth: how the emulated arm really behaves. Kept apart from the
@@ -52,6 +54,8 @@ pub struct Plant {
     pending: Vec2,
     synced: bool,
     time: f64,
+    /// The disturbances, resolved; none unless [`Plant::set_disturbances`].
+    disturbances: Schedule,
 }
 
 impl Plant {
@@ -70,7 +74,49 @@ impl Plant {
             pending: Vec2::zeros(),
             synced: false,
             time: 0.0,
+            disturbances: Schedule::none(),
         }
+    }
+
+    /// The disturbances this plant goes through (resolved from `[[disturbances]]`
+    /// and the seed), from the next step on.
+    pub fn set_disturbances(&mut self, s: Schedule) {
+        self.disturbances = s;
+    }
+
+    /// The disturbances and their state.
+    pub fn disturbances(&self) -> &Schedule {
+        &self.disturbances
+    }
+
+    /// The next start or end of a disturbance not yet taken.
+    pub fn poll_disturbance_event(&mut self) -> Option<DisturbanceEvent> {
+        self.disturbances.poll_event()
+    }
+
+    /// The arm as it is now (with any payload picked up).
+    pub fn arm(&self) -> &ArmParams {
+        &self.arm
+    }
+
+    /// The load from outside the motors at this instant: the force on the tip and
+    /// the joint torques it and the blocked joints' obstacles exert, with the
+    /// torque that acts from now. Zero while no disturbance acts.
+    pub fn external(&self) -> External {
+        let d = &self.disturbances;
+        if !d.any_active() {
+            return External::default();
+        }
+        let s = &self.state;
+        let f_tip = d.force_on_tip(&self.arm, &s.q, &s.qd);
+        let from_force = arm::jacobian(&self.arm, &s.q).transpose() * f_tip;
+        let rhs = free_torque(&self.arm, &self.friction, s, &self.active) + from_force;
+        let m = inertia(&self.arm, &s.q);
+        // M q̈ = rhs + λ: on a blocked joint, λ is what the obstacle adds.
+        let lambda = m * constrained_qdd(&m, &rhs, d.held()) - rhs;
+        let held = d.held();
+        let tau = from_force + Vec2::new(if held[0] { lambda[0] } else { 0.0 }, if held[1] { lambda[1] } else { 0.0 });
+        External { f_tip, tau }
     }
 
     /// The true state (for tests and the emulator's own log; the gateway never sees it).
@@ -160,11 +206,21 @@ impl Plant {
         )
     }
 
-    /// Integrate `dt` seconds with the active torque held, in RK4 sub-steps.
+    /// Integrate `dt` seconds with the active torque held, in RK4 sub-steps. Each
+    /// disturbance begins and ends between sub-steps (see [`crate::disturbances`]).
     pub fn advance(&mut self, dt: f64) {
         let h = dt / self.substeps as f64;
-        for _ in 0..self.substeps {
-            self.state = rk4(&self.arm, &self.friction, &self.state, &self.active, h);
+        let scheduled = !self.disturbances.is_empty();
+        for k in 0..self.substeps {
+            if scheduled {
+                let t = self.time + k as f64 * h;
+                self.disturbances.begin_substep(t, h, &self.state.q, &mut self.state.qd, &mut self.arm);
+            }
+            let ext = self.disturbances.any_active().then_some(&self.disturbances);
+            self.state = rk4(&self.arm, &self.friction, &self.state, &self.active, h, ext);
+            if scheduled {
+                self.disturbances.end_substep(&self.arm, &self.state.q, &self.state.qd);
+            }
         }
         self.time += dt;
     }
@@ -178,14 +234,37 @@ impl Plant {
     }
 }
 
-/// Right-hand side of (2)–(3): q̈ = M⁻¹(τ − C q̇ − g − f(z, q̇)), ż from the model.
-fn derivative(arm: &ArmParams, fr: &FrictionModel, s: &PlantState, tau: &Vec2) -> PlantState {
+/// The joint torque the arm has for acceleration without disturbances:
+/// τ − C q̇ − g − f(z, q̇), N·m.
+fn free_torque(arm: &ArmParams, fr: &FrictionModel, s: &PlantState, tau: &Vec2) -> Vec2 {
+    tau - coriolis(arm, &s.q, &s.qd) * s.qd - gravity(arm, &s.q) - fr.force(&s.z, &s.qd)
+}
+
+/// M q̈ = rhs on the joints not `held`; a held joint does not accelerate (its
+/// velocity is zero and stays so: the obstacle takes whatever torque it gets).
+fn constrained_qdd(m: &Mat2, rhs: &Vec2, held: [bool; 2]) -> Vec2 {
+    match held {
+        [false, false] => {
+            // M is symmetric positive definite for every q, so the 2×2 solve cannot fail.
+            let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
+            Vec2::new((m[(1, 1)] * rhs[0] - m[(0, 1)] * rhs[1]) / det, (m[(0, 0)] * rhs[1] - m[(1, 0)] * rhs[0]) / det)
+        }
+        [true, false] => Vec2::new(0.0, rhs[1] / m[(1, 1)]),
+        [false, true] => Vec2::new(rhs[0] / m[(0, 0)], 0.0),
+        [true, true] => Vec2::zeros(),
+    }
+}
+
+/// Right-hand side of (2)–(3): q̈ = M⁻¹(τ − C q̇ − g − f(z, q̇)), ż from the model;
+/// with disturbances acting (`ext`), the forces on the tip add Jᵀ F to τ and the
+/// blocked joints do not accelerate.
+fn derivative(arm: &ArmParams, fr: &FrictionModel, s: &PlantState, tau: &Vec2, ext: Option<&Schedule>) -> PlantState {
     let m = inertia(arm, &s.q);
-    let rhs = tau - coriolis(arm, &s.q, &s.qd) * s.qd - gravity(arm, &s.q) - fr.force(&s.z, &s.qd);
-    // M is symmetric positive definite for every q, so the 2×2 solve cannot fail.
-    let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
-    let qdd =
-        Vec2::new((m[(1, 1)] * rhs[0] - m[(0, 1)] * rhs[1]) / det, (m[(0, 0)] * rhs[1] - m[(1, 0)] * rhs[0]) / det);
+    let rhs = free_torque(arm, fr, s, tau);
+    let qdd = match ext {
+        None => constrained_qdd(&m, &rhs, [false, false]),
+        Some(d) => constrained_qdd(&m, &(rhs + d.force_torque(arm, &s.q, &s.qd)), d.held()),
+    };
     PlantState { q: s.qd, qd: qdd, z: fr.z_dot(&s.z, &s.qd) }
 }
 
@@ -194,13 +273,13 @@ fn derivative(arm: &ArmParams, fr: &FrictionModel, s: &PlantState, tau: &Vec2) -
 /// The bristle state is integrated with the rest: over a sub-step h ≤ 0.1 ms the
 /// stiffness ψh = σ0/fc·|q̇|·h stays far below RK4's stability limit (≈ 2.8) for
 /// any speed the arm can reach (|q̇| < 2700 rad/s here).
-fn rk4(arm: &ArmParams, fr: &FrictionModel, s: &PlantState, tau: &Vec2, h: f64) -> PlantState {
+fn rk4(arm: &ArmParams, fr: &FrictionModel, s: &PlantState, tau: &Vec2, h: f64, ext: Option<&Schedule>) -> PlantState {
     let add =
         |a: &PlantState, k: &PlantState, c: f64| PlantState { q: a.q + k.q * c, qd: a.qd + k.qd * c, z: a.z + k.z * c };
-    let k1 = derivative(arm, fr, s, tau);
-    let k2 = derivative(arm, fr, &add(s, &k1, 0.5 * h), tau);
-    let k3 = derivative(arm, fr, &add(s, &k2, 0.5 * h), tau);
-    let k4 = derivative(arm, fr, &add(s, &k3, h), tau);
+    let k1 = derivative(arm, fr, s, tau, ext);
+    let k2 = derivative(arm, fr, &add(s, &k1, 0.5 * h), tau, ext);
+    let k3 = derivative(arm, fr, &add(s, &k2, 0.5 * h), tau, ext);
+    let k4 = derivative(arm, fr, &add(s, &k3, h), tau, ext);
     PlantState {
         q: s.q + (k1.q + (k2.q + k3.q) * 2.0 + k4.q) * (h / 6.0),
         qd: s.qd + (k1.qd + (k2.qd + k3.qd) * 2.0 + k4.qd) * (h / 6.0),

@@ -20,8 +20,9 @@ pub fn serve(
     serve_logged(emu, bus, stop, truth, |_, _, _| {})
 }
 
-/// [`serve`], with `event` told of each connection loss a drive noticed: the
-/// node, the event, and the time since the call.
+/// [`serve`], with `event` told of each connection loss a drive noticed and of
+/// each disturbance's start and end (node 0): the node, the event, and the wall
+/// time since the call (the event itself carries the plant's time).
 ///
 /// Every deadline the drives have is honoured on the wall clock, whatever the
 /// pacing of the physics: heartbeats, delayed SDO replies (`sdo_reply_delay_ms`),

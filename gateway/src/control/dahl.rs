@@ -28,6 +28,11 @@ impl InnerLoop for Dahl {
         let out = Output { tau, qd: k.qd, y: k.y, e_c: k.e_c, record: k.record(s.z_hat) };
         Ok((out, k.next_state(m.q, z_next)))
     }
+
+    /// (4) as the observer sees it: Fv q̇ + Σ0 ẑ.
+    fn friction_estimate(c: &FieldLoop, s: &FieldLoopState, qd: Vec2) -> Vec2 {
+        c.friction.force(&s.z_hat, &qd)
+    }
 }
 
 #[cfg(test)]

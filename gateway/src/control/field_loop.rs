@@ -4,9 +4,14 @@
 //!
 //! [`shared_step`] is a pure function of (config, state, measurement); the Dahl
 //! loop ([`super::dahl`]) and the viscous loop ([`super::viscous`]) each add their
-//! own friction term to its torque.
+//! own friction term to its torque. Two options of `[control]` change the loop:
+//! `outer_loop_sample` ([`OuterLoopSample`]: which sample's position (10) sets
+//! against the field's integral) and
+//! `delay_compensation` ([`super::delay`]: the step run on the state predicted one
+//! period ahead, when the torque will act).
 
 use super::contour::{Contour, ContourConfig};
+use super::delay::{self, Predictor};
 use super::{Controller, FromSetup, Measurement, Output, StepError};
 use crate::config::Setup;
 use arm::range::{above, sig, within};
@@ -83,6 +88,36 @@ pub const RATE_PERIODS: f64 = 10.0;
 /// inertia of 120 kg·m², beyond any direct-drive arm (the CICESE shoulder has 2.4).
 pub const KV_MAX: f64 = 1e5;
 
+/// Which sample's position (10) sets against the field's integral
+/// (`[control] outer_loop_sample`).
+///
+/// (10) is integrated exactly in the position: ρ_k = ρ_{k−1} + T v(y_{k−1}) − (y_k −
+/// y_{k−1}), the field integrated up to t_k against the position at t_k (`Current`,
+/// the default). `Previous` takes the position one sample late, ρ_k = ρ_{k−1} +
+/// T v(y_{k−1}) − (y_{k−1} − y_{k−2}), as a loop that uses the last differenced ẏ
+/// would: the field's integral to t_k against the position at t_{k−1}. The two differ
+/// by y_k − y_{k−1} ≈ T ẏ, 0.65 mm along the paper's circle at 1 kHz, which (9) turns
+/// into K T ẏ, 1 % of the speed asked. That alone moves the default trial's Dahl peak
+/// from 0.370 to 1.058 mm: at 1 kHz the Dahl loop's residual is set mostly by the
+/// outer loop's timing. (Lagging ρ as a whole, ρ_{k−1} in (9), moves it only to 0.372
+/// mm: what costs is the field and the position taken at different samples.)
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum OuterLoopSample {
+    /// The position of this sample (the default).
+    #[default]
+    Current,
+    /// The position of the previous sample.
+    Previous,
+}
+
+impl OuterLoopSample {
+    /// True for the default, [`OuterLoopSample::Current`].
+    pub fn is_current(&self) -> bool {
+        *self == OuterLoopSample::Current
+    }
+}
+
 /// Everything the velocity-field controllers know that does not change in a trial.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FieldLoop {
@@ -96,6 +131,10 @@ pub struct FieldLoop {
     pub contour: ContourConfig,
     /// Control period T, s; the integrators and the observer step with it.
     pub period: f64,
+    /// Which sample's position (10) sets against the field's integral.
+    pub outer_loop_sample: OuterLoopSample,
+    /// Run each step on the state predicted one period ahead ([`super::delay`]).
+    pub delay_compensation: bool,
 }
 
 /// The controllers' memory between cycles.
@@ -125,7 +164,7 @@ pub struct FieldLoopRecord {
     pub v: [f64; 2],
     /// Desired joint velocity ω_d of (9), rad/s.
     pub omega_d: [f64; 2],
-    /// ρ of (10), m.
+    /// ρ of (10) as (9) used it, m.
     pub rho: [f64; 2],
     /// ξ of (14)/(20), rad.
     pub xi: [f64; 2],
@@ -140,8 +179,10 @@ pub struct Shared {
     pub y: Vec2,
     /// Joint velocity estimate, rad/s (backward difference of encoder angles).
     pub qd: Vec2,
-    /// ρ of (10).
+    /// ρ of (10), the state kept for the next period.
     pub rho: Vec2,
+    /// ρ as (9) used it (`rho` but for `outer_loop_sample = "previous"`).
+    pub rho_9: Vec2,
     /// v(y).
     pub v: Vec2,
     /// ω_d of (9).
@@ -161,6 +202,17 @@ pub fn diag(v: [f64; 2]) -> Mat2 {
     Mat2::new(v[0], 0.0, 0.0, v[1])
 }
 
+/// The joint velocity every controller here uses: velocity is not measured, so the
+/// encoder angles are differenced over the period (zero before a previous sample).
+#[inline(always)]
+pub fn differenced(started: bool, q: Vec2, q_prev: Vec2, period: f64) -> Vec2 {
+    if started {
+        (q - q_prev) / period
+    } else {
+        Vec2::zeros()
+    }
+}
+
 /// The kinematic loop and the shared joint-velocity loop for one period.
 ///
 /// Pure: no I/O, no clock, no allocation, so it runs unchanged in the real-time loop,
@@ -171,7 +223,7 @@ pub fn shared_step(c: &FieldLoop, s: &FieldLoopState, q: Vec2) -> Result<Shared,
     let y = arm::forward(&c.arm, &q);
 
     // Velocity is not measured: difference the encoder angles.
-    let qd = if s.started { (q - s.q_prev) / t } else { Vec2::zeros() };
+    let qd = differenced(s.started, q, s.q_prev, t);
 
     // (10): ρ̇ = v(y) − ẏ, integrated as ρ⁺ = ρ + T v(y_prev) − (y − y_prev), so the
     // ẏ part is exact and needs no differentiated position.
@@ -181,10 +233,17 @@ pub fn shared_step(c: &FieldLoop, s: &FieldLoopState, q: Vec2) -> Result<Shared,
     let dv = c.contour.jacobian(&y);
     let kmat = diag(c.gains.k);
 
-    // (9) with J⁺ = J⁻¹ in place of the printed Jᵀ (see arm::jacobian_inverse).
+    // (9) with J⁺ = J⁻¹ in place of the printed Jᵀ (see arm::jacobian_inverse), with
+    // the ρ of the sample `outer_loop_sample` names.
     let j = arm::jacobian(&c.arm, &q);
     let j_inv = arm::jacobian_inverse(&c.arm, &q).ok_or(StepError::Singular { q })?;
-    let w = v + kmat * rho;
+    // ρ with the previous sample's position: the state's ρ_k plus y_k − y_{k−1}
+    // (the same recursion, started equal; the state keeps ρ_k).
+    let rho_9 = match c.outer_loop_sample {
+        OuterLoopSample::Previous if s.started => rho + (y - s.y_prev),
+        _ => rho,
+    };
+    let w = v + kmat * rho_9;
     let omega_d = j_inv * w;
 
     // ω̇_d = J⁻¹(ẇ − J̇ ω_d), ẇ = (∂v/∂y) ẏ + K ρ̇, ẏ = J q̇: analytic, no differencing of ω_d.
@@ -214,7 +273,7 @@ pub fn shared_step(c: &FieldLoop, s: &FieldLoopState, q: Vec2) -> Result<Shared,
         + ki * xi
         + fv * qd;
 
-    Ok(Shared { y, qd, rho, v, omega_d, xi, u, tau, e_c: c.contour.contouring_error(&y) })
+    Ok(Shared { y, qd, rho, rho_9, v, omega_d, xi, u, tau, e_c: c.contour.contouring_error(&y) })
 }
 
 impl Shared {
@@ -230,7 +289,7 @@ impl Shared {
         FieldLoopRecord {
             v: self.v.into(),
             omega_d: self.omega_d.into(),
-            rho: self.rho.into(),
+            rho: self.rho_9.into(),
             xi: self.xi.into(),
             z_hat: z_hat.into(),
         }
@@ -248,6 +307,12 @@ pub trait InnerLoop: Send + 'static {
     const NAME: &'static str;
     /// One period: (config, state, measurement) → (output, new state). Pure.
     fn step(c: &FieldLoop, s: &FieldLoopState, m: &Measurement) -> StepResult;
+    /// The friction torque this loop believes acts at joint velocity `qd`, for the
+    /// delay compensation's model: Fv q̇, all that (19) knows; the Dahl loop adds its
+    /// observer's Σ0 ẑ.
+    fn friction_estimate(c: &FieldLoop, _s: &FieldLoopState, qd: Vec2) -> Vec2 {
+        diag(c.friction.fv) * qd
+    }
 }
 
 /// The hierarchical controller with inner loop `I`: its configuration and its state
@@ -258,13 +323,41 @@ pub struct FieldController<I> {
     pub cfg: FieldLoop,
     /// ρ, ξ, ẑ and the previous sample.
     pub state: FieldLoopState,
+    /// The measured sample and the torque of the last step, for the delay
+    /// compensation (unused without it).
+    pub predictor: Predictor,
     inner: PhantomData<fn() -> I>,
 }
 
 impl<I: InnerLoop> FieldController<I> {
     /// At rest, before the first measurement.
     pub fn new(cfg: FieldLoop) -> Self {
-        FieldController { cfg, state: FieldLoopState::default(), inner: PhantomData }
+        FieldController { cfg, state: FieldLoopState::default(), predictor: Predictor::default(), inner: PhantomData }
+    }
+
+    /// One period on the state predicted for when this step's torque acts.
+    ///
+    /// The torque computed from the sample at t_k acts from t_{k+1} (synchronous
+    /// PDOs), so (9)–(15) are evaluated at q̂_{k+1}, predicted with the controller's
+    /// model from the torque the drives apply until then ([`delay::predict`]). The
+    /// step's differenced velocity is then (q̂_{k+1} − q_k)/T, the same backward
+    /// difference one period later, and ρ of (10) integrates along the predicted
+    /// positions. The record's y and e_c stay those of the measured sample: the
+    /// figure of merit is what the arm did, not what the model expected. The first
+    /// sample has no velocity yet and is used as it is.
+    fn step_predicted(&mut self, m: &Measurement) -> StepResult {
+        let c = &self.cfg;
+        if !self.predictor.started {
+            return I::step(c, &self.state, m);
+        }
+        let qd = differenced(true, m.q, self.predictor.q_prev, c.period);
+        let friction = I::friction_estimate(c, &self.state, qd);
+        let q_next = delay::predict(&c.arm, c.period, m.q, qd, self.predictor.tau_prev, friction);
+        let s = FieldLoopState { q_prev: m.q, ..self.state };
+        let (mut out, next) = I::step(c, &s, &Measurement { q: q_next })?;
+        out.y = arm::forward(&c.arm, &m.q);
+        out.e_c = c.contour.contouring_error(&out.y);
+        Ok((out, next))
     }
 }
 
@@ -282,7 +375,13 @@ impl<I: InnerLoop> Controller for FieldController<I> {
     }
 
     fn step(&mut self, m: &Measurement) -> Result<Output<FieldLoopRecord>, StepError> {
-        let (out, next) = I::step(&self.cfg, &self.state, m)?;
+        if !self.cfg.delay_compensation {
+            let (out, next) = I::step(&self.cfg, &self.state, m)?;
+            self.state = next;
+            return Ok(out);
+        }
+        let (out, next) = self.step_predicted(m)?;
+        self.predictor.record(m.q, out.tau);
         self.state = next;
         Ok(out)
     }
@@ -301,6 +400,8 @@ pub(crate) mod tests {
             gains: Gains { k: [10.0, 10.0], ki: [100.0, 400.0], kv: [15.0, 40.0] },
             contour: ContourConfig::Circle(CircleField::PAPER),
             period: 1e-3,
+            outer_loop_sample: OuterLoopSample::Current,
+            delay_compensation: false,
         }
     }
 

@@ -6,11 +6,20 @@
 //! ω_d into torques, either with the Dahl friction observer (13)–(15) ([`dahl`]) or
 //! with viscous compensation only (19)–(20) ([`viscous`]).
 //!
+//! Beside them, the time-parameterised baseline ([`baseline`]): the same contour as a
+//! trajectory at the field's speed ([`trajectory`]), tracked in joint space by the
+//! Slotine–Li law with either friction compensation ([`baseline_dahl`],
+//! [`baseline_viscous`]). Every controller can step on the state predicted one
+//! period ahead ([`delay`], `[control] delay_compensation`).
+//!
 //! A new controller is one file here implementing [`Controller`] and [`FromSetup`]
 //! plus one line in the `controllers!` list at the bottom of this file.
 
+pub mod baseline;
 pub mod contour;
+pub mod delay;
 pub mod field_loop;
+pub mod trajectory;
 
 use crate::config::Setup;
 use arm::Vec2;
@@ -18,8 +27,9 @@ use schemars::JsonSchema;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+pub use baseline::{BaselineGains, BaselineRecord};
 pub use contour::{CircleField, Contour, ContourConfig};
-pub use field_loop::{FieldLoop, FieldLoopRecord, FieldLoopState, Gains};
+pub use field_loop::{FieldLoop, FieldLoopRecord, FieldLoopState, Gains, OuterLoopSample};
 
 /// What one cycle measures: joint angles from the encoders, already in radians.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -136,4 +146,8 @@ controllers! {
     Dahl => dahl::DahlLoop = "dahl",
     /// PD with compensation of viscous friction only, (19)–(20).
     Viscous => viscous::ViscousLoop = "viscous",
+    /// The contour as a trajectory, tracked by Slotine–Li with the Dahl observer.
+    BaselineDahl => baseline_dahl::BaselineDahl = "baseline_dahl",
+    /// The contour as a trajectory, tracked by Slotine–Li with viscous compensation.
+    BaselineViscous => baseline_viscous::BaselineViscous = "baseline_viscous",
 }

@@ -288,14 +288,92 @@ impl GatewayEvent {
     }
 }
 
-/// `/events`: state changes, faults, the safe stop.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+/// The kind of a `[[disturbances]]` entry of the emulated plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum DisturbanceKind {
+    /// A force on the tip.
+    TipForce,
+    /// The tip held by a stiff hand.
+    HoldTip,
+    /// A joint blocked by an obstacle.
+    HoldJoint,
+    /// A payload picked up at the tip.
+    Payload,
+}
+
+/// What the emulated plant did, beside the drives: logged by in-process trials,
+/// whose emulator shares the gateway's process (over a bus, `sim_drive` prints
+/// them). Nothing here reaches the controller: it is the trial's record of what
+/// the arm met.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum PlantEvent {
+    /// A `[[disturbances]]` entry began acting on the arm.
+    DisturbanceStarted {
+        /// Its place in `[[disturbances]]`.
+        index: u8,
+        /// What it is.
+        kind: DisturbanceKind,
+        /// Plant time of its first sub-step, s (the plant's clock starts with the
+        /// drives' boot, a few cycles before the trial's).
+        plant_t: f64,
+        /// The tip then, m (for a held tip: where the hand grabbed it).
+        tip: [f64; 2],
+        /// A tip force's force, N (base frame); zero for the other kinds.
+        force_n: [f64; 2],
+    },
+    /// It stopped acting.
+    DisturbanceEnded {
+        /// Its place in `[[disturbances]]`.
+        index: u8,
+        /// What it was.
+        kind: DisturbanceKind,
+        /// Plant time of the first sub-step it no longer acts on, s.
+        plant_t: f64,
+        /// The tip then, m (for a held tip: where it was released).
+        tip: [f64; 2],
+        /// The largest force it put on the tip, N (tip forces and holds; 0 otherwise).
+        peak_force_n: f64,
+        /// A held tip: how far the tip got from the hand's grip, m; 0 otherwise.
+        peak_deflection_m: f64,
+    },
+}
+
+impl std::fmt::Display for PlantEvent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let name = |k: &DisturbanceKind| match k {
+            DisturbanceKind::TipForce => "tip force",
+            DisturbanceKind::HoldTip => "tip held",
+            DisturbanceKind::HoldJoint => "joint blocked",
+            DisturbanceKind::Payload => "payload",
+        };
+        match self {
+            PlantEvent::DisturbanceStarted { index, kind, tip, .. } => {
+                write!(f, "disturbance {index} ({}) began, tip at ({:.3}, {:.3}) m", name(kind), tip[0], tip[1])
+            }
+            PlantEvent::DisturbanceEnded { index, kind, tip, peak_force_n, .. } => write!(
+                f,
+                "disturbance {index} ({}) ended, tip at ({:.3}, {:.3}) m, peak force {:.1} N",
+                name(kind),
+                tip[0],
+                tip[1],
+                peak_force_n
+            ),
+        }
+    }
+}
+
+/// `/events`: state changes, faults, the safe stop, the plant's disturbances.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(untagged)]
 pub enum Event {
     /// What the drives reported.
     Drive(DriveEvent),
     /// What the gateway decided.
     Gateway(GatewayEvent),
+    /// What the emulated plant did.
+    Plant(PlantEvent),
 }
 
 /// One `/events` message: the event with its trial time.

@@ -15,7 +15,9 @@ pub mod read;
 pub mod schema;
 
 pub use crate::sinks::{Sink, SinkStats};
-pub use items::{CanRecord, Event, EventRecord, GatewayEvent, LogItem, StopReason, TimingRecord};
+pub use items::{
+    CanRecord, DisturbanceKind, Event, EventRecord, GatewayEvent, LogItem, PlantEvent, StopReason, TimingRecord,
+};
 pub use logger::{LogStats, Logger};
 pub use read::{
     read_log, read_log_bytes, read_log_with, LogState, LoggedControl, MetadataCheck, SceneSnapshot, TrialLog,

@@ -179,6 +179,7 @@ fn draw_path<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     traces: &[Trace],
     contour: &dyn Contour,
+    caption: &str,
 ) -> Result<(), String> {
     root.fill(&WHITE).map_err(err)?;
     let outline = contour.polyline(360);
@@ -210,7 +211,7 @@ fn draw_path<DB: DrawingBackend>(
     let side = w.min(h);
     let area = root.margin(0, 0, (w - side) / 2, (w - side) / 2);
     let mut chart = ChartBuilder::on(&area)
-        .caption("tip path y over the desired field v(y) (paper Figs. 4, 6, 8)", ("sans-serif", 18))
+        .caption(caption, ("sans-serif", 18))
         .margin(10)
         .x_label_area_size(40)
         .y_label_area_size(60)
@@ -363,6 +364,71 @@ macro_rules! both {
     }};
 }
 
+/// Seconds shown before a disturbance begins and after it ends.
+const BEFORE_DISTURBANCE: f64 = 0.5;
+const AFTER_DISTURBANCE: f64 = 3.0;
+
+/// The span the plant's disturbances cover in the logs (trial time: from the
+/// first start to the last end, or to the log's end for one still acting), if any
+/// log has them.
+pub fn disturbance_span(traces: &[Trace]) -> Option<(f64, f64)> {
+    use crate::log::{Event, PlantEvent};
+    let mut span: Option<(f64, f64)> = None;
+    for t in traces {
+        let last = t.log.control.last().map_or(0.0, |r| r.t);
+        let mut open = false;
+        for e in &t.log.events {
+            let at = match e.event {
+                Event::Plant(PlantEvent::DisturbanceStarted { .. }) => {
+                    open = true;
+                    e.t
+                }
+                Event::Plant(PlantEvent::DisturbanceEnded { .. }) => {
+                    open = false;
+                    e.t
+                }
+                _ => continue,
+            };
+            span = Some(span.map_or((at, at), |(a, b)| (a.min(at), b.max(at))));
+        }
+        if open {
+            span = span.map(|(a, b)| (a, b.max(last)));
+        }
+    }
+    span
+}
+
+/// `disturbance_error` and `disturbance_path`: the contouring error and the tip's
+/// path from just before the disturbances to a few seconds after they end, every
+/// log on one figure. What the arm does after a release is where following a
+/// field and following a timetable differ (a tracker catches up with its
+/// reference, cutting across; a field has no schedule, but its integrators may
+/// have wound up while the arm was held). Nothing is drawn for logs without
+/// disturbances.
+fn draw_disturbance(out: &mut Vec<PathBuf>, dir: &Path, traces: &[Trace], contour: &dyn Contour) -> Result<(), String> {
+    let Some((start, end)) = disturbance_span(traces) else { return Ok(()) };
+    let (from, to) = ((start - BEFORE_DISTURBANCE).max(0.0), end + AFTER_DISTURBANCE);
+    let cut: Vec<TrialLog> = traces
+        .iter()
+        .map(|t| TrialLog {
+            control: t.log.control.iter().filter(|r| r.t >= from && r.t <= to).cloned().collect(),
+            ..TrialLog::default()
+        })
+        .collect();
+    let cut_traces: Vec<Trace> =
+        traces.iter().zip(&cut).map(|(t, log)| Trace { label: t.label.clone(), log }).collect();
+    let panel = [Panel {
+        title: format!("contouring error around the disturbance (acting {start:.2}–{end:.2} s)"),
+        y_desc: "e_c [mm]".into(),
+        lines: per_trace(&cut_traces, |r| r.e_c * 1e3, ""),
+        refs: vec![],
+    }];
+    both!(out, dir, "disturbance_error", (1000, 500), |root| draw_panels(&root, &panel));
+    let caption = format!("tip path {from:.2}–{to:.2} s (disturbed {start:.2}–{end:.2} s; dots: {from:.2} s)");
+    both!(out, dir, "disturbance_path", (800, 800), |root| draw_path(&root, &cut_traces, contour, &caption));
+    Ok(())
+}
+
 /// Draw every figure of `traces` into `dir`; returns the files written. With two
 /// or more traces every figure overlays them.
 /// `steady_from` starts the zoomed steady-state panel of the contouring error.
@@ -397,7 +463,9 @@ pub fn draw_all(
     ];
     both!(out, dir, "contouring_error", (1000, 800), |root| draw_panels(&root, &ec));
     if let Some(contour) = contour {
-        both!(out, dir, "path", (800, 800), |root| draw_path(&root, traces, contour));
+        let caption = "tip path y over the desired field v(y) (paper Figs. 4, 6, 8)";
+        both!(out, dir, "path", (800, 800), |root| draw_path(&root, traces, contour, caption));
+        draw_disturbance(&mut out, dir, traces, contour)?;
     }
     // A controller's own fields are drawn only when a log has them: a log of a
     // controller without ω_d or ẑ reads them as zero throughout.

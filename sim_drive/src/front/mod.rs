@@ -6,6 +6,7 @@ pub mod cia402;
 pub mod mit;
 pub mod odrive;
 
+use crate::disturbances::MAX_DISTURBANCES;
 use crate::emulator::{EmulatorEvent, Pacing, Summary, TruthRecord};
 use crate::faults::{FaultKind, FaultSpec, SplitMix};
 use crate::plant::Plant;
@@ -59,7 +60,9 @@ impl Core {
             rng: SplitMix::new(seed),
             summary: Summary::default(),
             truth: VecDeque::with_capacity(16),
-            events: VecDeque::with_capacity(16),
+            // Room for every disturbance's start and end beside the drives' events,
+            // so that queuing them never allocates.
+            events: VecDeque::with_capacity(16 + 2 * MAX_DISTURBANCES),
         }
     }
 
@@ -67,6 +70,14 @@ impl Core {
     pub fn push_event(&mut self, node: u8, e: EmulatorEvent) {
         if self.events.len() < 1024 {
             self.events.push_back((node, e));
+        }
+    }
+
+    /// Move the plant's disturbance starts and ends to the events (node 0: the
+    /// plant's, no drive's).
+    pub fn take_disturbance_events(&mut self) {
+        while let Some(e) = self.plant.poll_disturbance_event() {
+            self.push_event(0, EmulatorEvent::Disturbance(e));
         }
     }
 
@@ -131,6 +142,7 @@ impl Core {
     pub fn record_truth(&mut self, counts: [i32; 2]) {
         let st = *self.plant.state();
         if self.truth.len() < 4096 {
+            let ext = self.plant.external();
             self.truth.push_back(TruthRecord {
                 sync: self.summary.syncs,
                 t: self.plant.time(),
@@ -139,6 +151,9 @@ impl Core {
                 z: st.z.into(),
                 tau: self.plant.applied_torque().into(),
                 counts,
+                disturbances: self.plant.disturbances().active_mask(),
+                f_ext: ext.f_tip.into(),
+                tau_ext: ext.tau.into(),
             });
         }
     }

@@ -38,6 +38,7 @@ fn emulator(drives: DriveModels, pacing: Pacing) -> Emulator {
         period: 1e-3,
         pacing,
         faults: Vec::new(),
+        disturbances: Vec::new(),
         seed: 1,
     })
 }
