@@ -137,6 +137,11 @@ pub struct ControlSection {
     /// torque acts (`control::delay`). Off by default: the paper's loop as printed.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub delay_compensation: bool,
+    /// Conditional integration in the velocity-field loops: ρ and ξ hold while
+    /// the torque saturates (`control::FieldLoop::integrator_clamp`). Off by
+    /// default: the paper's loop as printed.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub anti_windup: bool,
     /// Which sample's position (10) sets against the field's integral: `"current"`
     /// (the default) or `"previous"` (`control::OuterLoopSample`).
     #[serde(default, skip_serializing_if = "OuterLoopSample::is_current")]
@@ -376,6 +381,7 @@ impl Setup {
             period: self.period,
             outer_loop_sample: self.control.outer_loop_sample,
             delay_compensation: self.control.delay_compensation,
+            integrator_clamp: self.control.anti_windup.then_some(self.limits.torque_max),
         }
     }
 

@@ -122,6 +122,8 @@ impl WithController for Run<'_> {
 /// The figure: Δτ per joint over the trial, N·m.
 pub fn figure(r: &Replay, path: &std::path::Path, title: &str) -> Result<(), String> {
     use plotters::prelude::*;
+    // The report's bundled font: this machine need have none.
+    crate::report::figures::register_font();
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
     let root = BitMapBackend::new(path, (1000, 420)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;

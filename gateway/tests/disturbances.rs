@@ -31,6 +31,10 @@ fn held_text() -> String {
 
 fn trial(tag: &str, text: &str, seconds: f64) -> TrialLog {
     let e = EmulatedSetup::parse(text, "test.toml").unwrap_or_else(|e| panic!("{e}"));
+    trial_of(tag, e, text, seconds)
+}
+
+fn trial_of(tag: &str, e: EmulatedSetup, text: &str, seconds: f64) -> TrialLog {
     let dir = std::env::temp_dir().join(format!("gw-disturb-{}-{tag}", std::process::id()));
     let spec = TrialSpec {
         setup: e.setup.clone(),
@@ -114,4 +118,43 @@ fn an_undisturbed_trial_has_no_plant_events() {
     let log = trial("plain", gateway::config::DEFAULT_TOML, 1.0);
     assert_eq!(plant_events(&log), vec![]);
     assert_eq!(disturbance_span(&[Trace { label: "plain".into(), log: &log }]), None);
+}
+
+/// The tip held for half a second with and without conditional integration.
+/// Without, ρ of (10) integrates the field at the grab point all the while
+/// (ρ̇ = v(y) − ẏ with ẏ ≈ 0): at release it holds T Σ v ≈ 0.5 s × v(grab), a
+/// third of a metre, which (9) then asks the tip to make up. With it, ρ and ξ
+/// hold once the torque saturates, and the tip leaves the contour less after
+/// the release than it does without.
+#[test]
+fn conditional_integration_keeps_a_hold_from_winding_up_the_field_loop() {
+    let run = |clamp: bool| {
+        let mut e = EmulatedSetup::parse(&held_text(), "test.toml").unwrap();
+        e.setup.control.anti_windup = clamp;
+        let log = trial_of(if clamp { "clamped" } else { "wound" }, e, &held_text(), 7.0);
+        let events = plant_events(&log);
+        let (start, end, grab) = match (events[0], events[1]) {
+            ((a, PlantEvent::DisturbanceStarted { tip, .. }), (b, PlantEvent::DisturbanceEnded { .. })) => (a, b, tip),
+            e => panic!("{e:?}"),
+        };
+        let at = |t: f64| log.control.iter().find(|r| r.t >= t).unwrap();
+        let rho = |t: f64| arm::Vec2::from(at(t).ctrl.rho);
+        let grown = rho(end) - rho(start);
+        let after =
+            log.control.iter().filter(|r| r.t > end && r.t < end + 2.0).map(|r| r.e_c.abs()).fold(0.0, f64::max);
+        let setup = EmulatedSetup::parse(&held_text(), "test.toml").unwrap().setup;
+        let v = gateway::control::Contour::velocity(&setup.contour, &arm::Vec2::from(grab));
+        println!("anti_windup = {clamp}: ρ grew {:.4} m while held (v(grab)·0.5 s = {:.4} m); peak |e_c| after release {:.2} mm", grown.norm(), v.norm() * HOLD_FOR, after * 1e3);
+        (grown, v, after)
+    };
+    let (wound, v, wound_after) = run(false);
+    // T Σ v(y_k) over the held cycles, y_k within a millimetre of the grab point.
+    assert!(
+        (wound - v * HOLD_FOR).norm() < 0.02 * v.norm() * HOLD_FOR + 2e-3,
+        "ρ grew {wound:?}, v·T_hold = {:?}",
+        v * HOLD_FOR
+    );
+    let (clamped, _, clamped_after) = run(true);
+    assert!(clamped.norm() < 0.1 * wound.norm(), "clamped ρ grew {clamped:?}");
+    assert!(clamped_after < wound_after, "after release: {clamped_after} m clamped, {wound_after} m wound up");
 }

@@ -61,6 +61,12 @@ fn a_changed_gain_differs_from_the_first_cycle() {
     assert_eq!(r.first_differing_cycle, Some(0));
     assert!(r.max_abs_diff_nm > 1e-3, "{}", r.max_abs_diff_nm);
     assert_eq!(r.cycles, 2000);
+    // The figure is drawn with the report's own font (none need be installed).
+    let png = path.with_file_name("replay.png");
+    gateway::replay::figure(&r, &png, "kv[0] + 1").unwrap();
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(bytes.len() > 10_000, "{} bytes", bytes.len());
 }
 
 #[test]

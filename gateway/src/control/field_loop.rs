@@ -135,6 +135,14 @@ pub struct FieldLoop {
     pub outer_loop_sample: OuterLoopSample,
     /// Run each step on the state predicted one period ahead ([`super::delay`]).
     pub delay_compensation: bool,
+    /// Conditional integration (`[control] anti_windup`): in a period whose torque
+    /// exceeds these limits on either joint (`limits.torque_max`, where the drives'
+    /// command saturates), ρ of (10) and ξ of (14)/(20) keep their values instead
+    /// of integrating. A held or blocked arm otherwise winds both up (ρ̇ = v(y) with
+    /// ẏ = 0, ξ̇ = ω_d with q̇ = 0), and on release the stored ρ drives the tip a
+    /// straight K⁻¹-weighted distance along the field at the grab point, off the
+    /// contour. `None`: the paper's loop as printed.
+    pub integrator_clamp: Option<[f64; 2]>,
 }
 
 /// The controllers' memory between cycles.
@@ -375,15 +383,31 @@ impl<I: InnerLoop> Controller for FieldController<I> {
     }
 
     fn step(&mut self, m: &Measurement) -> Result<Output<FieldLoopRecord>, StepError> {
-        if !self.cfg.delay_compensation {
-            let (out, next) = I::step(&self.cfg, &self.state, m)?;
-            self.state = next;
-            return Ok(out);
-        }
-        let (out, next) = self.step_predicted(m)?;
-        self.predictor.record(m.q, out.tau);
-        self.state = next;
+        let (out, next) = if self.cfg.delay_compensation {
+            let (out, next) = self.step_predicted(m)?;
+            self.predictor.record(m.q, out.tau);
+            (out, next)
+        } else {
+            I::step(&self.cfg, &self.state, m)?
+        };
+        self.state = clamp_integrators(self.cfg.integrator_clamp, &self.state, next, &out.tau);
         Ok(out)
+    }
+}
+
+/// The state after a period under conditional integration: `next`, but with the
+/// previous ρ and ξ when `tau` exceeds `limits` on either joint
+/// ([`FieldLoop::integrator_clamp`]). Without limits, `next` unchanged.
+#[inline(always)]
+pub fn clamp_integrators(
+    limits: Option<[f64; 2]>,
+    prev: &FieldLoopState,
+    next: FieldLoopState,
+    tau: &Vec2,
+) -> FieldLoopState {
+    match limits {
+        Some(l) if tau[0].abs() > l[0] || tau[1].abs() > l[1] => FieldLoopState { rho: prev.rho, xi: prev.xi, ..next },
+        _ => next,
     }
 }
 
@@ -402,6 +426,29 @@ pub(crate) mod tests {
             period: 1e-3,
             outer_loop_sample: OuterLoopSample::Current,
             delay_compensation: false,
+            integrator_clamp: None,
+        }
+    }
+
+    /// Conditional integration keeps ρ and ξ in a saturated period only, and
+    /// nothing else of the state; without limits it changes nothing.
+    #[test]
+    fn integrators_hold_only_when_the_torque_exceeds_the_limits() {
+        let prev = FieldLoopState { rho: Vec2::new(0.1, 0.2), xi: Vec2::new(0.3, 0.4), ..Default::default() };
+        let next = FieldLoopState {
+            rho: Vec2::new(1.0, 2.0),
+            xi: Vec2::new(3.0, 4.0),
+            z_hat: Vec2::new(5.0, 6.0),
+            started: true,
+            ..Default::default()
+        };
+        let limits = Some([200.0, 15.0]);
+        assert_eq!(clamp_integrators(None, &prev, next, &Vec2::new(1e6, 1e6)), next);
+        assert_eq!(clamp_integrators(limits, &prev, next, &Vec2::new(200.0, -15.0)), next, "at the limit: integrate");
+        for tau in [Vec2::new(200.1, 0.0), Vec2::new(0.0, -15.1)] {
+            let held = clamp_integrators(limits, &prev, next, &tau);
+            assert_eq!((held.rho, held.xi), (prev.rho, prev.xi), "{tau:?}");
+            assert_eq!(FieldLoopState { rho: next.rho, xi: next.xi, ..held }, next);
         }
     }
 
