@@ -57,10 +57,24 @@ static GLOBAL: Counting = Counting;
 /// (enabling, and warming up anything lazy), then 2000 cycles counted: the
 /// allocations on this thread meanwhile, the log items pushed, and the phase after.
 fn counted_cycles(e: &EmulatedSetup) -> (u64, usize, Phase) {
+    let (n, logged, phase, _) = counted_cycles_with(e, false);
+    (n, logged, phase)
+}
+
+/// [`counted_cycles`], with the plant's events handed to the session as
+/// `gateway trial` does when `plant_events`; also the plant events logged.
+fn counted_cycles_with(e: &EmulatedSetup, plant_events: bool) -> (u64, usize, Phase, usize) {
     let setup = &e.setup;
-    let (producer, consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
-    let bus = DirectBus::new(e.emulator_config());
+    let (producer, mut consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
+    let (plant_tx, mut plant_rx) = rtrb::RingBuffer::new(32);
+    let mut bus = DirectBus::new(e.emulator_config());
+    if plant_events {
+        bus = bus.with_disturbance_events(plant_tx);
+    }
     let mut s = Session::new(setup, DahlLoop::from_setup(setup), Pacing::Lockstep, 10.0, bus, producer).unwrap();
+    if plant_events {
+        s = s.with_plant_events(Box::new(move || plant_rx.pop().ok().map(|e| gateway::emulated::plant_event(&e))));
+    }
     let wake = || Wake { at: now(), late: Duration::ZERO, overruns: 0 };
     let stop = AtomicBool::new(false);
     s.bring_up(&stop).expect("set-up");
@@ -75,7 +89,17 @@ fn counted_cycles(e: &EmulatedSetup) -> (u64, usize, Phase) {
         s.cycle(wake(), &stop);
     }
     ARMED.with(|a| a.set(false));
-    (allocs() - n0, consumer.slots() - before, s.drives().phase())
+    let (n, logged, phase) = (allocs() - n0, consumer.slots() - before, s.drives().phase());
+    let mut plant = 0;
+    while let Ok(item) = consumer.pop() {
+        if let gateway::log::LogItem::Event(gateway::log::EventRecord {
+            event: gateway::log::Event::Plant(_), ..
+        }) = item
+        {
+            plant += 1;
+        }
+    }
+    (n, logged, phase, plant)
 }
 
 /// Sanity: the counter does count when armed.
@@ -114,5 +138,24 @@ fn running_cycles_do_not_allocate_on_odrive_and_mit() {
         assert_eq!(phase, Phase::Running, "{path}: still running");
         assert_eq!(n, 0, "{path}: {n} allocations in 2000 control cycles");
     }
+    assert_the_counter_counts();
+}
+
+/// Disturbances in the plant (a tip force, then the tip held) begin and end
+/// within the counted cycles, their events pass from the emulator to the log:
+/// still nothing allocated.
+#[test]
+fn running_cycles_with_disturbances_do_not_allocate() {
+    let text = format!(
+        "{}\n[[disturbances]]\nkind = \"tip_force\"\nat_s = 1.6\nduration_s = 0.1\nforce_random = {{ magnitude = 5.0 }}\n\
+         \n[[disturbances]]\nkind = \"hold_tip\"\nat_s = 1.8\nduration_s = 0.02\n",
+        gateway::config::DEFAULT_TOML
+    );
+    let e = EmulatedSetup::parse(&text, "disturbed.toml").unwrap_or_else(|e| panic!("{e}"));
+    let (n, logged, phase, plant) = counted_cycles_with(&e, true);
+    assert_eq!(phase, Phase::Running, "still running");
+    assert!(logged >= 2000 * 7, "only {logged} log items in 2000 cycles");
+    assert_eq!(plant, 4, "two starts and two ends logged");
+    assert_eq!(n, 0, "{n} allocations in 2000 disturbed control cycles");
     assert_the_counter_counts();
 }
