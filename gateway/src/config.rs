@@ -1506,8 +1506,19 @@ pub fn locate(text: &str, field: &str) -> Option<usize> {
     };
     let mut current = String::new();
     let mut table_line = None;
+    // Open brackets of a value that goes on over lines (`points = [` then one
+    // `[x, y],` a line): those lines are the value's, not table headers.
+    let mut depth = 0i32;
     for (n, raw) in text.lines().enumerate() {
         let line = raw.split('#').next().unwrap_or("").trim();
+        let brackets = line.matches('[').count() as i32 - line.matches(']').count() as i32;
+        if depth > 0 {
+            depth = (depth + brackets).max(0);
+            continue;
+        }
+        if let Some((_, value)) = line.split_once('=').filter(|_| !line.starts_with('[')) {
+            depth = (value.matches('[').count() as i32 - value.matches(']').count() as i32).max(0);
+        }
         if line.starts_with('[') {
             current = line.trim_matches(|c| c == '[' || c == ']').trim().to_string();
             if current == path {

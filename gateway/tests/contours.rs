@@ -770,3 +770,18 @@ fn running_cycles_on_each_contour_do_not_allocate() {
     drop(v);
     assert_eq!(allocs() - n0, 1);
 }
+
+/// A key after a multi-line `points` array is still found in its table: the
+/// array's `[x, y],` lines are not table headers.
+#[test]
+fn a_problem_after_a_multi_line_array_names_its_own_line() {
+    let t = text(SPLINE);
+    let eps = t.lines().find(|l| l.starts_with("eps = ")).unwrap();
+    let moved = t.replacen(&format!("{eps}\n"), "", 1).replacen("\n[limits]", "c_extra = 0\n\n[limits]", 1);
+    let moved = moved.replacen("c_extra = 0\n", "eps = -1.0\n", 1);
+    let line = moved.lines().position(|l| l.starts_with("eps = -1.0")).unwrap() + 1;
+    assert!(moved.lines().nth(line - 4).is_some_and(|l| l.trim_start().starts_with('[')), "eps follows the points");
+    let e = refused(&moved);
+    let p = e.problems.iter().find(|p| p.field == "contour.eps").unwrap_or_else(|| panic!("{e}"));
+    assert_eq!(p.line, Some(line), "{e}");
+}

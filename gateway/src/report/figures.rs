@@ -449,7 +449,7 @@ pub fn draw_all(
     }
     let ec = [
         Panel {
-            title: "contouring error e_c = r0 − ‖y − yc‖ (paper Figs. 5, 7)".into(),
+            title: "contouring error e_c, the signed distance to the contour (paper Figs. 5, 7)".into(),
             y_desc: "e_c [mm]".into(),
             lines: per_trace(traces, |r| r.e_c * 1e3, ""),
             refs: vec![],
