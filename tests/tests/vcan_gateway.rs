@@ -63,6 +63,58 @@ fn default_trial_over_vcan_matches_in_process() {
     }
 }
 
+/// A trial with the tip held for 0.3 s is the same over vcan as in process: the
+/// `sim_drive` child reads `[[disturbances]]` from the set-up it is handed and
+/// applies them on the same plant clock. The in-process log has the hold's start
+/// and end in `/events`; over vcan the child prints them (its stderr, which the
+/// gateway passes on), and the log holds what the bus carried.
+#[test]
+#[ignore = "vcan: run through tests/with-vcan (see README)"]
+fn a_disturbed_trial_over_vcan_matches_in_process() {
+    let iface = vcan_ifaces(1)[0].clone();
+    let (a, b) = (tmpdir("held-inproc"), tmpdir("held-vcan"));
+    let held = [
+        "--set",
+        "disturbances=[{kind=\"hold_tip\", at_s=3.0, duration_s=0.3}]",
+        "--set",
+        "runtime.saturation_stop_cycles=1000",
+        "--set",
+        "control.anti_windup=true",
+    ];
+    let args = |dir: &Path| {
+        let mut v = vec!["trial".to_string(), "--controller".into(), "dahl".into(), "--seconds".into(), "4.5".into()];
+        v.extend(["--out".to_string(), dir.to_str().unwrap().to_string()]);
+        v.extend(held.iter().chain(&system_tests::VM_CIA_SLACK).map(|s| s.to_string()));
+        v
+    };
+    let run = |dir: &Path, over: Option<&str>| {
+        let mut v = args(dir);
+        if let Some(i) = over {
+            v.extend(["--iface".to_string(), i.to_string()]);
+        }
+        gateway(&v.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let (o1, o2) = (run(&a, None), run(&b, Some(&iface)));
+    assert!(o1.status.success(), "{}", text(&o1));
+    assert!(o2.status.success(), "{}", text(&o2));
+    let (la, lb) = (read_log(&a.join("dahl.mcap")).unwrap(), read_log(&b.join("dahl.mcap")).unwrap());
+    assert_eq!(la.control.len(), 4500);
+    system_tests::assert_same_trajectory(&la, &lb, "held dahl");
+    let plant = |l: &gateway::log::TrialLog| {
+        l.events.iter().filter(|e| matches!(e.event, gateway::log::Event::Plant(_))).count()
+    };
+    assert_eq!(plant(&la), 2, "start and end in the in-process log");
+    let printed = String::from_utf8_lossy(&o2.stderr);
+    assert!(printed.contains("plant: disturbances[0] hold_tip from 3.0000 s"), "{printed}");
+    assert!(printed.contains("plant: disturbances[0] hold_tip ended at 3.3000 s"), "{printed}");
+    // The hold did act over the bus: the measured tip stood within a millimetre for its 0.3 s.
+    let held: Vec<_> = lb.control.iter().filter(|r| r.t > 3.01 && r.t < 3.28).collect();
+    let moved = held.iter().map(|r| ((r.y[0] - held[0].y[0]).powi(2) + (r.y[1] - held[0].y[1]).powi(2)).sqrt());
+    let moved = moved.fold(0.0, f64::max);
+    println!("held over vcan: the measured tip moved {:.3} mm in {} cycles", moved * 1e3, held.len());
+    assert!(held.len() > 250 && moved < 1e-3, "moved {moved} m in {} cycles", held.len());
+}
+
 /// Run a trial over vcan with `faults`; returns (output, log of the dahl trial).
 fn faulted(iface: &str, name: &str, faults: &str) -> (Output, gateway::log::TrialLog) {
     let dir = tmpdir(name);
