@@ -5,6 +5,7 @@
 //! only `bus` touches sockets. `rig` is the harness that runs a drive set
 //! against devices, for tests and benches.
 
+pub mod alloc_count;
 pub mod bus;
 pub mod canopen;
 pub mod cia402;

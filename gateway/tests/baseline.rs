@@ -9,6 +9,7 @@
 #![cfg(feature = "emulator")]
 
 use arm::Vec2;
+use drivers::alloc_count::{allocs, counting};
 use drivers::drive::Phase;
 use drivers::time::Duration;
 use gateway::config::Setup;
@@ -26,8 +27,6 @@ use gateway::rt::{now, Pacing, Wake};
 use gateway::run::{run_trial, Drives, TrialSpec};
 use gateway::session::Session;
 use sim_drive::direct::DirectBus;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
@@ -231,39 +230,8 @@ fn the_options_are_control_keys() {
 // ---------------------------------------------------------------------------
 // No allocation in the cycle.
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn allocs() -> u64 {
-    ALLOCS.with(Cell::get)
-}
-
-fn count() {
-    if ARMED.with(Cell::get) {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: drivers::alloc_count::Counting = drivers::alloc_count::Counting;
 
 /// A session of `ctrl` on the default set-up's in-process emulated drives, brought
 /// up and run 100 cycles, then 2000 counted: the allocations on this thread
@@ -280,11 +248,11 @@ fn counted_cycles<C: Controller>(e: &EmulatedSetup, ctrl: C) -> (u64, Phase) {
         assert!(s.cycle(wake(), &stop));
     }
     let n0 = allocs();
-    ARMED.with(|a| a.set(true));
+    counting(true);
     for _ in 0..2000 {
         s.cycle(wake(), &stop);
     }
-    ARMED.with(|a| a.set(false));
+    counting(false);
     (allocs() - n0, s.drives().phase())
 }
 
@@ -312,10 +280,5 @@ fn the_new_controllers_and_options_do_not_allocate() {
         }
     }
     // The counter does count when armed.
-    let n0 = allocs();
-    ARMED.with(|a| a.set(true));
-    let v = vec![1u8; 16];
-    ARMED.with(|a| a.set(false));
-    drop(v);
-    assert_eq!(allocs() - n0, 1);
+    drivers::alloc_count::assert_counting();
 }

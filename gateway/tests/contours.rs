@@ -8,6 +8,7 @@
 #![cfg(feature = "emulator")]
 
 use arm::{Mat2, Vec2};
+use drivers::alloc_count::{allocs, counting};
 use drivers::drive::Phase;
 use drivers::time::Duration;
 use gateway::config::{ConfigError, Setup};
@@ -22,8 +23,6 @@ use gateway::rt::{now, Pacing, Wake};
 use gateway::run::{run_trial, Drives, TrialSpec};
 use gateway::session::Session;
 use sim_drive::direct::DirectBus;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::f64::consts::{PI, TAU};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -692,39 +691,8 @@ fn each_contour_converges_with_both_inner_loops() {
 // ---------------------------------------------------------------------------
 // No allocation in the cycle.
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn allocs() -> u64 {
-    ALLOCS.with(Cell::get)
-}
-
-fn count() {
-    if ARMED.with(Cell::get) {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: drivers::alloc_count::Counting = drivers::alloc_count::Counting;
 
 /// As `no_alloc.rs` does for the protocols: a session on `e`'s in-process emulated
 /// drives with controller `C`, brought up and run 100 cycles, then 2000 cycles
@@ -742,11 +710,11 @@ fn counted_cycles<C: Controller + FromSetup>(e: &EmulatedSetup) -> (u64, Phase) 
         assert!(s.cycle(wake(), &stop));
     }
     let n0 = allocs();
-    ARMED.with(|a| a.set(true));
+    counting(true);
     for _ in 0..2000 {
         s.cycle(wake(), &stop);
     }
-    ARMED.with(|a| a.set(false));
+    counting(false);
     (allocs() - n0, s.drives().phase())
 }
 
@@ -763,12 +731,7 @@ fn running_cycles_on_each_contour_do_not_allocate() {
         }
     }
     // The counter does count when armed.
-    let n0 = allocs();
-    ARMED.with(|a| a.set(true));
-    let v = vec![1u8; 16];
-    ARMED.with(|a| a.set(false));
-    drop(v);
-    assert_eq!(allocs() - n0, 1);
+    drivers::alloc_count::assert_counting();
 }
 
 /// A key after a multi-line `points` array is still found in its table: the

@@ -5,6 +5,7 @@
 
 #![cfg(feature = "emulator")]
 
+use drivers::alloc_count::{allocs, counting};
 use drivers::drive::Phase;
 use drivers::time::Duration;
 use gateway::control::dahl::DahlLoop;
@@ -13,45 +14,10 @@ use gateway::emulated::EmulatedSetup;
 use gateway::rt::{now, Pacing, Wake};
 use gateway::session::Session;
 use sim_drive::direct::DirectBus;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::atomic::AtomicBool;
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    /// Allocations while armed, per thread: the tests of this binary run side by
-    /// side, each counting its own control thread's.
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn allocs() -> u64 {
-    ALLOCS.with(Cell::get)
-}
-
-fn count() {
-    if ARMED.with(Cell::get) {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: drivers::alloc_count::Counting = drivers::alloc_count::Counting;
 
 /// A session on `e`'s in-process emulated drives, brought up and run 100 cycles
 /// (enabling, and warming up anything lazy), then 2000 cycles counted: the
@@ -84,11 +50,11 @@ fn counted_cycles_with(e: &EmulatedSetup, plant_events: bool) -> (u64, usize, Ph
     assert_eq!(s.drives().phase(), Phase::Running, "{}: enabled within 100 cycles", setup.name);
     let before = consumer.slots();
     let n0 = allocs();
-    ARMED.with(|a| a.set(true));
+    counting(true);
     for _ in 0..2000 {
         s.cycle(wake(), &stop);
     }
-    ARMED.with(|a| a.set(false));
+    counting(false);
     let (n, logged, phase) = (allocs() - n0, consumer.slots() - before, s.drives().phase());
     let mut plant = 0;
     while let Ok(item) = consumer.pop() {
@@ -102,23 +68,13 @@ fn counted_cycles_with(e: &EmulatedSetup, plant_events: bool) -> (u64, usize, Ph
     (n, logged, phase, plant)
 }
 
-/// Sanity: the counter does count when armed.
-fn assert_the_counter_counts() {
-    let n0 = allocs();
-    ARMED.with(|a| a.set(true));
-    let v = vec![1u8; 16];
-    ARMED.with(|a| a.set(false));
-    drop(v);
-    assert_eq!(allocs() - n0, 1);
-}
-
 #[test]
 fn running_cycles_do_not_allocate() {
     let (n, logged, _) = counted_cycles(&EmulatedSetup::embedded_default());
     // The cycles did run and log: about 8 items each (control, timing, 5 frames).
     assert!(logged >= 2000 * 7, "only {logged} log items in 2000 cycles");
     assert_eq!(n, 0, "{n} allocations in 2000 control cycles");
-    assert_the_counter_counts();
+    drivers::alloc_count::assert_counting();
 }
 
 const SETUPS: [&str; 2] = [
@@ -138,7 +94,7 @@ fn running_cycles_do_not_allocate_on_odrive_and_mit() {
         assert_eq!(phase, Phase::Running, "{path}: still running");
         assert_eq!(n, 0, "{path}: {n} allocations in 2000 control cycles");
     }
-    assert_the_counter_counts();
+    drivers::alloc_count::assert_counting();
 }
 
 /// Disturbances in the plant (a tip force, then the tip held) begin and end
@@ -157,5 +113,5 @@ fn running_cycles_with_disturbances_do_not_allocate() {
     assert!(logged >= 2000 * 7, "only {logged} log items in 2000 cycles");
     assert_eq!(plant, 4, "two starts and two ends logged");
     assert_eq!(n, 0, "{n} allocations in 2000 disturbed control cycles");
-    assert_the_counter_counts();
+    drivers::alloc_count::assert_counting();
 }

@@ -17,50 +17,13 @@ use sim_drive::disturbances::{
 };
 use sim_drive::emulator::EmulatorEvent;
 use sim_drive::{Emulator, EmulatorConfig, Pacing, Plant, PlantConfig, PlantState, TruthRecord};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    /// Allocations while armed, per thread (the tests run side by side).
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count() {
-    if ARMED.with(Cell::get) {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: drivers::alloc_count::Counting = drivers::alloc_count::Counting;
 
-/// Allocations on this thread while `f` runs.
-fn allocations(f: impl FnOnce()) -> u64 {
-    let before = ALLOCS.with(Cell::get);
-    ARMED.with(|a| a.set(true));
-    f();
-    ARMED.with(|a| a.set(false));
-    ALLOCS.with(Cell::get) - before
-}
+use drivers::alloc_count::allocations;
 
 const CICESE_TOML: &str = include_str!("../../config/cicese-arm.toml");
 const HOLD_TIP_TOML: &str = include_str!("../../config/disturbances/hold-tip.toml");
@@ -632,4 +595,5 @@ fn disturbances_do_not_allocate_in_the_cycle() {
     let s = rig.devices().summary();
     assert!(s.sim_time > 1.7, "the disturbances' times were passed: {s:?}");
     assert_eq!(n, 0, "allocations in 1700 cycles with disturbances");
+    drivers::alloc_count::assert_counting();
 }
