@@ -341,7 +341,14 @@ fn mit_drive_fault_stops_within_three_cycles() {
 /// motor mode, which it still hears, takes its torque off (unconfirmed: no reply).
 #[test]
 fn mit_lost_replies_stop_after_missing_reply_cycles() {
-    let f = faulted(MIT, same, &fault("drop"));
+    // The stop waits `stop_timeout_ms` of wall time for the replies (50 ms by
+    // default); a loaded host can stall a lockstep trial longer than that between
+    // two cycles, and the healthy motor's answer would then come too late to be
+    // heard. What is tested is which motor confirms, not the host's speed: 400 ms,
+    // still inside the session's stop budget (500 cycles, paced at the period
+    // while stopping, so at least 500 ms), after which it gives up unreported.
+    let slack = |t: String| t.replacen("[protocol.mit]\n", "[protocol.mit]\nstop_timeout_ms = 400\n", 1);
+    let f = faulted(MIT, slack, &fault("drop"));
     check("mit drop", &f, missing_on_2, MISSING_REPLY_CYCLES + 2, true);
     assert_eq!(f.outcome.drive_error.as_deref(), Some("zero torque not confirmed at node 2"));
 }
