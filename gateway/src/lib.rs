@@ -23,4 +23,6 @@ pub mod run;
 pub mod safety;
 pub mod session;
 pub mod sinks;
+#[cfg(feature = "emulator")]
+pub mod sweep;
 pub mod view;

@@ -63,6 +63,11 @@ enum Command {
     /// against real trials. Prints max and RMS difference and the first cycle that
     /// differs; writes a figure with --out.
     Replay(ReplayArgs),
+    /// Many trials over grids and random draws of any set-up field, on all cores or
+    /// as shards (`--shard K/N`, then `gateway sweep merge DIR`): results.csv and a
+    /// report of the distributions.
+    #[cfg(feature = "emulator")]
+    Sweep(gateway::sweep::SweepArgs),
     /// Print a shell completion script on stdout.
     Completions {
         /// The shell to complete for.
@@ -282,6 +287,8 @@ fn main() -> ExitCode {
         Command::Identify(a) => identify(a),
         Command::Replay(a) => replay(a),
         Command::Probe(a) => gateway::probe::run(a),
+        #[cfg(feature = "emulator")]
+        Command::Sweep(a) => gateway::sweep::main(a),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "gateway", &mut std::io::stdout());
             Ok(())

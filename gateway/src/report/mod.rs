@@ -4,6 +4,8 @@
 pub mod figures;
 pub mod scene;
 pub mod summary;
+#[cfg(feature = "emulator")]
+pub mod sweep;
 
 use crate::config::Setup;
 use crate::log::framing::counts;

@@ -1,0 +1,247 @@
+//! Sweeps: the index → values map, seeded draws within their ranges, a trial re-run
+//! alone, shards merged against the unsharded run, refused set-ups, bad specs.
+
+#![cfg(feature = "emulator")]
+
+use gateway::sweep::spec::SweepSpec;
+use gateway::sweep::{run, RunOptions};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::AtomicBool;
+
+/// A fresh directory for one test.
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gw-sweep-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The repository's default arm, as a base for specs written to temp dirs.
+fn base() -> String {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/cicese-arm.toml");
+    toml::Value::String(p.canonicalize().unwrap().display().to_string()).to_string()
+}
+
+/// Write a spec (with `base` pointing at the default arm) into `dir`.
+fn spec(dir: &Path, body: &str) -> PathBuf {
+    let p = dir.join("spec.toml");
+    std::fs::write(&p, format!("base = {}\n{body}", base())).unwrap();
+    p
+}
+
+fn opts(out: &Path, jobs: usize) -> RunOptions {
+    RunOptions { out: out.to_path_buf(), only: None, shard: None, jobs, keep_logs: false, progress: false }
+}
+
+fn csv(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap()
+}
+
+fn gateway(args: &[&str]) -> (bool, String, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_gateway")).args(args).output().unwrap();
+    (o.status.success(), String::from_utf8_lossy(&o.stdout).into(), String::from_utf8_lossy(&o.stderr).into())
+}
+
+#[test]
+fn grid_points_and_samples_map_to_indices_as_documented() {
+    let d = tmp("map");
+    let p = spec(
+        &d,
+        "seed = 3\nsamples = 2\n[axes]\ncontrol.gains.k = { scale = [1.0, 2.0] }\ncontrol.gains.kv = [[15.0, 40.0], [20.0, 40.0], [25.0, 40.0]]\n",
+    );
+    let s = SweepSpec::load(&p).unwrap();
+    assert_eq!(s.trials(), Some(12));
+    // Grid axes in path order: k (slower) then kv (faster); samples fastest of all.
+    let kv = |i: u64| s.trial(i).unwrap().values[1].as_array().unwrap()[0].as_float().unwrap();
+    let k = |i: u64| s.trial(i).unwrap().values[0].as_array().unwrap()[0].as_float().unwrap();
+    let got: Vec<(f64, f64)> = (0..12).map(|i| (k(i), kv(i))).collect();
+    let want: Vec<(f64, f64)> =
+        [10.0, 20.0].iter().flat_map(|k| [15.0, 20.0, 25.0].iter().flat_map(move |v| [(*k, *v), (*k, *v)])).collect();
+    assert_eq!(got, want);
+    // The draws (here only the seed) follow the sample, not the grid point.
+    let seeds: Vec<u64> = (0..12).map(|i| s.trial(i).unwrap().seed).collect();
+    assert!(seeds.chunks(2).all(|c| c == &seeds[..2]), "{seeds:?}");
+    assert_ne!(seeds[0], seeds[1]);
+    // The generated set-up carries the values and the seed.
+    let text = s.trial(5).unwrap().text;
+    let t: toml::Table = toml::from_str(&text).unwrap();
+    assert_eq!(t["control"]["gains"]["kv"].as_array().unwrap()[0].as_float(), Some(25.0));
+    assert_eq!(t["sim"]["seed"].as_integer(), Some(seeds[5] as i64));
+}
+
+#[test]
+fn draws_stay_in_their_ranges_and_follow_the_seed() {
+    let d = tmp("draws");
+    let body = |seed: u64| {
+        format!(
+            "seed = {seed}\nsamples = 400\n[axes]\ncontrol.friction.fc = {{ scale = \"uniform(0.8, 1.2)\" }}\nplant.q0_deg = {{ value = \"uniform(50, 70)\" }}\n"
+        )
+    };
+    let s = SweepSpec::load(&spec(&d, &body(11))).unwrap();
+    let base_fc = [7.17, 1.734];
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for i in 0..400 {
+        let t = s.trial(i).unwrap();
+        let fc: Vec<f64> = t.values[0].as_array().unwrap().iter().map(|v| v.as_float().unwrap()).collect();
+        for j in 0..2 {
+            let f = fc[j] / base_fc[j];
+            assert!((0.8..1.2).contains(&f), "trial {i}: fc[{j}] factor {f}");
+            (lo[j], hi[j]) = (lo[j].min(f), hi[j].max(f));
+        }
+        // Each element drawn on its own.
+        assert_ne!(fc[0] / base_fc[0], fc[1] / base_fc[1]);
+        let q0 = t.values[1].as_array().unwrap();
+        assert!(q0.iter().all(|v| (50.0..70.0).contains(&v.as_float().unwrap())));
+    }
+    // 400 draws fill the range.
+    assert!(lo.iter().all(|l| *l < 0.81) && hi.iter().all(|h| *h > 1.19), "{lo:?} {hi:?}");
+    // The same seed gives the same numbers; another seed others.
+    let again = SweepSpec::load(&spec(&d, &body(11))).unwrap();
+    let other = SweepSpec::load(&spec(&d, &body(12))).unwrap();
+    assert_eq!(s.trial(137).unwrap().values, again.trial(137).unwrap().values);
+    assert_ne!(s.trial(137).unwrap().values, other.trial(137).unwrap().values);
+}
+
+/// 150 short trials: enough for an index 137.
+const MANY: &str = "seed = 5\nsamples = 150\ncontrollers = [\"dahl\"]\n[axes]\ntrial.seconds = [0.3]\ncontrol.friction.fc = { scale = \"uniform(0.8, 1.2)\" }\n";
+
+#[test]
+fn one_trial_reruns_alone_with_the_same_row() {
+    let d = tmp("only");
+    let p = spec(&d, MANY);
+    let s = SweepSpec::load(&p).unwrap();
+    let stop = AtomicBool::new(false);
+    let all = run(&s, &opts(&d.join("all"), 2), &stop).unwrap();
+    assert_eq!(all.rows.len(), 150);
+    let (ok, out, err) =
+        gateway(&["sweep", p.to_str().unwrap(), "--only", "137", "--out", d.join("one").to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let row137 = csv(&d.join("all/results.csv")).lines().find(|l| l.starts_with("137,")).unwrap().to_string();
+    assert_eq!(out.lines().last().unwrap(), row137);
+    let one = csv(&d.join("one/results.csv"));
+    assert_eq!(one.lines().nth(1).unwrap(), row137);
+    assert_eq!(one.lines().count(), 2);
+    // Neighbouring trials differ (the row is not a constant).
+    let row136 = csv(&d.join("all/results.csv")).lines().find(|l| l.starts_with("136,")).unwrap().to_string();
+    assert_ne!(row136[4..], row137[4..]);
+    let (ok, _, err) =
+        gateway(&["sweep", p.to_str().unwrap(), "--only", "150", "--out", d.join("x").to_str().unwrap()]);
+    assert!(!ok && err.contains("has 150 trials"), "{err}");
+}
+
+#[test]
+fn shards_merged_are_the_unsharded_run_byte_for_byte() {
+    let d = tmp("shards");
+    let p = spec(&d, "seed = 9\nsamples = 4\n[axes]\ntrial.seconds = [0.5]\ncontrol.gains.kv = [[15.0, 40.0], [18.0, 40.0]]\ncontrol.friction.fv = { scale = \"normal(1.0, 0.1)\" }\n");
+    let s = SweepSpec::load(&p).unwrap();
+    let stop = AtomicBool::new(false);
+    run(&s, &opts(&d.join("one-job"), 1), &stop).unwrap();
+    run(&s, &opts(&d.join("two-jobs"), 2), &stop).unwrap();
+    let whole = csv(&d.join("one-job/results.csv"));
+    assert_eq!(whole, csv(&d.join("two-jobs/results.csv")), "the jobs change the file");
+    assert_eq!(whole.lines().count(), 9);
+    let sharded = d.join("sharded");
+    for k in 0..3 {
+        let o = RunOptions { shard: Some((k, 3)), ..opts(&sharded, 2) };
+        let r = run(&s, &o, &stop).unwrap();
+        assert!(r.rows.iter().all(|row| row.index % 3 == k));
+    }
+    // Not merged yet: a shard missing is refused.
+    std::fs::rename(sharded.join("results-shard-2-of-3.csv"), d.join("aside.csv")).unwrap();
+    let (ok, _, err) = gateway(&["sweep", "merge", sharded.to_str().unwrap()]);
+    assert!(!ok && err.contains("shard 2 of 3 missing"), "{err}");
+    std::fs::rename(d.join("aside.csv"), sharded.join("results-shard-2-of-3.csv")).unwrap();
+    let (ok, out, err) = gateway(&["sweep", "merge", sharded.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert!(out.contains("merged 3 shards, 8 rows"), "{out}");
+    assert_eq!(csv(&sharded.join("results.csv")), whole);
+    assert!(sharded.join("report.md").exists());
+}
+
+#[test]
+fn a_refused_set_up_is_listed_with_its_reason_and_not_run() {
+    let d = tmp("refused");
+    let p = spec(&d, "seed = 1\n[axes]\ntrial.seconds = [0.3]\ncontrol.gains.kv = [[15.0, 40.0], [15.0, -40.0]]\n");
+    let s = SweepSpec::load(&p).unwrap();
+    let o = RunOptions { keep_logs: true, ..opts(&d.join("out"), 2) };
+    let r = run(&s, &o, &AtomicBool::new(false)).unwrap();
+    assert_eq!(r.refused.len(), 1);
+    assert_eq!(r.refused[0].0, 1);
+    assert!(r.refused[0].1.contains("control.gains.kv[1]"), "{}", r.refused[0].1);
+    let text = csv(&d.join("out/results.csv"));
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let rows = gateway::sweep::results::parse(&text).unwrap();
+    let refused_at = header.iter().position(|h| *h == "refused").unwrap();
+    let peak_at = header.iter().position(|h| *h == "dahl.peak_mm").unwrap();
+    assert!(rows[1][refused_at].is_empty() && !rows[1][peak_at].is_empty());
+    assert!(rows[2][refused_at].contains("control.gains.kv[1]") && rows[2][peak_at].is_empty());
+    // Not run: no log for it; the other trial's logs are kept.
+    let logs: Vec<String> = std::fs::read_dir(d.join("out/logs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(logs.iter().all(|l| l.starts_with("000000-")) && logs.len() == 2, "{logs:?}");
+}
+
+#[test]
+fn kept_logs_hold_the_records_the_row_was_computed_from() {
+    let d = tmp("logs");
+    let p = spec(&d, "seed = 1\ncontrollers = [\"viscous\"]\n[axes]\ntrial.seconds = [1.0]\n");
+    let s = SweepSpec::load(&p).unwrap();
+    let o = RunOptions { keep_logs: true, ..opts(&d.join("out"), 1) };
+    run(&s, &o, &AtomicBool::new(false)).unwrap();
+    let log = gateway::log::read_log_with(&d.join("out/logs/000000-viscous.mcap"), false).unwrap();
+    let c = gateway::metrics::contouring(&log.control, 0.5).unwrap();
+    let rows = gateway::sweep::results::parse(&csv(&d.join("out/results.csv"))).unwrap();
+    let peak_at = rows[0].iter().position(|h| h == "viscous.peak_mm").unwrap();
+    assert_eq!(rows[1][peak_at], (c.peak * 1e3).to_string());
+    // Without --keep-logs nothing is left behind.
+    run(&s, &opts(&d.join("nolog"), 1), &AtomicBool::new(false)).unwrap();
+    assert!(!d.join("nolog/logs").exists());
+}
+
+#[test]
+fn bad_specs_name_the_file_and_the_field() {
+    let d = tmp("bad");
+    let cases = [
+        ("seed = 1\n[axes]\ncontrol.friction.fcc = { scale = \"uniform(0.8, 1.2)\" }\n", "axes.control.friction.fcc"),
+        ("seed = 1\n[axes]\ncontrol.friction.fc = { scale = \"uniform(1.2, 0.8)\" }\n", "axes.control.friction.fc"),
+        ("seed = 1\n[axes]\ncontrol.friction.fc = { scale = \"beta(1, 2)\" }\n", "expected `uniform(a, b)`"),
+        ("seed = 1\n[axes]\ncontrol.nope.fc = [1.0]\n", "has no table `control.nope`"),
+        ("seed = 1\n[axes]\ncontrol.friction = [1.0]\n", "is a table of the set-up"),
+        ("seed = 1\n[axes]\nname = { scale = [0.5] }\n", "a scale needs numbers"),
+        ("seed = 1\n[axes]\ncontrol.gains.kv = [[1.0, 2.0], 3.0]\n", "same shape"),
+        ("seed = 1\n[axes]\ncontrol.gains.kv = []\n", "empty grid"),
+        ("seed = 1\nsamples = 0\n", "samples"),
+        ("seed = 1\ncontrollers = [\"pid\"]\n", "unknown controller `pid`"),
+        ("seed = 1\nsampels = 3\n", "unknown field `sampels`"),
+        ("samples = 3\n", "missing field `seed`"),
+        ("seed = 1\n[axes]\nsim.seed = [1, 2]\n", "axes.sim.seed"),
+    ];
+    for (body, want) in cases {
+        let p = spec(&d, body);
+        let e = match SweepSpec::load(&p) {
+            Err(e) => e,
+            Ok(s) => match s.trial(0) {
+                Err(e) => e,
+                Ok(_) => panic!("accepted: {body}"),
+            },
+        };
+        assert!(e.contains(p.to_str().unwrap()) && e.contains(want), "{body}: {e}");
+    }
+    let (ok, _, err) = gateway(&["sweep", d.join("missing.toml").to_str().unwrap(), "--out", d.to_str().unwrap()]);
+    assert!(!ok && err.contains("missing.toml"), "{err}");
+}
+
+#[test]
+fn the_shipped_specs_load() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sweeps");
+    let fe = SweepSpec::load(&dir.join("friction-error.toml")).unwrap();
+    assert_eq!(fe.trials(), Some(500));
+    assert_eq!(fe.axes.len(), 3);
+    let t = fe.trial(499).unwrap();
+    gateway::emulated::EmulatedSetup::parse(&t.text, &fe.base_origin).unwrap();
+    SweepSpec::load(&dir.join("tiny.toml")).unwrap();
+}
