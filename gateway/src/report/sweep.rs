@@ -222,6 +222,7 @@ fn distribution_figure(path: &Path, name: &str, sorted: &[f64]) -> Result<(), St
         .configure_mesh()
         .x_desc(name)
         .y_desc("share of trials ≤ x")
+        .light_line_style(TRANSPARENT)
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(err)?;

@@ -64,6 +64,12 @@ pub enum SweepCommand {
         /// The sweep's output directory, with results-shard-K-of-N.csv files.
         dir: PathBuf,
     },
+    /// Write the report again from DIR's results.csv (after a merge by hand, or an
+    /// edit of the figures).
+    Report {
+        /// The sweep's output directory, with results.csv and sweep.json.
+        dir: PathBuf,
+    },
 }
 
 /// `K/N` with K < N.
@@ -126,8 +132,14 @@ pub struct RunOptions {
 
 /// The command.
 pub fn main(a: SweepArgs) -> Result<(), String> {
-    if let Some(SweepCommand::Merge { dir }) = a.command {
-        return merge(&dir);
+    match a.command {
+        Some(SweepCommand::Merge { dir }) => return merge(&dir),
+        Some(SweepCommand::Report { dir }) => {
+            let r = crate::report::sweep::report(&dir)?;
+            println!("wrote the report: {}", r.display());
+            return Ok(());
+        }
+        None => {}
     }
     let (Some(spec_path), Some(out)) = (a.spec, a.out) else {
         return Err("sweep: SPEC.toml and --out DIR are needed".into());
