@@ -188,7 +188,10 @@ fn a_refused_set_up_is_listed_with_its_reason_and_not_run() {
 #[test]
 fn kept_logs_hold_the_records_the_row_was_computed_from() {
     let d = tmp("logs");
-    let p = spec(&d, "seed = 1\ncontrollers = [\"viscous\"]\n[axes]\ntrial.seconds = [1.0]\n");
+    let p = spec(
+        &d,
+        "seed = 1\nsamples = 2\n[axes]\ntrial.seconds = [1.0]\ncontrol.friction.fc = { scale = \"uniform(0.8, 1.2)\" }\n",
+    );
     let s = SweepSpec::load(&p).unwrap();
     let o = RunOptions { keep_logs: true, ..opts(&d.join("out"), 1) };
     run(&s, &o, &AtomicBool::new(false)).unwrap();
@@ -197,9 +200,12 @@ fn kept_logs_hold_the_records_the_row_was_computed_from() {
     let rows = gateway::sweep::results::parse(&csv(&d.join("out/results.csv"))).unwrap();
     let peak_at = rows[0].iter().position(|h| h == "viscous.peak_mm").unwrap();
     assert_eq!(rows[1][peak_at], (c.peak * 1e3).to_string());
-    // Without --keep-logs nothing is left behind.
-    run(&s, &opts(&d.join("nolog"), 1), &AtomicBool::new(false)).unwrap();
+    // Without --keep-logs the records stay in memory (no file is written) and give
+    // the same rows byte for byte.
+    let r = run(&s, &opts(&d.join("nolog"), 2), &AtomicBool::new(false)).unwrap();
     assert!(!d.join("nolog/logs").exists());
+    assert_eq!(r.log_bytes, 0);
+    assert_eq!(csv(&d.join("nolog/results.csv")), csv(&d.join("out/results.csv")));
 }
 
 #[test]

@@ -1,21 +1,33 @@
 //! One trial of a sweep: one controller on one generated set-up, in the caller's
-//! thread, its metrics from the records its log holds.
+//! thread, its metrics from the `/control` records it logged.
 //!
-//! The same session, sinks and logger as `gateway trial` in this process (lockstep,
-//! the emulated drives reached directly), so a sweep trial of the default set-up
-//! logs the records `gateway trial` logs. The loop runs in the worker's own thread
-//! rather than a control thread polled by it, since a sweep keeps every core busy
-//! with trials anyway and the poll would leave a core idle between them.
+//! The same session and logger as `gateway trial` in this process (lockstep, the
+//! emulated drives reached directly), so a sweep trial of the default set-up logs
+//! the records `gateway trial` logs. The loop runs in the worker's own thread rather
+//! than a control thread polled by it, since a sweep keeps every core busy with
+//! trials anyway and the poll would leave a core idle between them.
+//!
+//! With `--keep-logs` the records go to the trial's sinks (the MCAP file) and are
+//! read back from the file, as `gateway report` reads them. Without, the logger
+//! thread hands them to [`MetricsSink`] instead, which keeps the fields the metrics
+//! need and writes nothing: the same records (the ring and the logger are the same;
+//! JSON carries an f64 exactly, `serde_json`'s `float_roundtrip`), so the row is the
+//! same byte for byte (`gateway/tests/sweep.rs`), without 5 MB of JSON and zstd per
+//! loop (the benchmark's figures are in the README).
 
 use crate::control::{Controller, ControllerKind, WithController};
 use crate::emulated::EmulatedSetup;
-use crate::log::{read_log_with, Logger, StopReason};
+use crate::log::{read_log_with, LogItem, Logger, Sink, StopReason};
 use crate::metrics::{contouring, ContouringSummary};
+use crate::record::ControlRecord;
 use crate::rt::Pacing;
 use crate::run::{sinks, Drives, TrialSpec};
 use crate::session::Session;
+use crate::sinks::SinkStats;
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64};
+use std::sync::{Arc, Mutex};
 
 /// What one controller's trial gave, from its logged `/control` records.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,46 +72,103 @@ pub fn run_loop(
         drives: Drives::InProcess,
         realtime: false,
     };
-    let r = kind.with(&setup.setup, Loop { spec: &spec, emulated: setup, stop });
-    if !keep {
-        let _ = std::fs::remove_file(log_path);
-    }
-    r
+    kind.with(&setup.setup, Loop { spec: &spec, emulated: setup, keep, stop })
 }
 
 struct Loop<'a> {
     spec: &'a TrialSpec,
     emulated: &'a EmulatedSetup,
+    keep: bool,
     stop: &'a AtomicBool,
+}
+
+/// The `/control` fields the metrics read: cycle, t, e_c, saturated.
+type Kept = ControlRecord<()>;
+
+/// A sink that keeps each `/control` record's [`Kept`] fields in memory, for a
+/// trial whose log is not kept.
+pub struct MetricsSink<R> {
+    records: Vec<Kept>,
+    out: Arc<Mutex<Vec<Kept>>>,
+    record: PhantomData<fn(R)>,
+}
+
+impl<R> MetricsSink<R> {
+    /// A sink that hands its records to `out` when the trial is over.
+    pub fn new(out: Arc<Mutex<Vec<Kept>>>, capacity: usize) -> MetricsSink<R> {
+        MetricsSink { records: Vec::with_capacity(capacity), out, record: PhantomData }
+    }
+}
+
+impl<R> Sink<R> for MetricsSink<R> {
+    fn name(&self) -> &'static str {
+        "metrics"
+    }
+
+    fn write(&mut self, item: &LogItem<R>) -> Result<(), String> {
+        if let LogItem::Control(r) = item {
+            self.records.push(ControlRecord {
+                cycle: r.cycle,
+                t: r.t,
+                e_c: r.e_c,
+                saturated: r.saturated,
+                ..Kept::default()
+            });
+        }
+        Ok(())
+    }
+
+    fn finish(self: Box<Self>) -> Result<SinkStats, String> {
+        let mut out = self.out.lock().map_err(|_| "metrics sink: poisoned".to_string())?;
+        *out = self.records;
+        Ok(SinkStats { name: "metrics", bytes: 0, timed_flushes: 0 })
+    }
+}
+
+/// The metrics of one loop from its records.
+fn metrics<R>(records: &[ControlRecord<R>], seconds: f64, stop: StopReason, log_bytes: u64) -> LoopMetrics {
+    let seconds_logged = records.last().map_or(0.0, |r| r.t);
+    let saturated = records.iter().filter(|r| r.saturated != 0).count();
+    LoopMetrics {
+        // The window `gateway trial` uses: the second half of what was logged.
+        contouring: contouring(records, seconds_logged.min(seconds) / 2.0),
+        saturated_pct: if records.is_empty() { 0.0 } else { 100.0 * saturated as f64 / records.len() as f64 },
+        stop,
+        log_bytes,
+    }
 }
 
 impl WithController for Loop<'_> {
     type Out = Result<LoopMetrics, String>;
 
     fn run<C: Controller>(self, ctrl: C) -> Self::Out {
-        let Loop { spec, emulated, stop } = self;
-        if let Some(dir) = spec.log_path.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        }
+        let Loop { spec, emulated, keep, stop } = self;
+        let kept = Arc::new(Mutex::new(Vec::new()));
+        let sinks: Vec<Box<dyn Sink<C::Record>>> = if keep {
+            if let Some(dir) = spec.log_path.parent() {
+                std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+            }
+            sinks::<C::Record>(spec)?
+        } else {
+            let cycles = (spec.seconds / spec.setup.period).ceil() as usize + 1;
+            vec![Box::new(MetricsSink::<C::Record>::new(kept.clone(), cycles))]
+        };
         let (producer, consumer) = rtrb::RingBuffer::new(spec.setup.runtime.ring_capacity);
-        let logger = Logger::start(consumer, sinks::<C::Record>(spec)?)?;
+        let logger = Logger::start(consumer, sinks)?;
         let bus = sim_drive::direct::DirectBus::new(emulated.emulator_config());
         let session = Session::new(&spec.setup, ctrl, Pacing::Lockstep, spec.seconds, bus, producer)?;
         let (outcome, _) = session.run(stop, &AtomicU64::new(0));
         let stats = logger.finish()?;
-        let log = read_log_with(&spec.log_path, false)?;
-        let seconds_logged = log.control.last().map_or(0.0, |r| r.t);
-        let saturated = log.control.iter().filter(|r| r.saturated != 0).count();
-        Ok(LoopMetrics {
-            contouring: contouring(&log.control, seconds_logged.min(spec.seconds) / 2.0),
-            saturated_pct: if log.control.is_empty() {
-                0.0
-            } else {
-                100.0 * saturated as f64 / log.control.len() as f64
-            },
-            stop: outcome.reason,
-            log_bytes: stats.bytes,
-        })
+        if let Some(e) = stats.sink_errors.first() {
+            return Err(format!("trial log: {e}"));
+        }
+        if keep {
+            let log = read_log_with(&spec.log_path, false)?;
+            Ok(metrics(&log.control, spec.seconds, outcome.reason, stats.bytes))
+        } else {
+            let records = std::mem::take(&mut *kept.lock().map_err(|_| "metrics sink: poisoned".to_string())?);
+            Ok(metrics(&records, spec.seconds, outcome.reason, 0))
+        }
     }
 }
 
