@@ -29,7 +29,7 @@ spec:
   completionMode: Indexed
   completions: 8                     # N shards; keep SHARDS below equal to it
   parallelism: 8
-  backoffLimitPerIndex: 2            # a failed shard is retried alone
+  backoffLimitPerIndex: 2            # a failed shard is retried alone (Kubernetes ≥ 1.29)
   template:
     spec:
       restartPolicy: Never
