@@ -5,6 +5,7 @@
 
 #![cfg(feature = "emulator")]
 
+use drivers::alloc_count::{allocs, counting};
 use drivers::drive::Phase;
 use drivers::time::Duration;
 use gateway::control::dahl::DahlLoop;
@@ -13,54 +14,33 @@ use gateway::emulated::EmulatedSetup;
 use gateway::rt::{now, Pacing, Wake};
 use gateway::session::Session;
 use sim_drive::direct::DirectBus;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::atomic::AtomicBool;
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    /// Allocations while armed, per thread: the tests of this binary run side by
-    /// side, each counting its own control thread's.
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn allocs() -> u64 {
-    ALLOCS.with(Cell::get)
-}
-
-fn count() {
-    if ARMED.with(Cell::get) {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: drivers::alloc_count::Counting = drivers::alloc_count::Counting;
 
 /// A session on `e`'s in-process emulated drives, brought up and run 100 cycles
 /// (enabling, and warming up anything lazy), then 2000 cycles counted: the
 /// allocations on this thread meanwhile, the log items pushed, and the phase after.
 fn counted_cycles(e: &EmulatedSetup) -> (u64, usize, Phase) {
+    let (n, logged, phase, _) = counted_cycles_with(e, false);
+    (n, logged, phase)
+}
+
+/// [`counted_cycles`], with the plant's events handed to the session as
+/// `gateway trial` does when `plant_events`; also the plant events logged.
+fn counted_cycles_with(e: &EmulatedSetup, plant_events: bool) -> (u64, usize, Phase, usize) {
     let setup = &e.setup;
-    let (producer, consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
-    let bus = DirectBus::new(e.emulator_config());
+    let (producer, mut consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
+    let (plant_tx, mut plant_rx) = rtrb::RingBuffer::new(32);
+    let mut bus = DirectBus::new(e.emulator_config());
+    if plant_events {
+        bus = bus.with_disturbance_events(plant_tx);
+    }
     let mut s = Session::new(setup, DahlLoop::from_setup(setup), Pacing::Lockstep, 10.0, bus, producer).unwrap();
+    if plant_events {
+        s = s.with_plant_events(Box::new(move || plant_rx.pop().ok().map(|e| gateway::emulated::plant_event(&e))));
+    }
     let wake = || Wake { at: now(), late: Duration::ZERO, overruns: 0 };
     let stop = AtomicBool::new(false);
     s.bring_up(&stop).expect("set-up");
@@ -70,22 +50,22 @@ fn counted_cycles(e: &EmulatedSetup) -> (u64, usize, Phase) {
     assert_eq!(s.drives().phase(), Phase::Running, "{}: enabled within 100 cycles", setup.name);
     let before = consumer.slots();
     let n0 = allocs();
-    ARMED.with(|a| a.set(true));
+    counting(true);
     for _ in 0..2000 {
         s.cycle(wake(), &stop);
     }
-    ARMED.with(|a| a.set(false));
-    (allocs() - n0, consumer.slots() - before, s.drives().phase())
-}
-
-/// Sanity: the counter does count when armed.
-fn assert_the_counter_counts() {
-    let n0 = allocs();
-    ARMED.with(|a| a.set(true));
-    let v = vec![1u8; 16];
-    ARMED.with(|a| a.set(false));
-    drop(v);
-    assert_eq!(allocs() - n0, 1);
+    counting(false);
+    let (n, logged, phase) = (allocs() - n0, consumer.slots() - before, s.drives().phase());
+    let mut plant = 0;
+    while let Ok(item) = consumer.pop() {
+        if let gateway::log::LogItem::Event(gateway::log::EventRecord {
+            event: gateway::log::Event::Plant(_), ..
+        }) = item
+        {
+            plant += 1;
+        }
+    }
+    (n, logged, phase, plant)
 }
 
 #[test]
@@ -94,7 +74,7 @@ fn running_cycles_do_not_allocate() {
     // The cycles did run and log: about 8 items each (control, timing, 5 frames).
     assert!(logged >= 2000 * 7, "only {logged} log items in 2000 cycles");
     assert_eq!(n, 0, "{n} allocations in 2000 control cycles");
-    assert_the_counter_counts();
+    drivers::alloc_count::assert_counting();
 }
 
 const SETUPS: [&str; 2] = [
@@ -114,5 +94,24 @@ fn running_cycles_do_not_allocate_on_odrive_and_mit() {
         assert_eq!(phase, Phase::Running, "{path}: still running");
         assert_eq!(n, 0, "{path}: {n} allocations in 2000 control cycles");
     }
-    assert_the_counter_counts();
+    drivers::alloc_count::assert_counting();
+}
+
+/// Disturbances in the plant (a tip force, then the tip held) begin and end
+/// within the counted cycles, their events pass from the emulator to the log:
+/// still nothing allocated.
+#[test]
+fn running_cycles_with_disturbances_do_not_allocate() {
+    let text = format!(
+        "{}\n[[disturbances]]\nkind = \"tip_force\"\nat_s = 1.6\nduration_s = 0.1\nforce_random = {{ magnitude = 5.0 }}\n\
+         \n[[disturbances]]\nkind = \"hold_tip\"\nat_s = 1.8\nduration_s = 0.02\n",
+        gateway::config::DEFAULT_TOML
+    );
+    let e = EmulatedSetup::parse(&text, "disturbed.toml").unwrap_or_else(|e| panic!("{e}"));
+    let (n, logged, phase, plant) = counted_cycles_with(&e, true);
+    assert_eq!(phase, Phase::Running, "still running");
+    assert!(logged >= 2000 * 7, "only {logged} log items in 2000 cycles");
+    assert_eq!(plant, 4, "two starts and two ends logged");
+    assert_eq!(n, 0, "{n} allocations in 2000 disturbed control cycles");
+    drivers::alloc_count::assert_counting();
 }
