@@ -8,25 +8,22 @@
 
 #![cfg(feature = "emulator")]
 
+mod common;
 use arm::Vec2;
-use drivers::alloc_count::{allocs, counting};
+use common::counted_cycles;
 use drivers::drive::Phase;
-use drivers::time::Duration;
 use gateway::config::Setup;
 use gateway::control::baseline_dahl::BaselineDahl;
 use gateway::control::baseline_viscous::BaselineViscous;
 use gateway::control::dahl::DahlLoop;
 use gateway::control::trajectory::{ContourTrajectory, Plan};
 use gateway::control::viscous::ViscousLoop;
-use gateway::control::{BaselineRecord, Contour, Controller, ControllerKind, FromSetup, OuterLoopSample};
+use gateway::control::{BaselineRecord, Contour, ControllerKind, FromSetup, OuterLoopSample};
 use gateway::emulated::EmulatedSetup;
 use gateway::log::StopReason;
 use gateway::metrics::contouring;
 use gateway::record::ControlRecord;
-use gateway::rt::{now, Pacing, Wake};
 use gateway::run::{run_trial, Drives, TrialSpec};
-use gateway::session::Session;
-use sim_drive::direct::DirectBus;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
@@ -232,29 +229,6 @@ fn the_options_are_control_keys() {
 
 #[global_allocator]
 static GLOBAL: drivers::alloc_count::Counting = drivers::alloc_count::Counting;
-
-/// A session of `ctrl` on the default set-up's in-process emulated drives, brought
-/// up and run 100 cycles, then 2000 counted: the allocations on this thread
-/// meanwhile, and the phase after.
-fn counted_cycles<C: Controller>(e: &EmulatedSetup, ctrl: C) -> (u64, Phase) {
-    let setup = &e.setup;
-    let (producer, _consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
-    let bus = DirectBus::new(e.emulator_config());
-    let mut s = Session::new(setup, ctrl, Pacing::Lockstep, 10.0, bus, producer).unwrap();
-    let wake = || Wake { at: now(), late: Duration::ZERO, overruns: 0 };
-    let stop = AtomicBool::new(false);
-    s.bring_up(&stop).expect("set-up");
-    for _ in 0..100 {
-        assert!(s.cycle(wake(), &stop));
-    }
-    let n0 = allocs();
-    counting(true);
-    for _ in 0..2000 {
-        s.cycle(wake(), &stop);
-    }
-    counting(false);
-    (allocs() - n0, s.drives().phase())
-}
 
 #[test]
 fn the_new_controllers_and_options_do_not_allocate() {

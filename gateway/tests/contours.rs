@@ -7,22 +7,19 @@
 
 #![cfg(feature = "emulator")]
 
+mod common;
 use arm::{Mat2, Vec2};
-use drivers::alloc_count::{allocs, counting};
+use common::counted_cycles;
 use drivers::drive::Phase;
-use drivers::time::Duration;
 use gateway::config::{ConfigError, Setup};
 use gateway::control::contour::curve::{Curve, Foot};
 use gateway::control::dahl::DahlLoop;
 use gateway::control::viscous::ViscousLoop;
-use gateway::control::{Contour, ContourConfig, Controller, ControllerKind, FromSetup};
+use gateway::control::{Contour, ContourConfig, ControllerKind, FromSetup};
 use gateway::emulated::EmulatedSetup;
 use gateway::log::{LoggedControl, StopReason};
 use gateway::metrics::contouring;
-use gateway::rt::{now, Pacing, Wake};
 use gateway::run::{run_trial, Drives, TrialSpec};
-use gateway::session::Session;
-use sim_drive::direct::DirectBus;
 use std::f64::consts::{PI, TAU};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -694,38 +691,15 @@ fn each_contour_converges_with_both_inner_loops() {
 #[global_allocator]
 static GLOBAL: drivers::alloc_count::Counting = drivers::alloc_count::Counting;
 
-/// As `no_alloc.rs` does for the protocols: a session on `e`'s in-process emulated
-/// drives with controller `C`, brought up and run 100 cycles, then 2000 cycles
-/// counted (the tip still far from the contour, then closing in on it): the
-/// allocations on this thread meanwhile, and the phase after.
-fn counted_cycles<C: Controller + FromSetup>(e: &EmulatedSetup) -> (u64, Phase) {
-    let setup = &e.setup;
-    let (producer, _consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
-    let bus = DirectBus::new(e.emulator_config());
-    let mut s = Session::new(setup, C::from_setup(setup), Pacing::Lockstep, 10.0, bus, producer).unwrap();
-    let wake = || Wake { at: now(), late: Duration::ZERO, overruns: 0 };
-    let stop = AtomicBool::new(false);
-    s.bring_up(&stop).expect("set-up");
-    for _ in 0..100 {
-        assert!(s.cycle(wake(), &stop));
-    }
-    let n0 = allocs();
-    counting(true);
-    for _ in 0..2000 {
-        s.cycle(wake(), &stop);
-    }
-    counting(false);
-    (allocs() - n0, s.drives().phase())
-}
-
 #[test]
 fn running_cycles_on_each_contour_do_not_allocate() {
     let _turn = turn();
     for path in SHIPPED {
         let e = EmulatedSetup::load(std::path::Path::new(path)).unwrap();
-        for (loop_name, (n, phase)) in
-            [("dahl", counted_cycles::<DahlLoop>(&e)), ("viscous", counted_cycles::<ViscousLoop>(&e))]
-        {
+        for (loop_name, (n, phase)) in [
+            ("dahl", counted_cycles(&e, DahlLoop::from_setup(&e.setup))),
+            ("viscous", counted_cycles(&e, ViscousLoop::from_setup(&e.setup))),
+        ] {
             assert_eq!(phase, Phase::Running, "{path}/{loop_name}: still running");
             assert_eq!(n, 0, "{path}/{loop_name}: {n} allocations in 2000 control cycles");
         }
