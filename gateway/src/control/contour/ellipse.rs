@@ -1,7 +1,7 @@
 //! An ellipse, with the signed-distance field of [`super::curve`].
 
 use super::curve::{frame_is_sane, frame_problems, rotation, Curve, DistanceField, Jet, Traced};
-use super::Contour;
+use super::traced::{CurveSpec, TracedContour};
 use arm::{Mat2, Vec2};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -53,90 +53,32 @@ impl Curve for EllipseCurve {
     }
 }
 
-/// The ellipse contour: its spec and its traced table (built once, when the set-up is
-/// read, so that the real-time calls only look up and refine).
-#[derive(Clone, Serialize, Deserialize, JsonSchema)]
-#[serde(from = "EllipseSpec", into = "EllipseSpec")]
-pub struct Ellipse {
-    spec: EllipseSpec,
-    traced: Traced<EllipseCurve>,
-}
+/// The ellipse contour: its spec and its traced table.
+pub type Ellipse = TracedContour<EllipseSpec>;
 
-/// Table samples: 0.35° of the parameter apart, under 0.5 mm of arc on the shipped
-/// ellipse, fine against its smallest radius of curvature (36 mm): near any tip the
-/// sampled distance has one local minimum per part of the contour, and the true one
-/// lies between the neighbours of that sample, where the Newton search looks.
-const SAMPLES: usize = 1024;
+impl CurveSpec for EllipseSpec {
+    type Curve = EllipseCurve;
 
-impl From<EllipseSpec> for Ellipse {
-    fn from(spec: EllipseSpec) -> Self {
-        let curve = EllipseCurve {
-            centre: Vec2::new(spec.center[0], spec.center[1]),
-            axes: spec.semi_axes,
-            rot: rotation(spec.rotation_deg),
-        };
-        Ellipse { spec, traced: Traced::new(curve, SAMPLES) }
-    }
-}
+    /// 0.35° of the parameter apart, under 0.5 mm of arc on the shipped ellipse,
+    /// fine against its smallest radius of curvature (36 mm): near any tip the
+    /// sampled distance has one local minimum per part of the contour, and the true
+    /// one lies between the neighbours of that sample, where the Newton search looks.
+    const SAMPLES: usize = 1024;
 
-impl From<Ellipse> for EllipseSpec {
-    fn from(e: Ellipse) -> Self {
-        e.spec
-    }
-}
-
-impl PartialEq for Ellipse {
-    fn eq(&self, other: &Self) -> bool {
-        self.spec == other.spec
-    }
-}
-
-impl std::fmt::Debug for Ellipse {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        self.spec.fmt(f)
-    }
-}
-
-impl Ellipse {
-    /// The spec as written.
-    pub fn spec(&self) -> &EllipseSpec {
-        &self.spec
-    }
-
-    /// The traced curve (its foot queries, length, curvature).
-    pub fn traced(&self) -> &Traced<EllipseCurve> {
-        &self.traced
+    fn curve(&self) -> EllipseCurve {
+        EllipseCurve {
+            centre: Vec2::new(self.center[0], self.center[1]),
+            axes: self.semi_axes,
+            rot: rotation(self.rotation_deg),
+        }
     }
 
     fn field(&self) -> DistanceField {
-        let s = &self.spec;
-        DistanceField { c0: s.c0, k0: s.k0, mu: s.mu, eps: s.eps }
-    }
-}
-
-impl Contour for Ellipse {
-    fn velocity(&self, y: &Vec2) -> Vec2 {
-        self.traced.foot(y).map_or_else(Vec2::zeros, |f| self.field().velocity(&f))
+        DistanceField { c0: self.c0, k0: self.k0, mu: self.mu, eps: self.eps }
     }
 
-    fn jacobian(&self, y: &Vec2) -> Mat2 {
-        self.traced.foot(y).map_or_else(Mat2::zeros, |f| self.field().jacobian(&f))
-    }
-
-    /// −d: the signed distance, positive inside; −∞ for a position that is not finite.
-    fn contouring_error(&self, y: &Vec2) -> f64 {
-        self.traced.foot(y).map_or(f64::NEG_INFINITY, |f| -f.d)
-    }
-
-    fn polyline(&self, n: usize) -> Vec<Vec2> {
-        self.traced.polyline(n)
-    }
-
-    fn problems(&self) -> Vec<(&'static str, String)> {
-        let s = &self.spec;
-        let mut out = frame_problems(s.center, s.semi_axes, s.rotation_deg);
-        let sane = frame_is_sane(s.center, s.semi_axes, s.rotation_deg);
-        out.extend(self.field().problems(sane.then(|| self.traced.half_width())));
-        out
+    fn shape_problems(&self, _: &Traced<EllipseCurve>) -> (Vec<(&'static str, String)>, bool) {
+        let (c, ax, rot) = (self.center, self.semi_axes, self.rotation_deg);
+        (frame_problems(c, ax, rot), frame_is_sane(c, ax, rot))
     }
 }

@@ -102,6 +102,7 @@ macro_rules! contours {
 
 /// The closed-curve machinery the signed-distance contours share (not a contour).
 pub mod curve;
+pub mod traced;
 
 contours! {
     /// The circle of the paper's experiment (Fig. 4).

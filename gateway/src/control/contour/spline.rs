@@ -10,9 +10,9 @@
 //! arc length, so the table is about evenly spaced along the contour.
 
 use super::curve::{Curve, DistanceField, Jet, Traced, COORDINATE_MAX};
-use super::Contour;
+use super::traced::{CurveSpec, TracedContour};
 use arm::range::within;
-use arm::{Mat2, Vec2};
+use arm::Vec2;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -122,66 +122,38 @@ impl Curve for SplineCurve {
     }
 }
 
-/// The spline contour: its spec and its traced table (built once, when the set-up is
-/// read).
-#[derive(Clone, Serialize, Deserialize, JsonSchema)]
-#[serde(from = "SplineSpec", into = "SplineSpec")]
-pub struct Spline {
-    spec: SplineSpec,
-    traced: Traced<SplineCurve>,
-}
+/// The spline contour: its spec and its traced table.
+pub type Spline = TracedContour<SplineSpec>;
 
-/// Table samples over the whole contour, evenly in chord length: 8 per segment at the
-/// most points, under 0.3 mm apart on the shipped 0.5 m contour, fine against its
-/// tightest bend, so that near any tip the sampled distance has one local minimum per
-/// part of the contour.
-const SAMPLES: usize = 2048;
+impl CurveSpec for SplineSpec {
+    type Curve = SplineCurve;
 
-impl From<SplineSpec> for Spline {
-    fn from(spec: SplineSpec) -> Self {
-        let traced = Traced::new(SplineCurve::new(&spec.points), SAMPLES);
-        Spline { spec, traced }
-    }
-}
+    /// Evenly in chord length over the whole contour: 8 per segment at the most
+    /// points, under 0.3 mm apart on the shipped 0.5 m contour, fine against its
+    /// tightest bend, so that near any tip the sampled distance has one local minimum
+    /// per part of the contour.
+    const SAMPLES: usize = 2048;
 
-impl From<Spline> for SplineSpec {
-    fn from(s: Spline) -> Self {
-        s.spec
-    }
-}
-
-impl PartialEq for Spline {
-    fn eq(&self, other: &Self) -> bool {
-        self.spec == other.spec
-    }
-}
-
-impl std::fmt::Debug for Spline {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        self.spec.fmt(f)
-    }
-}
-
-impl Spline {
-    /// The spec as written.
-    pub fn spec(&self) -> &SplineSpec {
-        &self.spec
-    }
-
-    /// The traced curve (its foot queries, length, curvature).
-    pub fn traced(&self) -> &Traced<SplineCurve> {
-        &self.traced
+    fn curve(&self) -> SplineCurve {
+        SplineCurve::new(&self.points)
     }
 
     fn field(&self) -> DistanceField {
-        let s = &self.spec;
-        DistanceField { c0: s.c0, k0: s.k0, mu: s.mu, eps: s.eps }
+        DistanceField { c0: self.c0, k0: self.k0, mu: self.mu, eps: self.eps }
     }
 
+    fn shape_problems(&self, traced: &Traced<SplineCurve>) -> (Vec<(&'static str, String)>, bool) {
+        let out = self.point_problems(traced);
+        let sane = out.is_empty() && traced.is_curve();
+        (out, sane)
+    }
+}
+
+impl SplineSpec {
     /// The points' own problems: how many, where, none repeated, and the curve through
     /// them simple (not crossing itself).
-    fn point_problems(&self) -> Vec<(&'static str, String)> {
-        let pts = &self.spec.points;
+    fn point_problems(&self, traced: &Traced<SplineCurve>) -> Vec<(&'static str, String)> {
+        let pts = &self.points;
         let mut out = Vec::new();
         let why = "three points close into a rounded triangle whatever they are; the real-time search grows with \
                    the points";
@@ -221,7 +193,7 @@ impl Spline {
         if !out.is_empty() {
             return out;
         }
-        if let Some(x) = self.traced.self_crossing() {
+        if let Some(x) = traced.self_crossing() {
             out.push((
                 "points",
                 format!(
@@ -231,32 +203,6 @@ impl Spline {
                 ),
             ));
         }
-        out
-    }
-}
-
-impl Contour for Spline {
-    fn velocity(&self, y: &Vec2) -> Vec2 {
-        self.traced.foot(y).map_or_else(Vec2::zeros, |f| self.field().velocity(&f))
-    }
-
-    fn jacobian(&self, y: &Vec2) -> Mat2 {
-        self.traced.foot(y).map_or_else(Mat2::zeros, |f| self.field().jacobian(&f))
-    }
-
-    /// −d: the signed distance, positive inside; −∞ for a position that is not finite.
-    fn contouring_error(&self, y: &Vec2) -> f64 {
-        self.traced.foot(y).map_or(f64::NEG_INFINITY, |f| -f.d)
-    }
-
-    fn polyline(&self, n: usize) -> Vec<Vec2> {
-        self.traced.polyline(n)
-    }
-
-    fn problems(&self) -> Vec<(&'static str, String)> {
-        let mut out = self.point_problems();
-        let sane = out.is_empty() && self.traced.is_curve();
-        out.extend(self.field().problems(sane.then(|| self.traced.half_width())));
         out
     }
 }

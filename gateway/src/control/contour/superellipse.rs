@@ -2,7 +2,7 @@
 //! signed-distance field of [`super::curve`].
 
 use super::curve::{frame_problems, rotation, Curve, DistanceField, Jet, Traced};
-use super::Contour;
+use super::traced::{CurveSpec, TracedContour};
 use arm::range::within;
 use arm::{Mat2, Vec2};
 use schemars::JsonSchema;
@@ -91,93 +91,36 @@ impl Curve for SuperellipseCurve {
     }
 }
 
-/// The superellipse contour: its spec and its traced table (built once, when the
-/// set-up is read).
-#[derive(Clone, Serialize, Deserialize, JsonSchema)]
-#[serde(from = "SuperellipseSpec", into = "SuperellipseSpec")]
-pub struct Superellipse {
-    spec: SuperellipseSpec,
-    traced: Traced<SuperellipseCurve>,
-}
+/// The superellipse contour: its spec and its traced table.
+pub type Superellipse = TracedContour<SuperellipseSpec>;
 
-/// Table samples: 0.18° apart, several across the tightest corner the exponent allows
-/// (at n = 100 the corner turns within about 1° of θ), so that near any tip the
-/// sampled distance has one local minimum per part of the contour.
-const SAMPLES: usize = 2048;
+impl CurveSpec for SuperellipseSpec {
+    type Curve = SuperellipseCurve;
 
-impl From<SuperellipseSpec> for Superellipse {
-    fn from(spec: SuperellipseSpec) -> Self {
-        let curve = SuperellipseCurve {
-            centre: Vec2::new(spec.center[0], spec.center[1]),
-            axes: spec.semi_axes,
-            n: spec.exponent,
-            rot: rotation(spec.rotation_deg),
-        };
-        Superellipse { spec, traced: Traced::new(curve, SAMPLES) }
-    }
-}
+    /// 0.18° apart, several across the tightest corner the exponent allows (at
+    /// n = 100 the corner turns within about 1° of θ), so that near any tip the
+    /// sampled distance has one local minimum per part of the contour.
+    const SAMPLES: usize = 2048;
 
-impl From<Superellipse> for SuperellipseSpec {
-    fn from(e: Superellipse) -> Self {
-        e.spec
-    }
-}
-
-impl PartialEq for Superellipse {
-    fn eq(&self, other: &Self) -> bool {
-        self.spec == other.spec
-    }
-}
-
-impl std::fmt::Debug for Superellipse {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        self.spec.fmt(f)
-    }
-}
-
-impl Superellipse {
-    /// The spec as written.
-    pub fn spec(&self) -> &SuperellipseSpec {
-        &self.spec
-    }
-
-    /// The traced curve (its foot queries, length, curvature).
-    pub fn traced(&self) -> &Traced<SuperellipseCurve> {
-        &self.traced
+    fn curve(&self) -> SuperellipseCurve {
+        SuperellipseCurve {
+            centre: Vec2::new(self.center[0], self.center[1]),
+            axes: self.semi_axes,
+            n: self.exponent,
+            rot: rotation(self.rotation_deg),
+        }
     }
 
     fn field(&self) -> DistanceField {
-        let s = &self.spec;
-        DistanceField { c0: s.c0, k0: s.k0, mu: s.mu, eps: s.eps }
-    }
-}
-
-impl Contour for Superellipse {
-    fn velocity(&self, y: &Vec2) -> Vec2 {
-        self.traced.foot(y).map_or_else(Vec2::zeros, |f| self.field().velocity(&f))
+        DistanceField { c0: self.c0, k0: self.k0, mu: self.mu, eps: self.eps }
     }
 
-    fn jacobian(&self, y: &Vec2) -> Mat2 {
-        self.traced.foot(y).map_or_else(Mat2::zeros, |f| self.field().jacobian(&f))
-    }
-
-    /// −d: the signed distance, positive inside; −∞ for a position that is not finite.
-    fn contouring_error(&self, y: &Vec2) -> f64 {
-        self.traced.foot(y).map_or(f64::NEG_INFINITY, |f| -f.d)
-    }
-
-    fn polyline(&self, n: usize) -> Vec<Vec2> {
-        self.traced.polyline(n)
-    }
-
-    fn problems(&self) -> Vec<(&'static str, String)> {
-        let s = &self.spec;
-        let mut out = frame_problems(s.center, s.semi_axes, s.rotation_deg);
+    fn shape_problems(&self, _: &Traced<SuperellipseCurve>) -> (Vec<(&'static str, String)>, bool) {
+        let mut out = frame_problems(self.center, self.semi_axes, self.rotation_deg);
         let why = "2 is the ellipse, below it the curvature is infinite on the axes; at 100 the corners' radius is \
                    about a/70, beyond it a rectangle no torque takes round its corners";
-        out.extend(within(s.exponent, EXPONENT.0, EXPONENT.1, "", why).map(|w| ("exponent", w)));
+        out.extend(within(self.exponent, EXPONENT.0, EXPONENT.1, "", why).map(|w| ("exponent", w)));
         let sane = out.is_empty();
-        out.extend(self.field().problems(sane.then(|| self.traced.half_width())));
-        out
+        (out, sane)
     }
 }
