@@ -722,3 +722,22 @@ fn a_problem_after_a_multi_line_array_names_its_own_line() {
     let p = e.problems.iter().find(|p| p.field == "contour.eps").unwrap_or_else(|| panic!("{e}"));
     assert_eq!(p.line, Some(line), "{e}");
 }
+
+/// `field_at` (what the control step calls, one foot search) gives exactly what
+/// `velocity`, `jacobian` and `contouring_error` give one by one, on every contour
+/// and the paper's circle, near and far, and for a position that is not finite.
+#[test]
+fn the_field_at_once_equals_its_parts() {
+    let mut all = every_contour();
+    all.push(("circle".into(), EmulatedSetup::embedded_default().setup.contour));
+    for (label, c) in &all {
+        let mut ys = probes(c);
+        ys.push(Vec2::new(f64::NAN, 0.1));
+        for y in &ys {
+            // Bit for bit (NaN included: its printed form, which == would not equal).
+            let at = c.field_at(y);
+            let parts = (c.velocity(y), c.jacobian(y), c.contouring_error(y));
+            assert_eq!(format!("{:?}", (at.v, at.dv, at.e_c)), format!("{parts:?}"), "{label} at {y:?}");
+        }
+    }
+}

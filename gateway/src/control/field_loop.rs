@@ -237,8 +237,9 @@ pub fn shared_step(c: &FieldLoop, s: &FieldLoopState, q: Vec2) -> Result<Shared,
     // ẏ part is exact and needs no differentiated position.
     let rho = if s.started { s.rho + s.v_prev * t - (y - s.y_prev) } else { s.rho };
 
-    let v = c.contour.velocity(&y);
-    let dv = c.contour.jacobian(&y);
+    // v(y), ∂v/∂y and e_c from one look-up of the contour (one foot search).
+    let at = c.contour.field_at(&y);
+    let (v, dv) = (at.v, at.dv);
     let kmat = diag(c.gains.k);
 
     // (9) with J⁺ = J⁻¹ in place of the printed Jᵀ (see arm::jacobian_inverse), with
@@ -281,7 +282,7 @@ pub fn shared_step(c: &FieldLoop, s: &FieldLoopState, q: Vec2) -> Result<Shared,
         + ki * xi
         + fv * qd;
 
-    Ok(Shared { y, qd, rho, rho_9, v, omega_d, xi, u, tau, e_c: c.contour.contouring_error(&y) })
+    Ok(Shared { y, qd, rho, rho_9, v, omega_d, xi, u, tau, e_c: at.e_c })
 }
 
 impl Shared {

@@ -30,6 +30,23 @@ pub trait Contour {
     fn polyline(&self, n: usize) -> Vec<Vec2>;
     /// Every parameter that cannot work: (field name, why).
     fn problems(&self) -> Vec<(&'static str, String)>;
+    /// v(y), ∂v/∂y and e_c at once, as the control step needs them every cycle: a
+    /// contour that finds the nearest point first (the curve contours) finds it once.
+    #[inline]
+    fn field_at(&self, y: &Vec2) -> FieldAt {
+        FieldAt { v: self.velocity(y), dv: self.jacobian(y), e_c: self.contouring_error(y) }
+    }
+}
+
+/// The field at one position: [`Contour::field_at`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldAt {
+    /// v(y), m/s.
+    pub v: Vec2,
+    /// ∂v/∂y, 1/s.
+    pub dv: Mat2,
+    /// The contouring error, m.
+    pub e_c: f64,
 }
 
 /// Points on the contour that lie outside the annulus `reach` (min, max distance
@@ -95,6 +112,12 @@ macro_rules! contours {
             }
             fn problems(&self) -> Vec<(&'static str, String)> {
                 self.get().problems()
+            }
+            #[inline]
+            fn field_at(&self, y: &Vec2) -> FieldAt {
+                match self {
+                    $(ContourConfig::$variant(c) => c.field_at(y),)*
+                }
             }
         }
     };

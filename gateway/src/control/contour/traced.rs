@@ -5,7 +5,7 @@
 //! [`CurveSpec`]: its curve, its field's parameters and its own checks.
 
 use super::curve::{Curve, DistanceField, Traced};
-use super::Contour;
+use super::{Contour, FieldAt};
 use arm::{Mat2, Vec2};
 use schemars::JsonSchema;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -103,6 +103,17 @@ impl<S: CurveSpec> Contour for TracedContour<S> {
 
     fn polyline(&self, n: usize) -> Vec<Vec2> {
         self.traced.polyline(n)
+    }
+
+    /// One foot search for all three (each alone searches again).
+    fn field_at(&self, y: &Vec2) -> FieldAt {
+        match self.traced.foot(y) {
+            Some(f) => {
+                let field = self.spec.field();
+                FieldAt { v: field.velocity(&f), dv: field.jacobian(&f), e_c: -f.d }
+            }
+            None => FieldAt { v: Vec2::zeros(), dv: Mat2::zeros(), e_c: f64::NEG_INFINITY },
+        }
     }
 
     fn problems(&self) -> Vec<(&'static str, String)> {
