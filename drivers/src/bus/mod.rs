@@ -8,6 +8,7 @@
 
 pub mod can_frame;
 pub mod errors;
+pub mod iface;
 pub mod memory;
 pub mod socketcan;
 pub mod wait;
@@ -71,6 +72,17 @@ pub struct BusStats {
     /// Frames received that the project cannot represent (CAN FD, a DLC above 8),
     /// dropped.
     pub ignored: u64,
+    /// Datagrams sent (a UDP link: one per burst; 0 on other transports).
+    pub datagrams_sent: u64,
+    /// Datagrams received and decoded (a UDP link).
+    pub datagrams_received: u64,
+    /// Datagrams that were malformed (wrong version or op code, a bad frame, cut
+    /// short) or came from another address than the peer: counted and dropped,
+    /// no frame taken from them (a UDP link).
+    pub datagrams_rejected: u64,
+    /// Datagrams missing by the peer's sequence numbers (a UDP link: gaps counted;
+    /// wraps, repeats and restarts are not losses).
+    pub datagrams_lost: u64,
 }
 
 /// A CAN bus endpoint.
@@ -82,6 +94,13 @@ pub trait Bus {
     /// The next frame if one is already waiting.
     fn try_recv(&mut self) -> Result<Option<Incoming>, BusError> {
         self.recv_timeout(Duration::ZERO)
+    }
+    /// Hand what `send` queued to the wire now. Transports that send at once
+    /// (SocketCAN, memory) have nothing to do; a UDP link sends one cycle's burst
+    /// as one datagram here. Callers flush after each burst (a cycle's commands, a
+    /// drive's replies) and before they wait.
+    fn flush(&mut self) -> Result<(), BusError> {
+        Ok(())
     }
     /// Counters so far.
     fn stats(&self) -> BusStats;
