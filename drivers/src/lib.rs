@@ -13,6 +13,7 @@ pub mod device;
 pub mod drive;
 pub mod eds;
 pub mod frame;
+pub mod frame_bits;
 pub mod master;
 pub mod mit;
 pub mod odrive;
