@@ -15,6 +15,7 @@ pub mod front;
 pub mod live_view;
 pub mod plant;
 pub mod run;
+pub mod wire;
 
 pub use disturbances::{DisturbanceKind, DisturbanceSpec};
 pub use emulator::{Emulator, EmulatorConfig, Pacing, Summary, TruthRecord};
