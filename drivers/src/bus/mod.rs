@@ -7,6 +7,7 @@
 //! [`errors`] into protocol-neutral [`BusFault`]s.
 
 pub mod can_frame;
+pub mod cannelloni;
 pub mod errors;
 pub mod iface;
 pub mod memory;
