@@ -12,6 +12,7 @@ pub mod errors;
 pub mod iface;
 pub mod memory;
 pub mod socketcan;
+pub mod udp;
 pub mod wait;
 
 pub use errors::{BusFault, BusFaultKind};
