@@ -140,7 +140,7 @@ pub fn contiguous_runs(records: &[LoggedControl], t: f64) -> Vec<std::ops::Range
 
 /// Fit joint friction from `records` (one control period `t` apart, without gaps:
 /// see [`contiguous_runs`]) with the arm model `arm`; samples before `skip`
-/// seconds and saturated cycles are left out.
+/// seconds (from the first record) and saturated cycles are left out.
 ///
 /// The values are the fit on all the data; their uncertainties come from fitting
 /// [`BLOCKS`] contiguous stretches of the trial apart (standard error of the block
@@ -178,7 +178,8 @@ pub fn identify(records: &[LoggedControl], arm: &ArmParams, t: f64, skip: f64) -
             (a + Vec2::from(records[k - half / 2 - 1].tau)) * 0.5
         }
     };
-    let used: Vec<usize> = idx.iter().copied().filter(|&k| records[k].t >= skip && records[k].saturated == 0).collect();
+    let used: Vec<usize> =
+        idx.iter().copied().filter(|&k| records[k].t - records[0].t >= skip && records[k].saturated == 0).collect();
     if used.len() < 100 * BLOCKS {
         return Err(format!(
             "only {} usable samples after {skip} s (unsaturated), at least {}",

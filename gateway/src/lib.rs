@@ -25,4 +25,5 @@ pub mod session;
 pub mod sinks;
 #[cfg(feature = "emulator")]
 pub mod sweep;
+pub mod trial_clock;
 pub mod view;

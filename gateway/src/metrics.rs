@@ -27,6 +27,24 @@ pub fn contouring<R>(records: &[ControlRecord<R>], from: f64) -> Option<Contouri
     (n > 0).then(|| ContouringSummary { from, peak, rms: (sq / n as f64).sqrt(), samples: n })
 }
 
+/// Seconds of control the records cover: from the first record's trial time to
+/// the last's (a log's `/control` starts at the first control cycle, a few
+/// enable cycles after trial time 0; logs from before the one time base start at 0).
+pub fn control_seconds<R>(records: &[ControlRecord<R>]) -> f64 {
+    match (records.first(), records.last()) {
+        (Some(a), Some(b)) => b.t - a.t,
+        _ => 0.0,
+    }
+}
+
+/// Where the steady-state window of a trial of `seconds` starts, in trial time:
+/// halfway through the control that was logged (at most `seconds` of it), from
+/// the first control record. What `gateway trial` and the sweeps report.
+pub fn steady_from<R>(records: &[ControlRecord<R>], seconds: f64) -> f64 {
+    let t0 = records.first().map_or(0.0, |r| r.t);
+    t0 + control_seconds(records).min(seconds) / 2.0
+}
+
 /// Improvement of `better` over `base` in %: 100·(base − better)/base (the paper's
 /// 64.16 % is this with the peaks 2.4 mm and 0.86 mm).
 pub fn improvement_percent(base: f64, better: f64) -> f64 {

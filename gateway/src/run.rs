@@ -269,8 +269,7 @@ impl WithController for Trial<'_> {
         let mut warnings = warnings;
         warnings.extend(log_stats.sink_errors.iter().map(|e| format!("sink dropped: {e}")));
         let log = read_log_with(&spec.log_path, false)?;
-        let seconds_logged = log.control.last().map_or(0.0, |r| r.t);
-        let contouring = contouring(&log.control, seconds_logged.min(spec.seconds) / 2.0);
+        let contouring = contouring(&log.control, crate::metrics::steady_from(&log.control, spec.seconds));
         Ok(TrialResult {
             log_path: spec.log_path.clone(),
             records: log.control.len(),

@@ -27,6 +27,7 @@ use crate::protocols;
 use crate::record::ControlRecord;
 use crate::rt::{now, thread_cpu_ns, CycleClock, Pacing, ReplyWait, Wake};
 use crate::safety::Supervisor;
+use crate::trial_clock::{unix_now_ns, TrialClock};
 use arm::Vec2;
 use drivers::bus::{errors, Bus, Incoming};
 use drivers::drive::{DriveEvent, DriveSet, ImplausibleKind, Phase};
@@ -46,6 +47,11 @@ const RECV_SLICE: Duration = Duration::from_millis(10);
 const RING_BACKOFF: std::time::Duration = std::time::Duration::from_micros(100);
 /// Wait per pass while booting and setting up (SDO replies come in milliseconds).
 const BRING_UP_POLL: Duration = Duration::from_millis(1);
+/// Items kept while the drives boot and are set up, before trial time 0 is known
+/// (a CiA 402 set-up is a few hundred frames); reserved once, so that a session
+/// that has started cycling never allocates for them. Past it, items count as
+/// ring drops.
+const BEFORE_START_ITEMS: usize = 8192;
 
 /// How the trial ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -75,10 +81,17 @@ pub struct Session<B: Bus, C: Controller> {
     ring: rtrb::Producer<LogItem<C::Record>>,
     drops: u64,
     clock: CycleClock,
-    period: f64,
     control_cycles_target: u64,
     control_cycles: u64,
-    t0: Instant,
+    tclock: TrialClock,
+    /// Items logged before trial time 0 was known, moved to it at the start.
+    before_start: Vec<LogItem<C::Record>>,
+    /// The instant the current cycle's SYNC (or commands) went out.
+    cycle_sent: Instant,
+    /// Drives whose sample was missing in the previous cycle (bit i = drive i).
+    last_missing: u8,
+    /// Samples that missed their cycle's reply deadline and came later, so far.
+    late_replies: u64,
     stop_reason: Option<StopReason>,
     drive_error: Option<String>,
     stop_after: Option<u64>,
@@ -130,10 +143,13 @@ impl<B: Bus, C: Controller> Session<B, C> {
             ring,
             drops: 0,
             clock: CycleClock::new(pacing, period, &setup.runtime),
-            period: setup.period,
             control_cycles_target: (seconds / setup.period).round() as u64,
             control_cycles: 0,
-            t0,
+            tclock: TrialClock::new(pacing, period, t0),
+            before_start: Vec::with_capacity(BEFORE_START_ITEMS),
+            cycle_sent: t0,
+            last_missing: 0,
+            late_replies: 0,
             stop_reason: None,
             drive_error: None,
             stop_after: None,
@@ -167,14 +183,40 @@ impl<B: Bus, C: Controller> Session<B, C> {
         &*self.drives
     }
 
+    /// Trial time now (see [`crate::trial_clock`]).
     fn t(&self) -> f64 {
-        (now() - self.t0).as_secs_f64()
+        self.tclock.at(now())
+    }
+
+    /// Trial time 0 is now: the sinks are told where it lies on the host's clocks,
+    /// then get what was logged before it, moved onto it.
+    fn start_trial_clock(&mut self) {
+        if self.tclock.started() {
+            return;
+        }
+        let (start, shift) = self.tclock.start(now(), unix_now_ns());
+        self.push(LogItem::Start(start));
+        let mut before = std::mem::take(&mut self.before_start);
+        for mut item in before.drain(..) {
+            item.shift(shift);
+            self.push(item);
+        }
+        // The emptied buffer is kept (no free in the loop); it is not used again.
+        self.before_start = before;
     }
 
     /// Hand one item to the sinks' ring. Real time: never wait; a full ring counts
     /// a drop. Lockstep (no deadline to keep, and faster than the logger): wait for
     /// a slot, so that a lockstep trial's log is always whole.
     fn push(&mut self, mut item: LogItem<C::Record>) {
+        if !self.tclock.started() {
+            if self.before_start.len() < self.before_start.capacity() {
+                self.before_start.push(item);
+            } else {
+                self.drops += 1;
+            }
+            return;
+        }
         loop {
             match self.ring.push(item) {
                 Ok(()) => return,
@@ -261,9 +303,8 @@ impl<B: Bus, C: Controller> Session<B, C> {
             }
         }
         while let Some(e) = self.plant_events.as_mut().and_then(|next| next()) {
-            // On /control's clock (cycles × period, as the plant steps in process):
-            // the cycle it arrived at, within a period of when it happened.
-            let t = self.control_cycles as f64 * self.period;
+            // The cycle it arrived at, within a period of when it happened.
+            let t = self.t();
             self.push(LogItem::Event(EventRecord { t, event: Event::Plant(e) }));
         }
     }
@@ -279,8 +320,14 @@ impl<B: Bus, C: Controller> Session<B, C> {
     }
 
     /// Boot and set up the drives, then start enabling them; returns when cycles
-    /// must start.
+    /// must start. Trial time 0 is its end, however it ended.
     pub fn bring_up(&mut self, stop: &AtomicBool) -> Result<(), StopReason> {
+        let r = self.boot_and_set_up(stop);
+        self.start_trial_clock();
+        r
+    }
+
+    fn boot_and_set_up(&mut self, stop: &AtomicBool) -> Result<(), StopReason> {
         // What the socket holds from before the drives' reset (a boot-up of their
         // own power-on, say) is not an answer to it: logged, not handled.
         for _ in 0..STALE_FRAMES_MAX {
@@ -317,10 +364,17 @@ impl<B: Bus, C: Controller> Session<B, C> {
         // for this cycle's reply, and from then on every reply would be taken one
         // period late, each cycle on the previous cycle's sample, none counted
         // missing.
-        while let Ok(true) = self.receive(Duration::ZERO) {}
         let n = self.drives.joints();
+        let before: [Instant; 2] = [0, 1].map(|j| if j < n { self.drives.feedback(j).received } else { Instant::ZERO });
+        while let Ok(true) = self.receive(Duration::ZERO) {}
+        for (j, at) in before.iter().enumerate().take(n) {
+            if self.last_missing & (1 << j) != 0 && self.drives.feedback(j).received != *at {
+                self.late_replies += 1;
+            }
+        }
         let all_answering = (0..n).all(|j| self.drives.feedback(j).age == 0);
-        self.drives.begin_cycle(now());
+        self.cycle_sent = now();
+        self.drives.begin_cycle(self.cycle_sent);
         self.flush()?;
         let deadline = self.clock.reply_deadline(wake, self.stop_reason.is_none() && all_answering);
         let start = now();
@@ -407,7 +461,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
                 };
                 self.push(LogItem::Control(ControlRecord {
                     cycle: self.control_cycles,
-                    t: self.control_cycles as f64 * self.period,
+                    t: self.tclock.cycle_t(),
                     q: q.into(),
                     qd: out.qd.into(),
                     y: out.y.into(),
@@ -434,6 +488,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
     /// False when the commands could not be sent: the bus is gone.
     fn write(&mut self, torques: &[f64; 2], wake: Wake, read: Read, cpu0: u64) -> bool {
         let report = self.drives.end_cycle(torques, now());
+        self.last_missing = report.missing;
         let sent = match self.flush() {
             Ok(()) => true,
             Err(r) => {
@@ -444,9 +499,18 @@ impl<B: Bus, C: Controller> Session<B, C> {
         self.events();
         let done = now();
         let bus = self.bus.stats();
+        let feedback_us = (0..self.drives.joints().min(2))
+            .map(|j| self.drives.feedback(j))
+            .filter(|fb| fb.valid && fb.age == 0 && fb.received >= self.cycle_sent)
+            .map(|fb| (fb.received - self.cycle_sent).as_micros_f64())
+            .fold(0.0, f64::max);
         let timing = TimingRecord {
             cycle: self.drives.cycle(),
-            t: self.t(),
+            t: self.tclock.cycle_t(),
+            feedback_us,
+            late_replies: self.late_replies,
+            datagrams_lost: bus.datagrams_lost,
+            datagrams_rejected: bus.datagrams_rejected,
             wake_latency_us: wake.late.as_micros_f64(),
             work_us: (done - wake.at).as_micros_f64(),
             work_cpu_us: thread_cpu_ns().saturating_sub(cpu0) as f64 * 1e-3,
@@ -481,6 +545,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
             return false;
         }
         let cpu0 = thread_cpu_ns();
+        self.tclock.begin_cycle(wake.at);
         if stop.load(Ordering::Relaxed) {
             self.begin_stop(StopReason::Signal);
         }

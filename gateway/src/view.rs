@@ -8,6 +8,7 @@
 use crate::config::Setup;
 use crate::control::contour::{Contour, ContourConfig};
 use crate::record::ControlRecord;
+use crate::trial_clock::TrialStart;
 use arm::Vec2;
 use live::arm_view::{self, colors, Links, Trail};
 use live::foxglove::{FrameTransforms, SceneUpdate};
@@ -35,6 +36,7 @@ pub struct ArmView {
     outline: Vec<[f64; 2]>,
     spacing: f64,
     trail: Trail,
+    start: TrialStart,
 }
 
 impl ArmView {
@@ -55,7 +57,13 @@ impl ArmView {
             outline,
             spacing,
             trail: Trail::new(TRAIL_SECONDS, TRAIL_SPACING),
+            start: TrialStart::default(),
         }
+    }
+
+    /// Stamp the view's messages on the trial's time base (see [`crate::trial_clock`]).
+    pub fn set_start(&mut self, start: TrialStart) {
+        self.start = start;
     }
 
     /// Take one cycle's record: the trail follows the tip.
@@ -65,13 +73,13 @@ impl ArmView {
 
     /// `/tf` for a record.
     pub fn transforms<R>(&self, r: &ControlRecord<R>) -> FrameTransforms {
-        arm_view::transforms(log_time_ns(r.t), r.q, &self.links)
+        arm_view::transforms(self.start.log_time_ns(r.t), r.q, &self.links)
     }
 
     /// `/scene` for a record: every entity, whole (a viewer that joins late
     /// sees everything at the next update).
     pub fn scene<R>(&self, r: &ControlRecord<R>) -> SceneUpdate {
-        let ns = log_time_ns(r.t);
+        let ns = self.start.log_time_ns(r.t);
         let width = 0.006 * (self.links.l1 + self.links.l2);
         SceneUpdate {
             deletions: vec![],
@@ -111,12 +119,6 @@ impl ArmView {
             0.0
         }
     }
-}
-
-/// A record's log time, ns: as the MCAP sink stamps it, so a live message and
-/// the logged one carry the same time.
-pub fn log_time_ns(t: f64) -> u64 {
-    (t.max(0.0) * 1e9) as u64
 }
 
 #[cfg(test)]

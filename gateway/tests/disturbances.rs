@@ -71,9 +71,10 @@ fn a_held_tip_is_logged_once_each_way_and_holds_the_tip() {
         (t, PlantEvent::DisturbanceStarted { index: 0, kind: DisturbanceKind::HoldTip, plant_t, tip, force_n }) => {
             assert!((plant_t - HOLD_AT).abs() < 1e-9, "plant time {plant_t}");
             assert_eq!(force_n, [0.0; 2], "a hold has no set force");
-            // /control's clock runs a few enable cycles behind the plant's; the event
-            // is logged at the next cycle.
-            assert!(t <= plant_t + 2.0 * period && t >= plant_t - 0.02, "logged at {t}, plant {plant_t}");
+            // Trial time and the plant's both count periods from the first SYNC; the
+            // event is logged in the cycle after the one whose SYNC stepped the plant
+            // across it, a little after that cycle's start.
+            assert!(t < plant_t + 3.0 * period && t >= plant_t, "logged at {t}, plant {plant_t}");
             (t, tip)
         }
         e => panic!("first: {e:?}"),

@@ -196,7 +196,7 @@ fn kept_logs_hold_the_records_the_row_was_computed_from() {
     let o = RunOptions { keep_logs: true, ..opts(&d.join("out"), 1) };
     run(&s, &o, &AtomicBool::new(false)).unwrap();
     let log = gateway::log::read_log_with(&d.join("out/logs/000000-viscous.mcap"), false).unwrap();
-    let c = gateway::metrics::contouring(&log.control, 0.5).unwrap();
+    let c = gateway::metrics::contouring(&log.control, gateway::metrics::steady_from(&log.control, 1.0)).unwrap();
     let rows = gateway::sweep::results::parse(&csv(&d.join("out/results.csv"))).unwrap();
     let peak_at = rows[0].iter().position(|h| h == "viscous.peak_mm").unwrap();
     assert_eq!(rows[1][peak_at], (c.peak * 1e3).to_string());

@@ -56,7 +56,7 @@ fn default_trial_over_vcan_matches_in_process() {
         println!("{name}: slowest lockstep reply over vcan {slowest:.0} µs");
         system_tests::assert_same_trajectory(&la, &lb, name);
         // The closing table's figures are the logged records' figures.
-        let s = gateway::metrics::contouring(&lb.control, 2.0).unwrap();
+        let s = gateway::metrics::contouring(&lb.control, gateway::metrics::steady_from(&lb.control, 4.0)).unwrap();
         let printed = format!("{:.3} mm", s.peak * 1e3);
         assert!(String::from_utf8_lossy(&o2.stdout).contains(&printed), "table lacks {printed}:\n{}", text(&o2));
         assert!(la.metadata.get("config").is_some_and(|c| c.contains("[control.gains]")));

@@ -177,7 +177,7 @@ fn odrive_and_mit_trials_over_vcan_match_in_process() {
             assert_eq!(la.control.len(), lb.control.len(), "{name} {loop_}");
             system_tests::assert_same_trajectory(&la, &lb, &format!("{name} {loop_}"));
             // The closing table's figures are the logged records' figures.
-            let s = gateway::metrics::contouring(&lb.control, 1.5).unwrap();
+            let s = gateway::metrics::contouring(&lb.control, gateway::metrics::steady_from(&lb.control, 3.0)).unwrap();
             let printed = format!("{:.3} mm", s.peak * 1e3);
             assert!(s2.contains(&printed), "{name}: table lacks {printed}:\n{}", text(&o2));
             let slowest = lb.timing.iter().map(|t| t.reply_wait_us).fold(0.0, f64::max);

@@ -40,6 +40,21 @@ pub struct TimingRecord {
     /// runs on the newest sample, and this is how stale it was.
     #[serde(default)]
     pub sample_age_us: [f64; 2],
+    /// From the cycle's start on the bus (the SYNC sent; the commands, for a
+    /// protocol without SYNC) to the last of this cycle's samples received, µs;
+    /// 0 when none came. On a real bus this includes every frame's wire time.
+    #[serde(default)]
+    pub feedback_us: f64,
+    /// Samples that missed their cycle's reply deadline and came later, so far.
+    #[serde(default)]
+    pub late_replies: u64,
+    /// Datagrams missing by the peer's sequence numbers so far (a UDP link).
+    #[serde(default)]
+    pub datagrams_lost: u64,
+    /// Datagrams malformed or from another address than the peer, dropped, so
+    /// far (a UDP link).
+    #[serde(default)]
+    pub datagrams_rejected: u64,
     /// Periods missed so far (overruns, skipped rather than caught up).
     pub overruns: u64,
     /// Log items the ring could not take so far.
@@ -397,16 +412,32 @@ pub enum LogItem<R> {
     Can(CanRecord),
     /// `/events`.
     Event(EventRecord),
+    /// Where trial time 0 lies on the host's clocks: the first item of a trial,
+    /// before any record, so that every sink stamps `log_time` on one base.
+    Start(crate::trial_clock::TrialStart),
 }
 
 impl<R> LogItem<R> {
-    /// Trial time of the item, s.
+    /// Trial time of the item, s (0 for the start).
     pub fn t(&self) -> f64 {
         match self {
             LogItem::Control(r) => r.t,
             LogItem::Timing(r) => r.t,
             LogItem::Can(r) => r.t,
             LogItem::Event(r) => r.t,
+            LogItem::Start(_) => 0.0,
+        }
+    }
+
+    /// Move the item's trial time by `dt` s (items logged before the trial's
+    /// start was known).
+    pub fn shift(&mut self, dt: f64) {
+        match self {
+            LogItem::Control(r) => r.t += dt,
+            LogItem::Timing(r) => r.t += dt,
+            LogItem::Can(r) => r.t += dt,
+            LogItem::Event(r) => r.t += dt,
+            LogItem::Start(_) => {}
         }
     }
 }

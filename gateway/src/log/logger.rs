@@ -67,12 +67,15 @@ impl Logger {
                     while let Ok(item) = ring.pop() {
                         n += 1;
                         let k = match &item {
-                            LogItem::Control(_) => 0,
-                            LogItem::Timing(_) => 1,
-                            LogItem::Can(_) => 2,
-                            LogItem::Event(_) => 3,
+                            LogItem::Control(_) => Some(0),
+                            LogItem::Timing(_) => Some(1),
+                            LogItem::Can(_) => Some(2),
+                            LogItem::Event(_) => Some(3),
+                            LogItem::Start(_) => None,
                         };
-                        stats.messages[k] += 1;
+                        if let Some(k) = k {
+                            stats.messages[k] += 1;
+                        }
                         for s in sinks.iter_mut() {
                             if let Err(e) = s.write(&item) {
                                 failed.push(format!("{}: {e}", s.name()));

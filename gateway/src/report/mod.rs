@@ -66,7 +66,7 @@ pub fn state_notes(log: &TrialLog, file: &str) -> Vec<String> {
     let recovered = format!(
         "recovered {} control records, {:.3} s of the trial",
         log.control.len(),
-        log.control.last().map_or(0.0, |r| r.t)
+        crate::metrics::control_seconds(&log.control)
     );
     let mut notes = Vec::new();
     match log.state {

@@ -340,8 +340,8 @@ pub fn summarize(
 ) -> TrialSummary {
     let c = &log.control;
     let period = basis.map(|b| b.period).or_else(|| period_of(c)).unwrap_or(0.0);
-    let seconds = c.last().map_or(0.0, |r| r.t + period);
-    let from = steady_from.unwrap_or(seconds / 2.0);
+    let seconds = crate::metrics::control_seconds(c) + if c.is_empty() { 0.0 } else { period };
+    let from = steady_from.unwrap_or(c.first().map_or(0.0, |r| r.t) + seconds / 2.0);
     let cs = contouring(c, from);
     // Without a verified set-up there is no contour to judge the field by.
     let mut fe = contour.map_or_else(Vec::new, |k| field_errors(c, from, period, k));

@@ -20,6 +20,7 @@
 use super::{Sink, SinkStats, TrialInfo, TrialSink};
 use crate::log::{schema, EventRecord, LogItem, TimingRecord};
 use crate::record::ControlRecord;
+use crate::trial_clock::TrialStart;
 use crate::view::{self, ArmView};
 use live::foxglove::{self as fx, FrameTransforms, SceneUpdate};
 use live::{ChannelId, ChannelSpec, Config, Server};
@@ -178,6 +179,7 @@ pub struct LiveSink<R> {
     every: u64,
     scene_every: u64,
     view: ArmView,
+    start: TrialStart,
     buf: Vec<u8>,
     record: PhantomData<fn(R)>,
 }
@@ -206,6 +208,7 @@ impl<R: Serialize + JsonSchema + Send + 'static> TrialSink<R> for LiveSink<R> {
             every,
             scene_every,
             view: ArmView::of(t.setup),
+            start: TrialStart::default(),
             buf: Vec::with_capacity(4096),
             record: PhantomData,
         }))
@@ -231,8 +234,12 @@ impl<R: Serialize> Sink<R> for LiveSink<R> {
     }
 
     fn write(&mut self, item: &LogItem<R>) -> Result<(), String> {
-        let ns = view::log_time_ns(item.t());
+        let ns = self.start.log_time_ns(item.t());
         match item {
+            LogItem::Start(s) => {
+                self.start = *s;
+                self.view.set_start(*s);
+            }
             LogItem::Control(r) => {
                 self.view.observe(r);
                 if r.cycle.is_multiple_of(self.every) {

@@ -11,6 +11,7 @@
 use super::{Sink, SinkStats, TrialInfo, TrialSink};
 use crate::log::{schema, CanRecord, EventRecord, LogItem, TimingRecord};
 use crate::record::ControlRecord;
+use crate::trial_clock::TrialStart;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{WriteOptions, Writer};
 use schemars::JsonSchema;
@@ -37,12 +38,35 @@ pub const TF_EVERY: u64 = 10;
 /// scene has the transforms of its own cycle).
 pub const SCENE_EVERY: u64 = 100;
 
+/// The name of the metadata record that says where trial time 0 lies.
+pub const CLOCK_METADATA: &str = "clock";
+
+/// The `clock` metadata: the start in UTC and in ns since the epoch, the host's
+/// CLOCK_MONOTONIC then, and what trial time follows.
+pub fn clock_metadata(s: &TrialStart) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("start_time_utc".into(), s.utc());
+    m.insert("start_unix_ns".into(), s.unix_ns.to_string());
+    m.insert("start_monotonic_ns".into(), s.monotonic_ns.to_string());
+    m.insert(
+        "time_base".into(),
+        if s.wall_clock {
+            "wall: trial time is CLOCK_MONOTONIC since the start; log_time = start_unix_ns + trial time"
+        } else {
+            "lockstep: trial time is the cycle count times the period; log_time = start_unix_ns + trial time"
+        }
+        .into(),
+    );
+    m
+}
+
 /// Writes a trial's records to one MCAP file.
 pub struct McapSink<R> {
     w: Writer<BufWriter<File>>,
     channels: [u16; 6],
     seq: [u32; 6],
     view: Option<crate::view::ArmView>,
+    start: TrialStart,
     buf: Vec<u8>,
     last_flush: Instant,
     timed_flushes: u64,
@@ -95,6 +119,7 @@ impl<R: Serialize + JsonSchema> McapSink<R> {
             channels,
             seq: [0; 6],
             view,
+            start: TrialStart::default(),
             buf: Vec::with_capacity(1024),
             last_flush: Instant::now(),
             timed_flushes: 0,
@@ -112,6 +137,19 @@ impl<R: Serialize + JsonSchema + Send + 'static> TrialSink<R> for McapSink<R> {
 }
 
 impl<R> McapSink<R> {
+    /// Trial time 0 is known: stamp on it from now on, and record it as the
+    /// `clock` metadata (sealed like `trial`).
+    fn start(&mut self, s: TrialStart) -> Result<(), String> {
+        self.start = s;
+        if let Some(v) = self.view.as_mut() {
+            v.set_start(s);
+        }
+        let sealed = crate::log::checksum::seal(&clock_metadata(&s));
+        self.w
+            .write_metadata(&Metadata { name: CLOCK_METADATA.into(), metadata: sealed })
+            .map_err(|e| format!("{}: {e}", self.path.display()))
+    }
+
     /// The view's messages for record `r`, on their cycles.
     fn view_messages<C: Serialize>(
         &mut self,
@@ -152,9 +190,10 @@ impl<R: Serialize + JsonSchema> Sink<R> for McapSink<R> {
             LogItem::Timing(r) => (1, serde_json::to_writer(&mut self.buf, r)),
             LogItem::Can(r) => (2, serde_json::to_writer(&mut self.buf, r)),
             LogItem::Event(r) => (3, serde_json::to_writer(&mut self.buf, r)),
+            LogItem::Start(s) => return self.start(*s),
         };
         r.map_err(|e| e.to_string())?;
-        let ns = crate::view::log_time_ns(item.t());
+        let ns = self.start.log_time_ns(item.t());
         self.put(k, ns)?;
         if let LogItem::Control(r) = item {
             if let Some(mut view) = self.view.take() {

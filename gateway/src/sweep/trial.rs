@@ -127,11 +127,10 @@ impl<R> Sink<R> for MetricsSink<R> {
 
 /// The metrics of one loop from its records.
 fn metrics<R>(records: &[ControlRecord<R>], seconds: f64, stop: StopReason, log_bytes: u64) -> LoopMetrics {
-    let seconds_logged = records.last().map_or(0.0, |r| r.t);
     let saturated = records.iter().filter(|r| r.saturated != 0).count();
     LoopMetrics {
         // The window `gateway trial` uses: the second half of what was logged.
-        contouring: contouring(records, seconds_logged.min(seconds) / 2.0),
+        contouring: contouring(records, crate::metrics::steady_from(records, seconds)),
         saturated_pct: if records.is_empty() { 0.0 } else { 100.0 * saturated as f64 / records.len() as f64 },
         stop,
         log_bytes,
