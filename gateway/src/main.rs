@@ -114,10 +114,19 @@ struct TrialArgs {
     /// Directory for the logs, one <loop>.mcap per inner loop.
     #[arg(long, value_name = "DIR", default_value = "trials")]
     out: PathBuf,
-    /// Run over SocketCAN against a `sim_drive --lockstep` child on IFACE instead of in
-    /// this process.
+    /// Run over a bus against a `sim_drive` child instead of in this process: a
+    /// SocketCAN interface (`vcan0`) or a UDP link in cannelloni's format
+    /// (`udp:BIND_HOST:PORT@PEER_HOST:PORT`, this side's address first). Lockstep
+    /// unless `--hil`.
     #[arg(long, value_name = "IFACE")]
     iface: Option<String>,
+    /// Hardware in the loop: the loop at its period on the wall clock against a
+    /// `sim_drive` child on its own clock, behind a bus that takes a real bus's time
+    /// (its bus model: each frame's bit time at `[bus] bitrate`, arbitration, the
+    /// drives' processing delay). Over a UDP link on loopback unless `--iface` names
+    /// another link. The log gets the emulator's truth (`/truth`) on its time base.
+    #[arg(long, conflicts_with = "realtime")]
+    hil: bool,
     /// Pace the loop at 1 kHz on the wall clock with the [runtime] settings, as on
     /// hardware.
     ///
@@ -465,9 +474,10 @@ fn trial(a: TrialArgs) -> Result<(), String> {
             (e, text)
         }
     };
-    let drives = match a.iface {
-        None => Drives::InProcess,
-        Some(i) => Drives::EmulatorOn(i),
+    let drives = match (a.hil, a.iface) {
+        (true, iface) => Drives::Hil(iface),
+        (false, None) => Drives::InProcess,
+        (false, Some(i)) => Drives::EmulatorOn(i),
     };
     let seconds = a.seconds.unwrap_or(emulated.setup.trial.seconds);
     let mut setup = emulated.setup;
@@ -550,6 +560,11 @@ fn execute(p: Plan) -> Result<(), String> {
         Drives::InProcess => format!("emulated drives in this process ({pacing})"),
         #[cfg(feature = "emulator")]
         Drives::EmulatorOn(i) => format!("sim_drive --lockstep on {i} ({pacing})"),
+        #[cfg(feature = "emulator")]
+        Drives::Hil(i) => format!(
+            "HIL: sim_drive on its own clock behind its bus model, over {} (real time)",
+            i.as_deref().unwrap_or("a UDP link on loopback")
+        ),
         Drives::Hardware(i) => format!("drives on {i}, {pacing}"),
     };
     println!("{}: {seconds} s at {} Hz, {where_}", setup.name, 1.0 / setup.period);

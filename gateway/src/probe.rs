@@ -9,7 +9,7 @@
 //! [`Bus`] and prints what it found.
 
 use crate::config::Setup;
-use drivers::bus::socketcan::{check_interface, SocketCanBus};
+use drivers::bus::iface;
 use drivers::bus::{Bus, BusError, IdFilter, Incoming};
 use drivers::probe::{Check, NodeReport, ProbeConfig, Prober, ReadOutcome};
 use drivers::time::{Duration, Instant};
@@ -196,7 +196,7 @@ pub fn run(a: ProbeArgs) -> Result<(), String> {
             s.bus.protocol
         ));
     }
-    check_interface(&a.iface)?;
+    iface::check(&a.iface)?;
     let drives = setup.as_ref().map(|s| s.units()).unwrap_or_default();
     let checks = setup.as_ref().map(profile_checks).unwrap_or_default();
     let cfg = ProbeConfig {
@@ -206,7 +206,10 @@ pub fn run(a: ProbeArgs) -> Result<(), String> {
     };
     // Only what the scan reads: SDO replies and heartbeats.
     let filters = [IdFilter { id: 0x580, mask: 0x780 }, IdFilter { id: 0x700, mask: 0x780 }];
-    let mut bus = SocketCanBus::open(&a.iface, &filters, false).map_err(|e| e.to_string())?;
+    let mut bus = iface::open(&a.iface, &filters, false).map_err(|e| e.to_string())?;
+    if let Some(w) = bus.warning() {
+        eprintln!("gateway: warning: {w}");
+    }
     let started = std::time::Instant::now();
     let (nodes, bus_errors) = scan(&mut bus, cfg, checks).map_err(|e| format!("probe: {e}"))?;
     let report = ProbeReport {

@@ -9,7 +9,7 @@ use crate::metrics::{contouring, ContouringSummary};
 use crate::rt::Pacing;
 use crate::session::{Outcome, Session};
 use crate::sinks::TrialInfo;
-use drivers::bus::socketcan::{check_interface, SocketCanBus};
+use drivers::bus::iface;
 use drivers::bus::Bus;
 use schemars::JsonSchema;
 use serde::Serialize;
@@ -33,6 +33,13 @@ pub enum Drives {
     /// A `sim_drive --lockstep` child on this SocketCAN interface.
     #[cfg(feature = "emulator")]
     EmulatorOn(String),
+    /// Hardware in the loop: a `sim_drive` child on its own clock (real-time
+    /// pacing, its bus model on) behind a link that takes a real bus's time, the
+    /// gateway at its period on the wall clock. `None`: a UDP link on loopback in
+    /// cannelloni's format (no kernel CAN, no root); `Some(iface)`: that SocketCAN
+    /// interface.
+    #[cfg(feature = "emulator")]
+    Hil(Option<String>),
     /// Real drives on this interface (real-time pacing).
     Hardware(String),
 }
@@ -109,20 +116,58 @@ pub fn sim_drive_binary() -> PathBuf {
     PathBuf::from("sim_drive")
 }
 
+/// A `sim_drive` child on `iface` for the set-up `setup_toml` (written beside the
+/// log), in lockstep or on its own clock, writing its truth to `truth` if given.
 #[cfg(feature = "emulator")]
-fn start_emulator(iface: &str, setup_toml: &str, log_path: &Path) -> Result<(Child, PathBuf), String> {
+fn start_emulator(
+    iface: &str,
+    setup_toml: &str,
+    log_path: &Path,
+    lockstep: bool,
+    truth: Option<&Path>,
+) -> Result<(Child, PathBuf), String> {
     let cfg = log_path.with_extension("sim.toml");
     std::fs::write(&cfg, setup_toml).map_err(|e| format!("{}: {e}", cfg.display()))?;
     let bin = sim_drive_binary();
-    let child = Command::new(&bin)
-        .args(["--iface", iface, "--lockstep", "--config"])
-        .arg(&cfg)
-        .stdout(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
+    let mut cmd = Command::new(&bin);
+    cmd.args(["--iface", iface, "--config"]).arg(&cfg);
+    if lockstep {
+        cmd.arg("--lockstep");
+    }
+    if let Some(t) = truth {
+        cmd.arg("--truth").arg(t);
+    }
+    let child = cmd.stdout(Stdio::piped()).spawn().map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
     // The emulated drives send boot-up on start; the master resets them anyway.
     std::thread::sleep(EMULATOR_START);
     Ok((child, cfg))
+}
+
+impl Drives {
+    /// True for drives on their own clock, which the loop meets at its period on
+    /// the wall clock: real drives and HIL.
+    pub fn on_wall_clock(&self) -> bool {
+        match self {
+            Drives::Hardware(_) => true,
+            #[cfg(feature = "emulator")]
+            Drives::Hil(_) => true,
+            #[cfg(feature = "emulator")]
+            Drives::InProcess | Drives::EmulatorOn(_) => false,
+        }
+    }
+}
+
+/// Two free UDP ports on loopback: the gateway's side of a link and the
+/// emulator's, as `--iface` specs (ours, theirs). The ports are found by binding
+/// port 0 and let go at once; the link binds them again a moment later.
+#[cfg(feature = "emulator")]
+fn loopback_link() -> Result<(String, String), String> {
+    let bind = || std::net::UdpSocket::bind("127.0.0.1:0").map_err(|e| format!("no free UDP port on loopback: {e}"));
+    // Both held at once, so the two ports differ.
+    let (sa, sb) = (bind()?, bind()?);
+    let port = |s: &std::net::UdpSocket| s.local_addr().map(|a| a.port()).map_err(|e| e.to_string());
+    let (a, b) = (port(&sa)?, port(&sb)?);
+    Ok((format!("udp:127.0.0.1:{a}@127.0.0.1:{b}"), format!("udp:127.0.0.1:{b}@127.0.0.1:{a}")))
 }
 
 /// Time a `sim_drive` child is given to open its socket.
@@ -189,11 +234,11 @@ impl WithController for Trial<'_> {
         let started = Instant::now();
         // Before any file or frame: an interface that is missing or down is refused.
         match &spec.drives {
-            Drives::Hardware(iface) => check_interface(iface)?,
+            Drives::Hardware(i) => iface::check(i)?,
             #[cfg(feature = "emulator")]
-            Drives::EmulatorOn(iface) => check_interface(iface)?,
+            Drives::EmulatorOn(i) | Drives::Hil(Some(i)) => iface::check(i)?,
             #[cfg(feature = "emulator")]
-            Drives::InProcess => {}
+            Drives::InProcess | Drives::Hil(None) => {}
         }
         if let Some(dir) = spec.log_path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
@@ -201,13 +246,16 @@ impl WithController for Trial<'_> {
         let (producer, consumer) = rtrb::RingBuffer::new(spec.setup.runtime.ring_capacity);
         let logger = Logger::start(consumer, sinks::<C::Record>(spec)?)?;
         let progress = Arc::new(AtomicU64::new(0));
-        let realtime = spec.realtime || matches!(spec.drives, Drives::Hardware(_));
+        let realtime = spec.realtime || spec.drives.on_wall_clock();
         let (pacing, rt) =
             if realtime { (Pacing::Realtime, Some(spec.setup.runtime)) } else { (Pacing::Lockstep, None) };
         #[allow(unused_mut)]
         let mut child: Option<Child> = None;
         #[allow(unused_mut)]
         let mut sim_cfg: Option<PathBuf> = None;
+        #[allow(unused_mut)]
+        let mut truth: Option<PathBuf> = None;
+        let mut warnings = Vec::new();
         let (setup, seconds) = (&spec.setup, spec.seconds);
         let handle = match &spec.drives {
             #[cfg(feature = "emulator")]
@@ -228,9 +276,18 @@ impl WithController for Trial<'_> {
                 )?
             }
             #[cfg(feature = "emulator")]
-            Drives::EmulatorOn(iface) => {
-                let bus = SocketCanBus::open(iface, &[], false).map_err(|e| e.to_string())?;
-                let (c, cfg) = start_emulator(iface, &spec.setup_toml, &spec.log_path)?;
+            Drives::EmulatorOn(_) | Drives::Hil(_) => {
+                let hil = matches!(spec.drives, Drives::Hil(_));
+                let (ours, theirs) = match &spec.drives {
+                    Drives::EmulatorOn(i) | Drives::Hil(Some(i)) => (i.clone(), i.clone()),
+                    _ => loopback_link()?,
+                };
+                let bus = iface::open(&ours, &[], false).map_err(|e| e.to_string())?;
+                warnings.extend(bus.warning());
+                if hil {
+                    truth = Some(spec.log_path.with_extension("truth.jsonl"));
+                }
+                let (c, cfg) = start_emulator(&theirs, &spec.setup_toml, &spec.log_path, !hil, truth.as_deref())?;
                 child = Some(c);
                 sim_cfg = Some(cfg);
                 loop_thread(
@@ -240,8 +297,9 @@ impl WithController for Trial<'_> {
                     progress.clone(),
                 )?
             }
-            Drives::Hardware(iface) => {
-                let bus = SocketCanBus::open(iface, &[], false).map_err(|e| e.to_string())?;
+            Drives::Hardware(i) => {
+                let bus = iface::open(i, &[], false).map_err(|e| e.to_string())?;
+                warnings.extend(bus.warning());
                 loop_thread(
                     Session::new(setup, ctrl, pacing, seconds, bus, producer)?,
                     rt,
@@ -260,13 +318,23 @@ impl WithController for Trial<'_> {
             std::thread::sleep(PROGRESS_EVERY);
         }
         on_progress(progress.load(Ordering::Relaxed));
-        let (outcome, warnings) = handle.join().map_err(|_| "the control thread panicked".to_string())?;
+        let (outcome, rt_warnings) = handle.join().map_err(|_| "the control thread panicked".to_string())?;
+        warnings.extend(rt_warnings);
         let emulator = child.map(stop_child);
         if let Some(cfg) = sim_cfg {
             let _ = std::fs::remove_file(cfg);
         }
+        #[cfg(feature = "emulator")]
+        if let Some(path) = &truth {
+            // The emulator's truth, on the trial's time base: both processes read
+            // this host's CLOCK_MONOTONIC.
+            match crate::log::EmulatorTruth::read(path) {
+                Ok(records) => logger.append_truth(records),
+                Err(e) => warnings.push(format!("the emulator's truth was not logged: {e}")),
+            }
+            let _ = std::fs::remove_file(path);
+        }
         let log_stats = logger.finish()?;
-        let mut warnings = warnings;
         warnings.extend(log_stats.sink_errors.iter().map(|e| format!("sink dropped: {e}")));
         let log = read_log_with(&spec.log_path, false)?;
         let contouring = contouring(&log.control, crate::metrics::steady_from(&log.control, spec.seconds));

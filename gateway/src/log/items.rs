@@ -415,6 +415,8 @@ pub enum LogItem<R> {
     /// Where trial time 0 lies on the host's clocks: the first item of a trial,
     /// before any record, so that every sink stamps `log_time` on one base.
     Start(crate::trial_clock::TrialStart),
+    /// `/truth`: the emulated plant's cycle (HIL trials, after the loop).
+    Truth(super::TruthRecord),
 }
 
 impl<R> LogItem<R> {
@@ -425,6 +427,7 @@ impl<R> LogItem<R> {
             LogItem::Timing(r) => r.t,
             LogItem::Can(r) => r.t,
             LogItem::Event(r) => r.t,
+            LogItem::Truth(r) => r.t,
             LogItem::Start(_) => 0.0,
         }
     }
@@ -437,6 +440,7 @@ impl<R> LogItem<R> {
             LogItem::Timing(r) => r.t += dt,
             LogItem::Can(r) => r.t += dt,
             LogItem::Event(r) => r.t += dt,
+            LogItem::Truth(r) => r.t += dt,
             LogItem::Start(_) => {}
         }
     }

@@ -1,9 +1,10 @@
 //! The logger thread: drains the ring into the sinks.
 
 use super::items::LogItem;
+use super::truth::EmulatorTruth;
 use crate::sinks::{Sink, SinkStats};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// How long the logger sleeps when the ring is empty: short beside the flush
@@ -16,8 +17,8 @@ const TICK_EVERY_ITEMS: u64 = 4096;
 /// What the logger wrote.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LogStats {
-    /// Messages per channel: control, timing, can, events.
-    pub messages: [u64; 4],
+    /// Messages per channel: control, timing, can, events, truth.
+    pub messages: [u64; 5],
     /// Chunks flushed because a second passed, all sinks.
     pub timed_flushes: u64,
     /// Bytes the sinks wrote (the MCAP file's size).
@@ -45,6 +46,8 @@ fn drop_failed<R>(sinks: &mut Vec<Box<dyn Sink<R>>>, failed: &mut Vec<String>, s
 /// A running logger thread.
 pub struct Logger {
     done: Arc<AtomicBool>,
+    /// The emulator's truth, written after the ring's last item (HIL trials).
+    truth: Arc<Mutex<Option<EmulatorTruth>>>,
     thread: Option<std::thread::JoinHandle<Result<LogStats, String>>>,
 }
 
@@ -56,11 +59,14 @@ impl Logger {
     ) -> Result<Logger, String> {
         let done = Arc::new(AtomicBool::new(false));
         let d = done.clone();
+        let truth = Arc::new(Mutex::new(None::<EmulatorTruth>));
+        let late_truth = truth.clone();
         let thread = std::thread::Builder::new()
             .name("logger".into())
             .spawn(move || {
                 let mut stats = LogStats::default();
                 let mut failed: Vec<String> = Vec::new();
+                let mut start = None;
                 loop {
                     let finishing = d.load(Ordering::Acquire);
                     let mut n = 0u64;
@@ -71,7 +77,11 @@ impl Logger {
                             LogItem::Timing(_) => Some(1),
                             LogItem::Can(_) => Some(2),
                             LogItem::Event(_) => Some(3),
-                            LogItem::Start(_) => None,
+                            LogItem::Truth(_) => Some(4),
+                            LogItem::Start(s) => {
+                                start = Some(*s);
+                                None
+                            }
                         };
                         if let Some(k) = k {
                             stats.messages[k] += 1;
@@ -93,6 +103,20 @@ impl Logger {
                     }
                     drop_failed(&mut sinks, &mut failed, &mut stats);
                     if finishing && ring.is_empty() {
+                        // The emulator's truth, if any, on the trial's time base (a
+                        // trial that never started has none to place it on).
+                        let truth = late_truth.lock().ok().and_then(|mut t| t.take());
+                        if let (Some(truth), Some(start)) = (truth, start) {
+                            for r in truth.records(&start) {
+                                stats.messages[4] += 1;
+                                for s in sinks.iter_mut() {
+                                    if let Err(e) = s.write(&LogItem::Truth(r)) {
+                                        failed.push(format!("{}: {e}", s.name()));
+                                    }
+                                }
+                                drop_failed(&mut sinks, &mut failed, &mut stats);
+                            }
+                        }
                         break;
                     }
                     if n == 0 {
@@ -114,7 +138,15 @@ impl Logger {
                 Ok(stats)
             })
             .map_err(|e| e.to_string())?;
-        Ok(Logger { done, thread: Some(thread) })
+        Ok(Logger { done, truth, thread: Some(thread) })
+    }
+
+    /// Log the emulator's truth after the ring's last item, as `/truth` (called
+    /// once the loop ended, before [`Logger::finish`]).
+    pub fn append_truth(&self, truth: EmulatorTruth) {
+        if let Ok(mut t) = self.truth.lock() {
+            *t = Some(truth);
+        }
     }
 
     /// Drain what is left, let every sink finish, and give the figures.

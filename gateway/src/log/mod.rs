@@ -13,6 +13,7 @@ pub mod legacy;
 pub mod logger;
 pub mod read;
 pub mod schema;
+pub mod truth;
 
 pub use crate::sinks::{Sink, SinkStats};
 pub use items::{
@@ -22,3 +23,4 @@ pub use logger::{LogStats, Logger};
 pub use read::{
     read_log, read_log_bytes, read_log_with, LogState, LoggedControl, MetadataCheck, SceneSnapshot, TrialLog,
 };
+pub use truth::{EmulatorTruth, TruthRecord};

@@ -83,6 +83,11 @@ pub struct TrialLog {
     /// The last `/scene` of the log with the `/tf` of its cycle (None: the log
     /// has none, e.g. one older than the view channels).
     pub scene: Option<SceneSnapshot>,
+    /// Where trial time 0 lies (the `clock` metadata), when its checksum holds;
+    /// `None` for a log from before the one time base (its times start at 0 ns).
+    pub clock: Option<crate::trial_clock::TrialStart>,
+    /// `/truth`: what the emulated arm really did, per cycle (HIL trials).
+    pub truth: Vec<super::TruthRecord>,
     /// The `trial` metadata record (config, versions), if it was found, verified
     /// or not: see [`TrialLog::metadata_check`] and [`TrialLog::verified`].
     pub metadata: BTreeMap<String, String>,
@@ -144,6 +149,7 @@ pub fn read_log_bytes(bytes: &[u8], with_can: bool) -> Result<TrialLog, String> 
         "/scene" => scene = last_tf.clone().map(|tf| (tf, data.to_vec())),
         "/control" => push(&mut log.control, &mut log.bad_messages, data),
         "/timing" => push(&mut log.timing, &mut log.bad_messages, data),
+        "/truth" => push(&mut log.truth, &mut log.bad_messages, data),
         "/can" if with_can => push(&mut log.can, &mut log.bad_messages, data),
         "/events" => match serde_json::from_slice::<EventRecord>(data).ok().or_else(|| super::legacy::event(data)) {
             Some(e) => log.events.push(e),
@@ -191,6 +197,14 @@ pub fn read_log_bytes(bytes: &[u8], with_can: bool) -> Result<TrialLog, String> 
         damage.push(d);
     }
     log.metadata = scan.metadata.map(|(_, m)| m).unwrap_or_default();
+    log.clock = scan.clock.filter(|m| checksum::check(m) == Seal::Matches).and_then(|m| {
+        let n = |k: &str| m.get(k).and_then(|v| v.parse::<u64>().ok());
+        Some(crate::trial_clock::TrialStart {
+            unix_ns: n("start_unix_ns")?,
+            monotonic_ns: n("start_monotonic_ns")?,
+            wall_clock: m.get("time_base").is_some_and(|v| v.starts_with("wall")),
+        })
+    });
     log.lost = scan.expected.map(|expected| {
         expected
             .into_iter()

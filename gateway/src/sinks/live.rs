@@ -252,7 +252,7 @@ impl<R: Serialize> Sink<R> for LiveSink<R> {
             }
             LogItem::Timing(r) if r.cycle.is_multiple_of(self.every) => self.send(1, ns, |_| r)?,
             LogItem::Event(e) => self.send(2, ns, |_| e)?,
-            LogItem::Timing(_) | LogItem::Can(_) => {}
+            LogItem::Timing(_) | LogItem::Can(_) | LogItem::Truth(_) => {}
         }
         Ok(())
     }

@@ -29,7 +29,7 @@ pub const CHUNK_BYTES: u64 = 256 * 1024;
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
 /// The channels, in the order of [`crate::log::LogStats::messages`], then the view's.
-const TOPICS: [&str; 6] = ["/control", "/timing", "/can", "/events", crate::view::TF, crate::view::SCENE];
+const TOPICS: [&str; 7] = ["/control", "/timing", "/can", "/events", crate::view::TF, crate::view::SCENE, "/truth"];
 
 /// `/tf` in the log: every 10th cycle, 100 Hz at the paper's period (a 3D view
 /// needs no more; every cycle would double the log).
@@ -63,8 +63,8 @@ pub fn clock_metadata(s: &TrialStart) -> BTreeMap<String, String> {
 /// Writes a trial's records to one MCAP file.
 pub struct McapSink<R> {
     w: Writer<BufWriter<File>>,
-    channels: [u16; 6],
-    seq: [u32; 6],
+    channels: [u16; 7],
+    seq: [u32; 7],
     view: Option<crate::view::ArmView>,
     start: TrialStart,
     buf: Vec<u8>,
@@ -104,8 +104,9 @@ impl<R: Serialize + JsonSchema> McapSink<R> {
             ("Event", schema::of::<EventRecord>()),
             (live::foxglove::FRAME_TRANSFORMS, live::foxglove::schema_of::<live::foxglove::FrameTransforms>()),
             (live::foxglove::SCENE_UPDATE, live::foxglove::schema_of::<live::foxglove::SceneUpdate>()),
+            ("TruthRecord", schema::of::<crate::log::TruthRecord>()),
         ];
-        let mut channels = [0u16; 6];
+        let mut channels = [0u16; 7];
         for (k, (name, s)) in schemas.iter().enumerate() {
             let sid = w.add_schema(name, "jsonschema", s.as_bytes()).map_err(|e| at(&e))?;
             channels[k] = w.add_channel(sid, TOPICS[k], "json", &BTreeMap::new()).map_err(|e| at(&e))?;
@@ -117,7 +118,7 @@ impl<R: Serialize + JsonSchema> McapSink<R> {
         Ok(McapSink {
             w,
             channels,
-            seq: [0; 6],
+            seq: [0; 7],
             view,
             start: TrialStart::default(),
             buf: Vec::with_capacity(1024),
@@ -190,6 +191,7 @@ impl<R: Serialize + JsonSchema> Sink<R> for McapSink<R> {
             LogItem::Timing(r) => (1, serde_json::to_writer(&mut self.buf, r)),
             LogItem::Can(r) => (2, serde_json::to_writer(&mut self.buf, r)),
             LogItem::Event(r) => (3, serde_json::to_writer(&mut self.buf, r)),
+            LogItem::Truth(r) => (6, serde_json::to_writer(&mut self.buf, r)),
             LogItem::Start(s) => return self.start(*s),
         };
         r.map_err(|e| e.to_string())?;

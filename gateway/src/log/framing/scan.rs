@@ -37,6 +37,8 @@ pub struct Scan {
     pub data_crc: DataCrc,
     /// The `trial` metadata record's byte offset and entries, as found (unchecked).
     pub metadata: Option<(u64, BTreeMap<String, String>)>,
+    /// The `clock` metadata record's entries (where trial time 0 lies), unchecked.
+    pub clock: Option<BTreeMap<String, String>>,
     /// True when the damage listed includes some inside the data section (so a
     /// data section CRC mismatch is explained by it).
     pub data_damage: bool,
@@ -122,6 +124,7 @@ struct Walker<'a, V> {
     /// holds messages, so a lost chunk that no index follows held none.
     indexed: bool,
     metadata: Option<(u64, BTreeMap<String, String>)>,
+    clock: Option<BTreeMap<String, String>>,
     /// A metadata record under another name (the name damaged?).
     other_metadata: Option<(usize, String)>,
 }
@@ -278,6 +281,8 @@ impl<'a, V: FnMut(&str, &[u8])> Walker<'a, V> {
         };
         if name == "trial" && self.metadata.is_none() {
             self.metadata = Some((pos as u64, map));
+        } else if name == "clock" {
+            self.clock.get_or_insert(map);
         } else if name != "trial" && self.other_metadata.is_none() {
             self.other_metadata = Some((pos, name.to_string()));
         }
@@ -394,6 +399,7 @@ pub fn scan(bytes: &[u8], visit: impl FnMut(&str, &[u8])) -> Result<Scan, String
         lost_chunks: Vec::new(),
         indexed: false,
         metadata: None,
+        clock: None,
         other_metadata: None,
     };
     // Damage outside the data section (the end of the file, read first).
@@ -477,5 +483,5 @@ pub fn scan(bytes: &[u8], visit: impl FnMut(&str, &[u8])) -> Result<Scan, String
         damage.push(Damage { record: "chunks", at: 8, what: what.into(), lost, span: None });
     }
     let expected = counts.map(|c| c.iter().map(|(id, n)| (sink.topic(*id), *n)).collect::<BTreeMap<_, _>>());
-    Ok(Scan { damage, cut, data_crc, metadata: w.metadata, data_damage, seen: sink.seen, expected })
+    Ok(Scan { damage, cut, data_crc, metadata: w.metadata, clock: w.clock, data_damage, seen: sink.seen, expected })
 }
