@@ -40,12 +40,10 @@ impl TrialStart {
     /// `log_time` of an item at trial time `t` s: the start plus `t`, never
     /// before the epoch.
     pub fn log_time_ns(&self, t: f64) -> u64 {
-        let ns = self.unix_ns as f64 + t * 1e9;
-        if ns <= 0.0 {
-            0
-        } else {
-            ns.round() as u64
-        }
+        // In integers: an epoch time in ns needs 61 bits, more than an f64 holds
+        // exactly (its step there is 256 ns).
+        let ns = self.unix_ns as i128 + (t * 1e9).round() as i128;
+        ns.clamp(0, u64::MAX as i128) as u64
     }
 
     /// The start as UTC, RFC 3339 with nanoseconds (`2026-12-23T22:27:52.123456789Z`).
@@ -55,7 +53,7 @@ impl TrialStart {
 
     /// Trial time, s, of an instant on the host's CLOCK_MONOTONIC (ns).
     pub fn t_of_monotonic(&self, ns: u64) -> f64 {
-        (ns as f64 - self.monotonic_ns as f64) * 1e-9
+        (ns as i128 - self.monotonic_ns as i128) as f64 * 1e-9
     }
 }
 

@@ -6,6 +6,7 @@
 //! (on the host, or in a VM with its own kernel) and sets `CAN_IFACES`.
 
 pub mod rig;
+pub mod time_axis;
 
 /// The CAN interfaces the runner brought up, at least `n` of them.
 ///
