@@ -239,15 +239,21 @@ impl<B: Bus, C: Controller> Session<B, C> {
         self.push(LogItem::Can(CanRecord::of(f, t, tx)));
     }
 
-    /// Send what the drives queued. On a failed send the rest is dropped, not kept:
-    /// a command that could not go out now must not go out late.
+    /// Send what the drives queued, as one burst (a UDP link puts it in one
+    /// datagram). On a failed send the rest is dropped, not kept: a command that
+    /// could not go out now must not go out late.
     fn flush(&mut self) -> Result<(), StopReason> {
+        let mut queued = false;
         while let Some(f) = self.drives.poll_frame() {
             if self.bus.send(&f).is_err() {
                 while self.drives.poll_frame().is_some() {}
                 return Err(StopReason::Bus);
             }
+            queued = true;
             self.log_frame(&f, true);
+        }
+        if queued && self.bus.flush().is_err() {
+            return Err(StopReason::Bus);
         }
         Ok(())
     }
