@@ -170,6 +170,16 @@ fn loopback_link() -> Result<(String, String), String> {
     Ok((format!("udp:127.0.0.1:{a}@127.0.0.1:{b}"), format!("udp:127.0.0.1:{b}@127.0.0.1:{a}")))
 }
 
+/// The other end's `--iface` of a link: the same SocketCAN interface, or a UDP
+/// link's two addresses swapped (`udp:A@B` → `udp:B@A`).
+#[cfg(feature = "emulator")]
+fn mirrored(iface: &str) -> String {
+    match iface.strip_prefix("udp:").and_then(|r| r.split_once('@')) {
+        Some((bind, peer)) => format!("udp:{peer}@{bind}"),
+        None => iface.to_string(),
+    }
+}
+
 /// Time a `sim_drive` child is given to open its socket.
 #[cfg(feature = "emulator")]
 const EMULATOR_START: Duration = Duration::from_millis(200);
@@ -279,7 +289,7 @@ impl WithController for Trial<'_> {
             Drives::EmulatorOn(_) | Drives::Hil(_) => {
                 let hil = matches!(spec.drives, Drives::Hil(_));
                 let (ours, theirs) = match &spec.drives {
-                    Drives::EmulatorOn(i) | Drives::Hil(Some(i)) => (i.clone(), i.clone()),
+                    Drives::EmulatorOn(i) | Drives::Hil(Some(i)) => (i.clone(), mirrored(i)),
                     _ => loopback_link()?,
                 };
                 let bus = iface::open(&ours, &[], false).map_err(|e| e.to_string())?;
