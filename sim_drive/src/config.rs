@@ -50,6 +50,9 @@ pub struct SimSection {
     /// real firmware does; the emulator reports it, never silently.
     #[serde(default)]
     pub mit_can_timeout_ms: u32,
+    /// `[sim.bus]`: the bus's and the drives' timing.
+    #[serde(default)]
+    pub bus: SimBusSection,
 }
 
 impl Default for SimSection {
@@ -60,7 +63,108 @@ impl Default for SimSection {
             vendor_rpdo_watchdog_ms: 0,
             sdo_reply_delay_ms: 0,
             mit_can_timeout_ms: 0,
+            bus: SimBusSection::default(),
         }
+    }
+}
+
+/// `[sim.bus]`: the bus between the gateway and the drives as the serve loop
+/// models it ([`crate::wire`]: each frame takes its own bit time at `[bus]
+/// bitrate`, frames arbitrate by identifier), and the drives' own timing: the
+/// time a drive takes to answer, and its clock's drift. `sim_drive`'s
+/// `--bus-model`, `--processing-delay-us` and `--drift-ppm` override these.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimBusSection {
+    /// The wire model: `"on"`, `"off"` (frames through at once, as the
+    /// transport carries them), or `"auto"` (the default): on in real-time
+    /// pacing, where a lab's bus takes time, off in lockstep, where time does not
+    /// count.
+    #[serde(default)]
+    pub model: BusModel,
+    /// With the wire model on: a drive's answer to a frame (a SYNC's TPDOs, an
+    /// SDO reply, an MIT-mode reply) is ready this many µs after that frame's end
+    /// of frame; data sheets give tens to hundreds of µs. Timer-driven frames
+    /// (heartbeats, ODrive estimates) are ready at once.
+    #[serde(default = "processing_delay_us")]
+    pub processing_delay_us: u64,
+    /// The drives' clock against the host's, ppm: the emulator is told the time
+    /// as (1 + ppm·10⁻⁶) of the host's, so its heartbeats, timers and real-time
+    /// physics run that much fast (positive) or slow. 0 by default.
+    #[serde(default)]
+    pub drift_ppm: f64,
+}
+
+impl Default for SimBusSection {
+    fn default() -> Self {
+        SimBusSection { model: BusModel::Auto, processing_delay_us: processing_delay_us(), drift_ppm: 0.0 }
+    }
+}
+
+/// A drive's answer is ready 100 µs after the frame it answers by default: within
+/// the tens to hundreds of µs data sheets give, and with a CiA 402 cycle's wire
+/// time at 1 Mbit/s (about 460 µs) inside a 600 µs reply deadline.
+pub const PROCESSING_DELAY_US: u64 = 100;
+
+fn processing_delay_us() -> u64 {
+    PROCESSING_DELAY_US
+}
+
+/// Longest processing delay, µs: 10 ms, ten periods of a 1 kHz loop.
+pub const PROCESSING_DELAY_MAX_US: u64 = 10_000;
+
+/// Largest clock drift either way, ppm: 0.5 %, a ceramic resonator's tolerance
+/// (crystals drift tens of ppm); CAN's bit timing itself tolerates at most 1.58 %
+/// (ISO 11898-1).
+pub const DRIFT_MAX_PPM: f64 = 5000.0;
+
+/// `[sim.bus] model`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BusModel {
+    /// On in real-time pacing, off in lockstep.
+    #[default]
+    Auto,
+    /// Always on.
+    On,
+    /// Always off: frames through at once.
+    Off,
+}
+
+impl BusModel {
+    /// `on`, `off` or `auto`, as `--bus-model` and the file write it.
+    pub fn parse(s: &str) -> Result<BusModel, String> {
+        match s {
+            "on" => Ok(BusModel::On),
+            "off" => Ok(BusModel::Off),
+            "auto" => Ok(BusModel::Auto),
+            other => Err(format!("`{other}`: expected on, off or auto")),
+        }
+    }
+
+    /// Whether the wire is modelled under `pacing`.
+    pub fn is_on(self, pacing: crate::Pacing) -> bool {
+        match self {
+            BusModel::On => true,
+            BusModel::Off => false,
+            BusModel::Auto => pacing == crate::Pacing::Realtime,
+        }
+    }
+}
+
+impl SimBusSection {
+    /// Every value that cannot work, as (field under `[sim.bus]`, why).
+    pub fn problems(&self) -> Vec<(&'static str, String)> {
+        let mut out = Vec::new();
+        let why = "a drive's time to answer: 0 for at once, at most 10 ms";
+        if let Some(p) = within(self.processing_delay_us as f64, 0.0, PROCESSING_DELAY_MAX_US as f64, "µs", why) {
+            out.push(("processing_delay_us", p));
+        }
+        let why = "a drive's clock against the host's: crystals drift tens of ppm, ceramic resonators 0.5 %";
+        if let Some(p) = within(self.drift_ppm, -DRIFT_MAX_PPM, DRIFT_MAX_PPM, "ppm", why) {
+            out.push(("drift_ppm", p));
+        }
+        out
     }
 }
 
@@ -110,6 +214,9 @@ impl SimSections {
             watchdog_problem(self.sim.vendor_rpdo_watchdog_ms, heartbeat_timeout_ms),
         );
         bad("sim.sdo_reply_delay_ms".into(), sdo_delay_problem(self.sim.sdo_reply_delay_ms));
+        for (field, why) in self.sim.bus.problems() {
+            bad(format!("sim.bus.{field}"), Some(why));
+        }
         for (i, d) in drives.iter().enumerate() {
             if let Some(cpr) = p.counts_per_rev.get(i) {
                 bad(format!("drives[{i}].counts_per_rev"), counts_mismatch(d.counts_per_rev, *cpr, i));
@@ -252,7 +359,17 @@ pub struct BusTimes {
     /// The gateway's heartbeat consumer time, ms (CiA 402).
     #[serde(default = "heartbeat_timeout_ms")]
     pub heartbeat_timeout_ms: u16,
+    /// `[bus] bitrate`, bit/s: the modelled wire's rate (1 Mbit/s when not given).
+    #[serde(default = "bitrate")]
+    pub bitrate: u32,
 }
+
+fn bitrate() -> u32 {
+    1_000_000
+}
+
+/// Classic CAN's bit rates, bit/s: 10 kbit/s to 1 Mbit/s (ISO 11898).
+pub const BITRATE: (u32, u32) = (10_000, 1_000_000);
 
 fn cia402() -> String {
     "cia402".into()
@@ -373,6 +490,10 @@ impl SimSetup {
         })?;
         if raw.drives.len() != 2 {
             return Err(format!("{origin}: drives: the emulator has two drives, the file lists {}", raw.drives.len()));
+        }
+        let why = "classic CAN, 10 kbit/s to 1 Mbit/s: the rate of the emulator's modelled wire";
+        if let Some(p) = within(raw.bus.bitrate as f64, BITRATE.0 as f64, BITRATE.1 as f64, "bit/s", why) {
+            return Err(format!("{origin}: bus.bitrate: {p}"));
         }
         let dir = Path::new(origin).parent().unwrap_or(Path::new("."));
         let (models, drives, profiles) = match raw.bus.protocol.as_str() {
@@ -581,11 +702,44 @@ mod tests {
                 "sim.vendor_rpdo_watchdog_ms: 300 ms: expected 351–10000",
             ),
             ("seed = 1  ", "seed = 1\nsdo_reply_delay_ms = 600000 #", "sim.sdo_reply_delay_ms: 600000 ms"),
+            (
+                "seed = 1  ",
+                "seed = 1\n[sim.bus]\nprocessing_delay_us = 20000 #",
+                "sim.bus.processing_delay_us: 20000 µs: expected 0–10000",
+            ),
+            (
+                "seed = 1  ",
+                "seed = 1\n[sim.bus]\ndrift_ppm = -6000.0 #",
+                "sim.bus.drift_ppm: -6000 ppm: expected -5000–5000",
+            ),
+            ("seed = 1  ", "seed = 1\n[sim.bus]\ndrift_ppm = nan #", "sim.bus.drift_ppm: NaN ppm"),
+            ("seed = 1  ", "seed = 1\n[sim.bus]\nmodel = \"maybe\" #", "maybe"),
+            ("seed = 1  ", "seed = 1\n[sim.bus]\nbitrate = 500000 #", "bitrate"),
+            ("bitrate = 1000000 ", "bitrate = 5000000 ", "bus.bitrate: 5000000 bit/s: expected 10000–1000000"),
         ];
         for (from, to, want) in cases {
             let e = SimSetup::parse(&with(from, to), "t.toml").expect_err(to);
             assert!(e.contains(want), "`{to}`: {e}");
         }
+    }
+
+    #[test]
+    fn the_bus_section_has_its_defaults_and_reads_back() {
+        let s = SimSetup::parse(CICESE, "t.toml").unwrap();
+        let default = SimBusSection { model: BusModel::Auto, processing_delay_us: 100, drift_ppm: 0.0 };
+        assert_eq!((s.sections.sim.bus, s.bus.bitrate), (default, 1_000_000));
+        assert!(BusModel::Auto.is_on(crate::Pacing::Realtime) && !BusModel::Auto.is_on(crate::Pacing::Lockstep));
+        let text =
+            with("seed = 1  ", "seed = 1\n[sim.bus]\nmodel = \"off\"\nprocessing_delay_us = 40\ndrift_ppm = -25.5 #");
+        let s = SimSetup::parse(&text, "t.toml").unwrap();
+        assert_eq!(
+            s.sections.sim.bus,
+            SimBusSection { model: BusModel::Off, processing_delay_us: 40, drift_ppm: -25.5 }
+        );
+        let s = SimSetup::parse(&with("bitrate = 1000000 ", "bitrate = 250000 "), "t.toml").unwrap();
+        assert_eq!(s.bus.bitrate, 250_000);
+        assert_eq!(BusModel::parse("on"), Ok(BusModel::On));
+        assert!(BusModel::parse("yes").is_err());
     }
 
     /// Stiff bristles need more sub-steps: at σ0/fc = 10⁵ rad⁻¹ and the shoulder's top
