@@ -122,6 +122,30 @@ pub struct Summary {
     pub tau: [f64; 2],
     /// Connection losses the drives noticed (heartbeat, RPDO deadline, watchdog).
     pub comm_losses: u64,
+    /// The serve loop modelled the wire ([`crate::wire`]); the wire's figures
+    /// below are 0 otherwise.
+    pub bus_model: bool,
+    /// Frames the modelled wire carried, both ways.
+    pub wire_frames: u64,
+    /// The modelled wire's load over the run: busy time (every frame's bits
+    /// through its intermission) over elapsed time, %.
+    pub bus_load_percent: f64,
+    /// Frames the modelled wire delivered late: more than one period after they
+    /// were ready ([`crate::wire`]).
+    pub late_frames: u64,
+    /// The longest a frame waited for the modelled wire (arbitration lost, the
+    /// wire busy), µs.
+    pub max_queueing_us: f64,
+    /// The most frames waiting for the modelled wire at once.
+    pub max_backlog: u64,
+    /// Frames a full transmit queue of the modelled wire refused.
+    pub wire_dropped: u64,
+    /// The drives' processing delay: a frame a drive sends in answer to one it
+    /// received is ready this long after that one's end of frame, µs.
+    pub processing_delay_us: u64,
+    /// The drives' clock against the host's, ppm: the emulator's clock runs at
+    /// (1 + ppm·10⁻⁶) of the host's.
+    pub drift_ppm: f64,
 }
 
 /// The plant's truth at one cycle: what the arm really did.
@@ -150,6 +174,25 @@ pub struct TruthRecord {
     /// Joint torques from outside the motors, N·m: Jᵀ f_ext plus, on a blocked
     /// joint, the obstacle's torque that keeps it still.
     pub tau_ext: [f64; 2],
+    /// When this cycle began in the emulator, ns. Served by [`crate::run`]: the
+    /// host's CLOCK_MONOTONIC (which another process on the host shares), at the
+    /// end of frame of the SYNC on the modelled wire (without the model: when the
+    /// SYNC came from the transport); for a protocol without SYNC, of the command
+    /// that began the round. Reached directly: the instant the caller passed, on
+    /// its own clock. In lockstep too, the same clock.
+    pub mono_ns: u64,
+    /// Per joint, when the torque in `tau` took effect, on the clock of
+    /// `mono_ns`. CiA 402: the SYNC at which the drive applied the target torque
+    /// its RPDO brought during the period before (cyclic synchronous mode delays
+    /// a command one period), so equal to `mono_ns`. ODrive and MIT mode, whose
+    /// commands act the moment they arrive: the end of frame of the joint's last
+    /// torque command before this cycle began, or when a watchdog, a timeout or a
+    /// fault last changed the torque. 0: no torque command yet.
+    pub applied_mono_ns: [u64; 2],
+    /// Frames the modelled wire delivered late so far (0 without the bus model).
+    pub late_frames: u64,
+    /// The modelled wire's load so far, % (0 without the bus model).
+    pub bus_load_percent: f64,
 }
 
 /// Something a drive noticed, for the emulator's log.

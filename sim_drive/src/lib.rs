@@ -12,6 +12,7 @@ pub mod disturbances;
 pub mod emulator;
 pub mod faults;
 pub mod front;
+pub mod link;
 pub mod live_view;
 pub mod plant;
 pub mod run;

@@ -143,9 +143,13 @@ fn truth_schema() -> String {
             "counts": {"type": "array", "items": {"type": "integer"}, "minItems": 2, "maxItems": 2, "description": "Encoder counts"},
             "disturbances": {"type": "integer", "description": "The [[disturbances]] acting: bit i for entry i"},
             "f_ext": arr("Force on the tip from outside (tip forces, a hand holding it), N, base frame"),
-            "tau_ext": arr("Joint torques from outside the motors (J^T f_ext, a blocked joint's obstacle), N·m")
+            "tau_ext": arr("Joint torques from outside the motors (J^T f_ext, a blocked joint's obstacle), N·m"),
+            "mono_ns": {"type": "integer", "description": "Host CLOCK_MONOTONIC when the cycle began in the emulator (the SYNC's end of frame), ns"},
+            "applied_mono_ns": {"type": "array", "items": {"type": "integer"}, "minItems": 2, "maxItems": 2, "description": "Per joint, when the torque in tau took effect, CLOCK_MONOTONIC ns (0: no command yet)"},
+            "late_frames": {"type": "integer", "description": "Frames the modelled wire delivered more than a period after they were ready, so far"},
+            "bus_load_percent": {"type": "number", "description": "The modelled wire's load so far, %"}
         },
-        "required": ["sync", "t", "q", "qd", "z", "tau", "counts", "disturbances", "f_ext", "tau_ext"]
+        "required": ["sync", "t", "q", "qd", "z", "tau", "counts", "disturbances", "f_ext", "tau_ext", "mono_ns", "applied_mono_ns", "late_frames", "bus_load_percent"]
     })
     .to_string()
 }

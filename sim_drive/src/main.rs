@@ -1,7 +1,9 @@
-//! `sim_drive`: two emulated CiA 402 CST drives on a SocketCAN interface.
+//! `sim_drive`: two emulated drives on a SocketCAN interface or a UDP link.
 
-use drivers::bus::socketcan::SocketCanBus;
-use sim_drive::config::SimSetup;
+use drivers::bus::iface;
+use drivers::time::Duration;
+use sim_drive::config::{BusModel, SimBusSection, SimSetup};
+use sim_drive::link::LinkConfig;
 use sim_drive::{Emulator, EmulatorConfig, FaultSpec, Pacing};
 use std::io::Write;
 use std::process::ExitCode;
@@ -9,14 +11,33 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 const USAGE: &str = "\
 usage: sim_drive --iface IFACE --config FILE [--lockstep] [--fault SPEC]... [--seed N] [--truth FILE]
-                 [--live [ADDR]] [--live-rate HZ|all]
+                 [--live [ADDR]] [--live-rate HZ|all] [--bus-model on|off]
+                 [--processing-delay-us N] [--drift-ppm X]
        sim_drive --export-eds
+  --iface IFACE  a SocketCAN interface (vcan0, can0) or a UDP link udp:BIND_HOST:PORT@PEER_HOST:PORT
   --lockstep     every cycle (a SYNC, or a round of commands) advances the physics exactly one
                  period (default: real time)
+  --bus-model on|off
+                 model the CAN wire between the gateway and the drives: each frame takes its own
+                 bit time at [bus] bitrate (its bits, stuffing and CRC included), one frame at a
+                 time, the lowest identifier first; frames reach the drives, and the gateway, at
+                 their end of frame (default: on in real time, off with --lockstep, where time
+                 does not count and frames go through at once as the transport carries them;
+                 [sim.bus] model = \"on\" | \"off\" | \"auto\")
+  --processing-delay-us N
+                 with the bus model: a drive's answer (a SYNC's TPDOs, an SDO reply) is ready
+                 N µs after the frame it answers (default: [sim.bus] processing_delay_us, 100;
+                 0–10000); timer-driven frames (heartbeats) are ready at once
+  --drift-ppm X  the drives' clock runs X ppm fast (negative: slow) against the host's: their
+                 heartbeats, timers and real-time physics (default: [sim.bus] drift_ppm, 0;
+                 at most ±5000)
   --fault SPEC   kind=drop|delay|freeze|fault|no-heartbeat|silent,node=N,at=CYCLE|at_s=S[,fraction=F][,cycles=K]
   --seed N       seed of the fault generator and of the disturbances' random elements
                  (default: [sim] seed)
-  --truth FILE   write the plant's truth, one JSON line per SYNC
+  --truth FILE   write the plant's truth, one JSON line per SYNC; mono_ns is when the cycle began
+                 on the host's CLOCK_MONOTONIC (the SYNC's end of frame on the modelled wire),
+                 applied_mono_ns when each joint's torque took effect, late_frames and
+                 bus_load_percent the modelled wire's figures so far
   --live [ADDR]  serve the plant's truth to Foxglove (WebSocket; /truth, and /tf and /scene as
                  the gateway's live view) on ADDR: host:port or a port (default 127.0.0.1:8765;
                  another address than loopback is warned about); watch only
@@ -34,7 +55,9 @@ stiff hand at the grab point: stiffness_n_m, damping_n_s_m, max_force_n), \"hold
 (joint = 1|2, duration_s), \"payload\" (mass_kg, from at_s on); at_jitter_s delays the onset at
 random. The truth records carry the active ones, f_ext and tau_ext.
 Prints each connection loss a drive notices and each disturbance's start and end on stderr, and
-a JSON summary line on exit (SIGINT/SIGTERM end it cleanly).";
+a JSON summary line on exit (SIGINT/SIGTERM end it cleanly), with the modelled wire's figures:
+wire_frames, bus_load_percent, late_frames (delivered more than a period after they were ready),
+max_queueing_us, max_backlog, wire_dropped, and processing_delay_us, drift_ppm.";
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -57,6 +80,7 @@ fn run() -> Result<(), String> {
     let (mut iface, mut config, mut lockstep, mut faults, mut seed, mut truth) =
         (None, None, false, Vec::new(), None, None);
     let (mut live, mut live_rate) = (None, None);
+    let (mut bus_model, mut delay_us, mut drift_ppm) = (None, None, None);
     let mut it = args.iter().peekable();
     while let Some(a) = it.next() {
         if a == "--live" {
@@ -76,6 +100,11 @@ fn run() -> Result<(), String> {
             "--seed" => seed = Some(val()?.parse::<u64>().map_err(|e| format!("--seed: {e}"))?),
             "--truth" => truth = Some(val()?),
             "--live-rate" => live_rate = Some(val()?),
+            "--bus-model" => bus_model = Some(BusModel::parse(&val()?).map_err(|e| format!("--bus-model: {e}"))?),
+            "--processing-delay-us" => {
+                delay_us = Some(val()?.parse::<u64>().map_err(|e| format!("--processing-delay-us: {e}"))?)
+            }
+            "--drift-ppm" => drift_ppm = Some(val()?.parse::<f64>().map_err(|e| format!("--drift-ppm: {e}"))?),
             "--export-eds" => {
                 print!("{}", drivers::device::profile::GENERIC_EDS);
                 return Ok(());
@@ -95,6 +124,31 @@ fn run() -> Result<(), String> {
         all_faults.push(FaultSpec::parse(f, setup.period)?);
     }
     let pacing = if lockstep { Pacing::Lockstep } else { Pacing::Realtime };
+    let file = setup.sections.sim.bus;
+    let timing = SimBusSection {
+        model: bus_model.unwrap_or(file.model),
+        processing_delay_us: delay_us.unwrap_or(file.processing_delay_us),
+        drift_ppm: drift_ppm.unwrap_or(file.drift_ppm),
+    };
+    if let Some((field, why)) = timing.problems().into_iter().next() {
+        return Err(format!("--{}: {why}", field.replace('_', "-")));
+    }
+    let link = if timing.model.is_on(pacing) {
+        let period = Duration::from_secs_f64(setup.period);
+        let delay = Duration::from_micros(timing.processing_delay_us);
+        eprintln!(
+            "sim_drive: bus model on: {} kbit/s, processing delay {} µs, drift {} ppm",
+            setup.bus.bitrate / 1000,
+            timing.processing_delay_us,
+            timing.drift_ppm
+        );
+        LinkConfig::modelled(setup.bus.bitrate, period, delay, timing.drift_ppm)
+    } else {
+        if delay_us.is_some() {
+            eprintln!("sim_drive: --processing-delay-us applies with the bus model only (--bus-model on)");
+        }
+        LinkConfig { drift_ppm: timing.drift_ppm, ..LinkConfig::DIRECT }
+    };
     let cfg = EmulatorConfig {
         faults: all_faults,
         seed: seed.unwrap_or(setup.sections.sim.seed),
@@ -106,7 +160,7 @@ fn run() -> Result<(), String> {
         libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
     }
     let mut bus =
-        SocketCanBus::open(&iface, &sim_drive::run::acceptance_of(&setup.models), false).map_err(|e| e.to_string())?;
+        iface::open(&iface, &sim_drive::run::acceptance_of(&setup.models), false).map_err(|e| e.to_string())?;
     let mut emu = Emulator::try_new(cfg).map_err(|e| e.to_string())?;
     let mut view = match &live {
         Some(addr) => {
@@ -147,7 +201,7 @@ fn run() -> Result<(), String> {
             let _ = w.write_all(b"\n");
         }
     };
-    let summary = sim_drive::run::serve_logged(&mut emu, &mut bus, &STOP, truth_line, |node, e, t| match e {
+    let summary = sim_drive::run::serve_with(&mut emu, &mut bus, &link, &STOP, truth_line, |node, e, t| match e {
         sim_drive::emulator::EmulatorEvent::Disturbance(_) => {
             eprintln!("sim_drive: {:.3} s: plant: {e}", t.as_secs_f64())
         }

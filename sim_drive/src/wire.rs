@@ -223,8 +223,9 @@ impl Wire {
     }
 
     /// Run the wire to `now`: the next frame delivered by then, if any (call
-    /// again for more). Every frame ready by `now` must have been offered: the
-    /// arbitrations up to `now` are decided here.
+    /// again for more). The arbitrations before `now` are decided here, so every
+    /// frame ready before `now` must have been offered; frames ready at `now`
+    /// itself may still come (a SOF at `now` is decided on a later call).
     pub fn poll(&mut self, now: Instant) -> Option<Carried> {
         loop {
             if let Some(c) = self.in_flight {
@@ -242,7 +243,7 @@ impl Wire {
                 return Some(c);
             }
             match self.next_start() {
-                Some((start, i)) if start <= now => {
+                Some((start, i)) if start < now => {
                     let w = self.waiting.swap_remove(i);
                     self.queued[w.from as usize] -= 1;
                     let end = start + self.bit_times(w.bits - INTERMISSION_BITS);
@@ -500,5 +501,69 @@ mod tests {
         assert_eq!(sdo.latency(), Duration::from_micros(51 * 8 + 121 * 8));
         assert!(sdo.late, "{sdo:?}");
         assert_eq!(w.stats().late, 1);
+    }
+
+    fn any_frame() -> impl proptest::strategy::Strategy<Value = Frame> {
+        use proptest::prelude::*;
+        (any::<bool>(), any::<bool>(), 0u32..0x2000_0000, prop::collection::vec(any::<u8>(), 0..=8)).prop_map(
+            |(ext, rtr, id, data)| match (ext, rtr) {
+                (true, false) => Frame::new_extended(id, &data).unwrap(),
+                (false, false) => Frame::new((id & 0x7FF) as u16, &data).unwrap(),
+                (true, true) => Frame::remote(drivers::CanId::Extended(id), data.len() as u8).unwrap(),
+                (false, true) => {
+                    Frame::remote(drivers::CanId::Standard((id & 0x7FF) as u16), data.len() as u8).unwrap()
+                }
+            },
+        )
+    }
+
+    proptest::proptest! {
+        /// Whatever frames come whenever: each is carried once, after it was
+        /// ready, for its own bit time, one at a time; the wire never idles while
+        /// a frame waits; and each SOF goes to the lowest arbitration field of
+        /// the frames waiting then.
+        #[test]
+        fn the_wire_carries_one_frame_at_a_time_lowest_field_first(
+            offers in proptest::collection::vec((any_frame(), 0u64..3000, proptest::bool::ANY), 1..40),
+            bitrate in proptest::sample::select(vec![125_000u32, 250_000, 500_000, 1_000_000]),
+        ) {
+            let mut w = wire(bitrate);
+            let mut offers = offers;
+            offers.sort_by_key(|o| o.1);
+            let mut carried = Vec::new();
+            // Offer in time order, running the wire up to each offer's instant first.
+            for (frame, t, gw) in &offers {
+                while let Some(c) = w.poll(us(*t)) {
+                    carried.push(c);
+                }
+                w.offer(if *gw { Side::Gateway } else { Side::Drives }, *frame, us(*t));
+            }
+            while let Some(c) = w.poll(us(1_000_000)) {
+                carried.push(c);
+            }
+            proptest::prop_assert_eq!(carried.len(), offers.len());
+            let bit = |n: u32| w.bit_times(n);
+            for (k, c) in carried.iter().enumerate() {
+                proptest::prop_assert!(c.start >= c.ready);
+                proptest::prop_assert_eq!(c.end, c.start + bit(c.bits - INTERMISSION_BITS));
+                proptest::prop_assert_eq!(c.bits, frame_bits(&c.frame).total);
+                let free = if k == 0 { Instant::ZERO } else { carried[k - 1].start + bit(carried[k - 1].bits) };
+                proptest::prop_assert!(c.start >= free, "overlap");
+                // No idle wire while this frame waited: it starts when ready or
+                // when the wire came free.
+                proptest::prop_assert_eq!(c.start, c.ready.max(free));
+                // Every frame still waiting at this SOF and ready by then has a
+                // higher (or equal) arbitration field.
+                for later in &carried[k + 1..] {
+                    if later.ready <= c.start {
+                        proptest::prop_assert!(arbitration_key(&later.frame) >= arbitration_key(&c.frame));
+                    }
+                }
+            }
+            let s = w.stats();
+            let busy: u64 = carried.iter().map(|c| bit(c.bits).as_nanos()).sum();
+            proptest::prop_assert_eq!(s.busy.as_nanos(), busy);
+            proptest::prop_assert!(s.load_percent() <= 100.0 + 1e-9);
+        }
     }
 }

@@ -492,6 +492,12 @@ fn direct(cfg: EmulatorConfig) -> Trace {
     (angles(&run), truth, ev)
 }
 
+/// The records without their clock fields (`mono_ns`, `applied_mono_ns`): the
+/// plant's physics alone.
+fn physics(records: &[TruthRecord]) -> Vec<TruthRecord> {
+    records.iter().map(|r| TruthRecord { mono_ns: 0, applied_mono_ns: [0; 2], ..*r }).collect()
+}
+
 /// The same emulator served on a memory bus by `sim_drive`'s own loop (the one
 /// it runs on vcan), the master over the bus on the wall clock.
 fn served(cfg: EmulatorConfig) -> Trace {
@@ -533,7 +539,13 @@ fn trials_with_disturbances_repeat_bit_for_bit_directly_and_over_a_bus() {
     assert_eq!(a.0.len(), c.0.len());
     let first = a.0.iter().zip(&c.0).position(|(x, y)| x != y);
     assert_eq!(first, None, "served over a bus: the same samples");
-    assert_eq!(a.1, c.1, "and the same truth");
+    // The same truth, but for when each cycle began: the virtual clock's
+    // instants directly, CLOCK_MONOTONIC's over the bus.
+    assert_eq!(physics(&a.1), physics(&c.1), "and the same truth");
+    let mono: Vec<u64> = c.1.iter().map(|r| r.mono_ns).collect();
+    assert!(mono.windows(2).all(|w| w[0] < w[1]), "one cycle after another on the host's clock");
+    assert!(c.1.iter().all(|r| r.applied_mono_ns == [r.mono_ns; 2]), "CiA 402: applied at the SYNC");
+    assert_eq!(a.1[10].mono_ns, 11_000_000, "directly: the virtual clock's instant of SYNC 11");
     assert_eq!(a.2, c.2, "and the same events");
     let starts: Vec<(u8, f64)> =
         a.2.iter()

@@ -127,7 +127,9 @@ impl CiaFront {
         for d in &mut self.devices {
             d.transmit_tpdos();
         }
-        core.record_truth(counts);
+        // The torque latched now acts from this SYNC.
+        core.applied_at = [Some(now); 2];
+        core.record_truth(counts, now);
     }
 
     /// Heartbeats, delayed SDO replies, consumers and watchdogs due at `now`.

@@ -80,9 +80,11 @@ impl MitFront {
         &self.devices[i]
     }
 
-    fn apply_torque(&mut self, core: &mut Core, i: usize) {
+    /// Motor `i`'s torque on the plant from `now`; `command`: a command frame
+    /// set it (it took effect now even if unchanged).
+    fn apply_torque(&mut self, core: &mut Core, i: usize, now: Instant, command: bool) {
         let tau = self.drives[i].direction as f64 * self.devices[i].torque_nm();
-        core.plant.set_torque_now(i, tau);
+        core.set_torque_now(i, tau, now, command);
     }
 
     /// A round begins: in lockstep the plant advances one period; faults due fire.
@@ -96,12 +98,12 @@ impl MitFront {
         for node in due {
             if let Some(i) = self.devices.iter().position(|d| d.node() == node) {
                 self.devices[i].inject_error(INJECTED_ERROR);
-                self.apply_torque(core, i);
+                self.apply_torque(core, i, now, false);
             }
         }
         core.count_torque();
         let counts = core.plant.encoder_counts();
-        core.record_truth(counts);
+        core.record_truth(counts, now);
         self.answered = [false; 2];
     }
 
@@ -113,9 +115,10 @@ impl MitFront {
                 continue; // a cut cable hears nothing either
             }
             let Some(received) = self.devices[i].handle_frame(f, now) else { continue };
+            let command = matches!(received, Received::Command(_));
             // Rounds (the gateway's cycles) begin with its first command: the
             // probes of its boot are not cycles, and the plant waits for them.
-            let cycling = self.started || matches!(received, Received::Command(_));
+            let cycling = self.started || command;
             if core.pacing == Pacing::Realtime && cycling {
                 if let Some(last) = self.advanced {
                     core.plant.advance(now.saturating_since(last).as_secs_f64().min(0.1));
@@ -132,7 +135,7 @@ impl MitFront {
             let dir = d.direction as f64;
             self.devices[i].set_state(d.zero_offset_rad + dir * q, dir * qd);
             self.devices[i].reply();
-            self.apply_torque(core, i);
+            self.apply_torque(core, i, now, command);
         }
         self.drain(core);
     }
@@ -141,7 +144,7 @@ impl MitFront {
     pub fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
         for i in 0..2 {
             self.devices[i].handle_timeout(now);
-            self.apply_torque(core, i);
+            self.apply_torque(core, i, now, false);
         }
         self.drain(core);
     }

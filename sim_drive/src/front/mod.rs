@@ -44,6 +44,9 @@ pub struct Core {
     pub truth: VecDeque<TruthRecord>,
     /// What the drives noticed (connection losses), for the emulator's log.
     pub events: VecDeque<(u8, EmulatorEvent)>,
+    /// When each joint's torque took effect (`TruthRecord::applied_mono_ns`);
+    /// `None` before any command.
+    pub applied_at: [Option<Instant>; 2],
 }
 
 impl Core {
@@ -63,6 +66,7 @@ impl Core {
             // Room for every disturbance's start and end beside the drives' events,
             // so that queuing them never allocates.
             events: VecDeque::with_capacity(16 + 2 * MAX_DISTURBANCES),
+            applied_at: [None; 2],
         }
     }
 
@@ -138,8 +142,19 @@ impl Core {
         dt
     }
 
-    /// Keep this cycle's truth (the newest 4096 while nobody reads them).
-    pub fn record_truth(&mut self, counts: [i32; 2]) {
+    /// Joint `i`'s torque from `now`: `tau` in the plant, and `now` as when it
+    /// took effect if a command set it (`command`) or it changed.
+    pub fn set_torque_now(&mut self, i: usize, tau: f64, now: Instant, command: bool) {
+        let before = self.plant.applied_torque()[i];
+        self.plant.set_torque_now(i, tau);
+        if command || self.plant.applied_torque()[i] != before {
+            self.applied_at[i] = Some(now);
+        }
+    }
+
+    /// Keep this cycle's truth (the newest 4096 while nobody reads them); the
+    /// cycle began at `now`.
+    pub fn record_truth(&mut self, counts: [i32; 2], now: Instant) {
         let st = *self.plant.state();
         if self.truth.len() < 4096 {
             let ext = self.plant.external();
@@ -154,6 +169,10 @@ impl Core {
                 disturbances: self.plant.disturbances().active_mask(),
                 f_ext: ext.f_tip.into(),
                 tau_ext: ext.tau.into(),
+                mono_ns: now.as_nanos(),
+                applied_mono_ns: self.applied_at.map(|t| t.map_or(0, Instant::as_nanos)),
+                late_frames: 0,
+                bus_load_percent: 0.0,
             });
         }
     }

@@ -101,12 +101,13 @@ impl OdriveFront {
         self.devices[i].set_estimates(pos as f32, vel as f32);
     }
 
-    /// Each axis's torque on the plant, from now: the joint's share of what the
-    /// axis applies (0 unless in closed loop).
-    fn apply_torques(&mut self, core: &mut Core) {
-        for i in 0..2 {
+    /// Each axis's torque on the plant, from `now`: the joint's share of what the
+    /// axis applies (0 unless in closed loop); `commanded[i]`: a torque command
+    /// for axis `i` came now (it took effect now even if unchanged).
+    fn apply_torques(&mut self, core: &mut Core, now: Instant, commanded: [bool; 2]) {
+        for (i, command) in commanded.into_iter().enumerate() {
             let tau = self.axes[i].direction as f64 * self.devices[i].torque_nm() as f64;
-            core.plant.set_torque_now(i, tau);
+            core.set_torque_now(i, tau, now, command);
         }
     }
 
@@ -158,7 +159,7 @@ impl OdriveFront {
         }
         core.count_torque();
         let counts = core.plant.encoder_counts();
-        core.record_truth(counts);
+        core.record_truth(counts, now);
         self.commanded = [false; 2];
     }
 
@@ -182,7 +183,7 @@ impl OdriveFront {
                 self.commanded[i] = true;
             }
         }
-        self.apply_torques(core);
+        self.apply_torques(core, now, torque);
         self.drain(core);
     }
 
@@ -221,7 +222,7 @@ impl OdriveFront {
                 }
             }
         }
-        self.apply_torques(core);
+        self.apply_torques(core, now, [false; 2]);
         self.drain(core);
     }
 
