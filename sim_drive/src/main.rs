@@ -161,6 +161,9 @@ fn run() -> Result<(), String> {
     }
     let mut bus =
         iface::open(&iface, &sim_drive::run::acceptance_of(&setup.models), false).map_err(|e| e.to_string())?;
+    if let Some(w) = bus.warning() {
+        eprintln!("sim_drive: {w}");
+    }
     let mut emu = Emulator::try_new(cfg).map_err(|e| e.to_string())?;
     let mut view = match &live {
         Some(addr) => {
