@@ -2,9 +2,9 @@
 //! message's `log_time` is the trial's start plus its record's trial time, and the
 //! channels' first and last stamps agree (read with the `mcap` crate).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
-use system_tests::time_axis::{self, Axis};
+use system_tests::time_axis::assert_one_axis;
 use system_tests::workspace_bin;
 
 fn tmpdir(name: &str) -> PathBuf {
@@ -20,27 +20,6 @@ fn gateway(args: &[&str]) -> Output {
 
 fn text(o: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
-
-/// The rules every trial's log keeps, whatever its pacing: the cycles begin at
-/// trial time 0 (the boot's frames before it), `/control` and `/tf` start together,
-/// and `/timing`, `/can` and `/events` end together, within two periods.
-pub fn assert_one_axis(log: &Path, what: &str) -> Axis {
-    let axis = time_axis::check(log).unwrap_or_else(|e| panic!("{what}: {e}"));
-    let two = 2.0 * axis.period + 1e-9;
-    let span = |topic: &str| axis.span_s(topic).unwrap_or_else(|| panic!("{what}: no {topic} in {:?}", axis.spans));
-    let (control, tf, timing, can, events) =
-        (span("/control"), span("/tf"), span("/timing"), span("/can"), span("/events"));
-    println!("{what}: spans (s) {:?}", axis.spans.keys().map(|k| (k.as_str(), span(k))).collect::<Vec<_>>());
-    assert!(can.0 <= 0.0, "{what}: the boot's frames come before trial time 0: {can:?}");
-    assert!(timing.0 > 0.0 && timing.0 <= two + 0.002, "{what}: the first cycle is at about one period: {timing:?}");
-    assert!((control.0 - tf.0).abs() <= two, "{what}: /control and /tf start together: {control:?} {tf:?}");
-    assert!(control.0 >= timing.0, "{what}: control begins after the first cycle: {control:?} {timing:?}");
-    for (name, s) in [("/can", can), ("/events", events)] {
-        assert!((s.1 - timing.1).abs() <= two, "{what}: {name} ends with /timing: {s:?} {timing:?}");
-    }
-    assert!(timing.1 >= control.1, "{what}: the stop's cycles come after the last control record");
-    axis
 }
 
 #[test]
