@@ -11,6 +11,9 @@
 //! the transport at its end of frame. With it off, frames go through at once, as
 //! the serve loop has always passed them.
 //!
+//! The wire carries what reaches the emulator: frames the drives' acceptance
+//! filters keep out (other nodes' traffic) take no wire time in the model.
+//!
 //! The drives' clock: the emulator is told the host's time scaled by
 //! (1 + ppm·10⁻⁶), so everything it times (heartbeats, watchdogs, SDO reply
 //! delays, the real-time physics) runs that much fast or slow, as a drive whose

@@ -13,6 +13,14 @@
 //! its end of frame (the end of EOF, when ISO 11898-1 makes it valid for them);
 //! the wire is free for the next SOF three bit times later.
 //!
+//! Every waiting frame takes part in arbitration, as if each had a transmit
+//! buffer of its own in its controller; a node whose controller sends its queue in
+//! order (one buffer behind SocketCAN's FIFO) would hold a frame behind its
+//! predecessors from the same node instead. Either way a frame with a high
+//! identifier waits while lower ones keep the wire busy: during a gateway's SDO
+//! set-up of two drives, answered back to back, its heartbeat (0x77F) can wait
+//! many milliseconds for a gap, as on a real bus.
+//!
 //! Time comes in only as arguments: the same model runs in the serve loop on the
 //! host's clock and in tests on made-up instants.
 //!
