@@ -91,6 +91,20 @@ fn numbers_agree_with_the_raw_control_records() {
         // In-process drives answer every SYNC.
         assert_eq!(t["missed_replies"], serde_json::json!([0, 0]));
         assert_eq!(t["bus"]["tx_frames"].as_u64(), Some(log.can.iter().filter(|f| f.tx).count() as u64));
+        // The timing evidence of a lockstep trial: the in-process exchange's
+        // feedback in every cycle with a sample, nothing late, and no truth.
+        let e = &t["timing_evidence"];
+        assert_eq!(e["cycles"].as_u64(), Some(log.timing.len() as u64));
+        let with_sample = log.timing.iter().filter(|r| r.feedback_us > 0.0).count() as u64;
+        assert!(with_sample > 0 && e["feedback_us"]["n"].as_u64() == Some(with_sample), "{e}");
+        let worst = log.timing.iter().map(|r| r.feedback_us).fold(0.0, f64::max);
+        assert_eq!(e["feedback_us"]["max"].as_f64(), Some(worst));
+        assert_eq!(e["deadline_misses"]["total"], t["overruns"]);
+        assert_eq!(
+            (e["late_replies"]["total"].as_u64(), e["missing_sample_cycles"]["total"].as_u64()),
+            (Some(0), Some(0))
+        );
+        assert!(e["datagrams"].is_null() && t["truth"].is_null(), "{t}");
         println!("{}: peak {:.3} mm, RMS {:.3} mm, settle {settle:?}", t["controller"], peak * 1e3, rms * 1e3);
     }
     // The comparison table is there with the improvement of the second over the first.
@@ -139,6 +153,8 @@ fn figures_are_real_pictures() {
         assert!(text.starts_with("<svg") && (text.contains("<polyline") || text.contains("<rect")), "{name}.svg");
         assert!(text.contains("<text"), "{name}.svg has no labels");
     }
+    // Lockstep trials have no /truth: no true contouring error to draw.
+    assert!(!out.join("truth_error.png").exists() && !r.files.iter().any(|f| f.ends_with("truth_error.svg")));
 }
 
 #[test]

@@ -1,5 +1,5 @@
-//! The report's figures, as PNG and SVG: the paper's Figs. 4–8 and the timing
-//! histogram. Text is drawn with a bundled font, so no system fonts are needed.
+//! The report's figures, as PNG and SVG: the paper's Figs. 4–8, the timing
+//! histograms and, for a HIL trial, the true contouring error beside the measured. Text is drawn with a bundled font, so no system fonts are needed.
 
 use crate::control::Contour;
 use crate::log::LoggedControl;
@@ -282,65 +282,141 @@ fn log_bins() -> Vec<f64> {
     (0..=60).map(|k| 0.1 * 10f64.powf(k as f64 / 10.0)).collect()
 }
 
-fn draw_histograms<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, traces: &[Trace]) -> Result<(), String> {
-    root.fill(&WHITE).map_err(err)?;
-    let areas = root.split_evenly((2, 1));
-    let edges = log_bins();
-    type Pick = fn(&crate::log::TimingRecord) -> f64;
-    let kinds: [(&str, Pick); 2] =
-        [("wake-up latency [µs]", |t| t.wake_latency_us), ("cycle work [µs]", |t| t.work_us)];
-    for (area, (name, f)) in areas.iter().zip(kinds) {
-        let counts: Vec<Vec<u64>> = traces
-            .iter()
-            .map(|t| {
-                let mut c = vec![0u64; edges.len() - 1];
-                for x in t.log.timing.iter().map(f) {
-                    let x = x.max(edges[0]);
-                    if let Some(k) = edges.windows(2).position(|w| x >= w[0] && x < w[1]) {
-                        c[k] += 1;
-                    }
-                }
-                c
-            })
-            .collect();
-        let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1) as f64;
-        let mut chart = ChartBuilder::on(area)
-            .caption(
-                if name.starts_with("wake") {
-                    format!("{name}, per cycle (log bins; a lockstep trial does not sleep: 0)")
-                } else {
-                    format!("{name}, per cycle (log bins)")
-                },
-                ("sans-serif", 16),
-            )
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d((edges[0]..edges[edges.len() - 1]).log_scale(), 0.0..top * 1.1)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc(name)
-            .y_desc("cycles")
-            .y_label_formatter(&|v| format!("{v:.0}"))
-            .light_line_style(TRANSPARENT)
-            .label_style(("sans-serif", 13))
-            .draw()
-            .map_err(err)?;
-        for (k, (t, c)) in traces.iter().zip(&counts).enumerate() {
-            let col = COLOURS[k % COLOURS.len()];
-            let bars = c
-                .iter()
-                .enumerate()
-                .filter(|(_, n)| **n > 0)
-                .map(|(i, n)| Rectangle::new([(edges[i], 0.0), (edges[i + 1], *n as f64)], col.mix(0.5).filled()));
-            chart
-                .draw_series(bars)
-                .map_err(err)?
-                .label(t.label.as_str())
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], col.mix(0.5).filled()));
+/// One histogram panel: per series (a trial, or a trial's joint) its label,
+/// colour and samples, µs.
+struct Hist {
+    caption: String,
+    x_desc: String,
+    series: Vec<(String, RGBColor, Vec<f64>)>,
+}
+
+/// How many of `values` fall in each bin of `edges`; values below the first edge
+/// count in the first bin (a lockstep trial's zero wake-up latency), values past
+/// the last are not counted.
+fn bin_counts(edges: &[f64], values: &[f64]) -> Vec<u64> {
+    let mut c = vec![0u64; edges.len().saturating_sub(1)];
+    for x in values {
+        let x = x.max(edges[0]);
+        if let Some(k) = edges.windows(2).position(|w| x >= w[0] && x < w[1]) {
+            c[k] += 1;
         }
-        draw_legend(&mut chart)?;
+    }
+    c
+}
+
+fn draw_hist<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, h: &Hist, edges: &[f64]) -> Result<(), String> {
+    let counts: Vec<Vec<u64>> = h.series.iter().map(|(_, _, v)| bin_counts(edges, v)).collect();
+    let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1) as f64;
+    let mut chart = ChartBuilder::on(area)
+        .caption(&h.caption, ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d((edges[0]..edges[edges.len() - 1]).log_scale(), 0.0..top * 1.1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(h.x_desc.as_str())
+        .y_desc("cycles")
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .light_line_style(TRANSPARENT)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    for ((label, col, _), c) in h.series.iter().zip(&counts) {
+        let col = *col;
+        let bars = c
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| **n > 0)
+            .map(|(i, n)| Rectangle::new([(edges[i], 0.0), (edges[i + 1], *n as f64)], col.mix(0.5).filled()));
+        chart
+            .draw_series(bars)
+            .map_err(err)?
+            .label(label.as_str())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], col.mix(0.5).filled()));
+    }
+    draw_legend(&mut chart)?;
+    Ok(())
+}
+
+/// The panels of the `timing` figure: the wake-up latency and the cycle's work
+/// always; the feedback latency, the samples' age and (HIL) the torque sent →
+/// applied delays where a log has them (old logs read them as zero, a lockstep
+/// trial has no `/truth`).
+fn timing_hists(traces: &[Trace]) -> Vec<Hist> {
+    let colour = |k: usize| COLOURS[k % COLOURS.len()];
+    let dark = |c: RGBColor| RGBColor(c.0 / 2, c.1 / 2, c.2 / 2);
+    let per_trace = |f: &dyn Fn(&TrialLog) -> Vec<f64>| -> Vec<(String, RGBColor, Vec<f64>)> {
+        traces.iter().enumerate().map(|(k, t)| (t.label.clone(), colour(k), f(t.log))).collect()
+    };
+    let mut out = vec![
+        Hist {
+            caption: "wake-up latency [µs], per cycle (log bins; a lockstep trial does not sleep: 0)".into(),
+            x_desc: "wake-up latency [µs]".into(),
+            series: per_trace(&|l| l.timing.iter().map(|t| t.wake_latency_us).collect()),
+        },
+        Hist {
+            caption: "cycle work [µs], per cycle (log bins)".into(),
+            x_desc: "cycle work [µs]".into(),
+            series: per_trace(&|l| l.timing.iter().map(|t| t.work_us).collect()),
+        },
+    ];
+    let feedback = per_trace(&|l| l.timing.iter().map(|t| t.feedback_us).filter(|x| *x > 0.0).collect());
+    out.push(Hist {
+        caption: "feedback [µs]: cycle start on the bus (SYNC, or commands) to its last sample".into(),
+        x_desc: "feedback [µs]".into(),
+        series: feedback,
+    });
+    let mut age = Vec::new();
+    for (k, t) in traces.iter().enumerate() {
+        for j in 0..2 {
+            let v: Vec<f64> = t.log.timing.iter().map(|r| r.sample_age_us[j]).filter(|x| *x > 0.0).collect();
+            let c = if j == 0 { colour(k) } else { dark(colour(k)) };
+            age.push((format!("{} joint {}", t.label, j + 1), c, v));
+        }
+    }
+    out.push(Hist {
+        caption: "sample age [µs] when the controller ran on it, per joint".into(),
+        x_desc: "sample age [µs]".into(),
+        series: age,
+    });
+    out.push(Hist {
+        caption: "torque sent → applied [µs] (/truth: since the newest command sent)".into(),
+        x_desc: "sent → applied [µs]".into(),
+        series: per_trace(&|l| super::evidence::applied_delays_us(&l.timing, &l.truth)),
+    });
+    // A panel (past the first two) only where some log has its samples, and
+    // in it only the series that have any.
+    let mut kept: Vec<Hist> = Vec::new();
+    for (i, mut h) in out.into_iter().enumerate() {
+        if i >= 2 {
+            h.series.retain(|s| !s.2.is_empty());
+            if h.series.is_empty() {
+                continue;
+            }
+        }
+        kept.push(h);
+    }
+    kept
+}
+
+/// The `timing` figure's size: one column for two panels, two beyond.
+fn hist_size(panels: usize) -> (u32, u32) {
+    if panels <= 2 {
+        (1000, 800)
+    } else {
+        (1400, 380 * panels.div_ceil(2) as u32)
+    }
+}
+
+fn draw_histograms<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[Hist]) -> Result<(), String> {
+    root.fill(&WHITE).map_err(err)?;
+    let areas =
+        if panels.len() <= 2 { root.split_evenly((2, 1)) } else { root.split_evenly((panels.len().div_ceil(2), 2)) };
+    let edges = log_bins();
+    for (area, h) in areas.iter().zip(panels) {
+        draw_hist(area, h, &edges)?;
     }
     Ok(())
 }
@@ -429,14 +505,73 @@ fn draw_disturbance(out: &mut Vec<PathBuf>, dir: &Path, traces: &[Trace], contou
     Ok(())
 }
 
+/// `truth_error`: the contouring error the encoders gave (`/control`) beside
+/// the true one (the emulated arm's joint angles, `/truth`), over the trial and
+/// in the steady state, for the logs that have a truth. The gap between the
+/// two is what the loop could not see: the encoders' resolution, and the arm
+/// moving on while a sample crossed the bus. Nothing is drawn without a truth.
+fn draw_truth_error(
+    out: &mut Vec<PathBuf>,
+    dir: &Path,
+    traces: &[Trace],
+    true_ec: &[Vec<(f64, f64)>],
+    steady_from: f64,
+) -> Result<(), String> {
+    if true_ec.iter().all(Vec::is_empty) {
+        return Ok(());
+    }
+    let lines = |from: f64| {
+        let mut lines = Vec::new();
+        for (k, (t, true_ec)) in traces.iter().zip(true_ec).enumerate().filter(|(_, (_, e))| !e.is_empty()) {
+            let c = COLOURS[k % COLOURS.len()];
+            let measured: Vec<(f64, f64)> =
+                t.log.control.iter().filter(|r| r.t >= from).map(|r| (r.t, r.e_c * 1e3)).collect();
+            let truth: Vec<(f64, f64)> =
+                true_ec.iter().filter(|(x, _)| *x >= from).map(|(x, e)| (*x, e * 1e3)).collect();
+            lines.push(Line {
+                label: format!("{} measured", t.label),
+                colour: c,
+                points: decimate(&measured, 3000),
+                thin: false,
+            });
+            lines.push(Line {
+                label: format!("{} true", t.label),
+                colour: RGBColor(c.0 / 2, c.1 / 2, c.2 / 2),
+                points: decimate(&truth, 3000),
+                thin: true,
+            });
+        }
+        lines
+    };
+    let panels = [
+        Panel {
+            title: "contouring error: measured (encoders, /control) and true (the emulated arm, /truth)".into(),
+            y_desc: "e_c [mm]".into(),
+            lines: lines(f64::NEG_INFINITY),
+            refs: vec![],
+        },
+        Panel {
+            title: format!("steady state, t ≥ {steady_from:.2} s (±1 mm dashed)"),
+            y_desc: "e_c [mm]".into(),
+            lines: lines(steady_from),
+            refs: vec![-1.0, 1.0],
+        },
+    ];
+    both!(out, dir, "truth_error", (1000, 800), |root| draw_panels(&root, &panels));
+    Ok(())
+}
+
 /// Draw every figure of `traces` into `dir`; returns the files written. With two
 /// or more traces every figure overlays them.
 /// `steady_from` starts the zoomed steady-state panel of the contouring error.
 /// Without the logged contour (its config did not verify) there is no path figure,
-/// and without the torque limits no limit lines.
+/// and without the torque limits no limit lines. `true_ec`: per trace, the true
+/// contouring error of its `/truth`, (t s, e_c m), by its own logged set-up's arm
+/// and contour (empty: no truth, or no verified set-up; missing: none for any).
 pub fn draw_all(
     dir: &Path,
     traces: &[Trace],
+    true_ec: &[Vec<(f64, f64)>],
     contour: Option<&dyn Contour>,
     torque_max: Option<[f64; 2]>,
     steady_from: f64,
@@ -506,7 +641,9 @@ pub fn draw_all(
         let dz = [dahl(0), dahl(1)];
         both!(out, dir, "dahl_state", (1000, 800), |root| draw_panels(&root, &dz));
     }
-    both!(out, dir, "timing", (1000, 800), |root| draw_histograms(&root, traces));
+    let hists = timing_hists(traces);
+    both!(out, dir, "timing", hist_size(hists.len()), |root| draw_histograms(&root, &hists));
+    draw_truth_error(&mut out, dir, traces, true_ec, steady_from)?;
     Ok(out)
 }
 

@@ -1,6 +1,7 @@
 //! `gateway report`: offline review of trial logs: a summary (Markdown and JSON)
 //! and the figures, for one log or several side by side.
 
+pub mod evidence;
 pub mod figures;
 pub mod scene;
 pub mod summary;
@@ -14,7 +15,7 @@ use crate::metrics::improvement_percent;
 use figures::{draw_all, Trace};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-pub use summary::{summarize, Basis, Counted, FrameCounters, TrialSummary};
+pub use summary::{summarize, summarize_with_arm, Basis, Counted, FrameCounters, TrialSummary};
 
 /// What a report run produced.
 #[derive(Debug, Clone)]
@@ -124,7 +125,14 @@ pub fn review(log: &TrialLog, file: &str, steady_from: Option<f64>) -> Reviewed 
         period: s.period,
         cycle_start_id: crate::protocols::cycle_start_id(s),
     });
-    let mut summary = summarize(log, file, steady_from, basis, setup.as_ref().map(|s| s.contour.get()));
+    let mut summary = summarize_with_arm(
+        log,
+        file,
+        steady_from,
+        basis,
+        setup.as_ref().map(|s| s.contour.get()),
+        setup.as_ref().map(|s| &s.arm),
+    );
     if basis.is_none() && !log.control.is_empty() {
         notes.push(format!(
             "{file}: the control period is taken from the /control timestamps: {:.3} ms",
@@ -182,6 +190,76 @@ fn counters_line(t: &TrialSummary) -> String {
         since(&c.bad_frames),
         since(&c.unrelated_frames)
     )
+}
+
+/// "median 1.0, p99 2.0, max 3.0 (n `of`)" (nearest rank), or that there are none.
+fn latency(x: &summary::Percentiles, of: &str) -> String {
+    if x.n == 0 {
+        return format!("none ({of}: 0)");
+    }
+    format!("median {:.1}, p99 {:.1}, max {:.1} ({} {of})", x.median, x.p99, x.max, x.n)
+}
+
+/// "3 (7.50 per 10 000 cycles)".
+fn rate(r: &evidence::Rate) -> String {
+    format!("{} ({:.2} per 10 000 cycles)", r.total, r.per_10k_cycles)
+}
+
+/// The timing evidence and the truth of one trial, as Markdown list items.
+fn evidence_lines(s: &mut String, t: &TrialSummary) {
+    let e = &t.timing_evidence;
+    let _ = writeln!(
+        s,
+        "- feedback µs, from the cycle's start on the bus (SYNC, or commands) to its last sample: {}",
+        latency(&e.feedback_us, "cycles with a sample")
+    );
+    for (j, a) in e.sample_age_us.iter().enumerate() {
+        let _ = writeln!(s, "- joint {} sample age µs when used: {}", j + 1, latency(a, "cycles with a sample"));
+    }
+    let _ = writeln!(
+        s,
+        "- of {} cycles: deadline misses {}; late replies {}; cycles with a sample missing {}",
+        e.cycles,
+        rate(&e.deadline_misses),
+        rate(&e.late_replies),
+        rate(&e.missing_sample_cycles)
+    );
+    if let Some(d) = &e.datagrams {
+        let _ = writeln!(s, "- UDP datagrams: {} lost, {} rejected", d.lost, d.rejected);
+    }
+    let Some(tr) = &t.truth else { return };
+    let _ = writeln!(
+        s,
+        "- the emulated arm (/truth, {} cycles): torque sent → applied µs (since the newest command sent): {}",
+        tr.records,
+        latency(&tr.applied_delay_us, "applications")
+    );
+    let _ = writeln!(
+        s,
+        "- the modelled wire: load {:.1} %, {} frames late (0 without the bus model)",
+        tr.bus_load_percent, tr.late_frames
+    );
+    match (tr.peak_ec, tr.rms_ec) {
+        (Some(peak), Some(rms)) => {
+            let _ = writeln!(
+                s,
+                "- true contouring error (the tip from the true q), steady state from {:.3} s: \
+                 peak |e_c| {} mm (measured {} mm), RMS e_c {} mm (measured {} mm), {} cycles",
+                t.steady_from,
+                mm(Some(peak)),
+                mm(t.peak_ec),
+                mm(Some(rms)),
+                mm(t.rms_ec),
+                tr.window_records
+            );
+        }
+        _ => {
+            let _ = writeln!(
+                s,
+                "- true contouring error: not computed (no verified set-up, or no /truth in the steady state)"
+            );
+        }
+    }
 }
 
 fn markdown(trials: &[TrialSummary], notes: &[String]) -> String {
@@ -259,6 +337,7 @@ fn markdown(trials: &[TrialSummary], notes: &[String]) -> String {
             "- overruns: {}; ring drops: {}; unreadable messages: {}",
             t.overruns, t.ring_drops, t.bad_messages
         );
+        evidence_lines(&mut s, t);
         let b = &t.bus;
         let load = match (b.bitrate, b.mean_load_percent, b.peak_period_load_percent) {
             (Some(rate), Some(mean), Some(peak)) => format!(
@@ -363,11 +442,21 @@ pub fn report(logs: &[PathBuf], out: &Path, steady_from: Option<f64>) -> Result<
     files.push(json);
     let traces: Vec<Trace> =
         loaded.iter().zip(&labels).map(|(l, label)| Trace { label: label.clone(), log: &l.log }).collect();
+    // Each log's true contouring error by its own set-up's arm and contour.
+    let true_ec: Vec<Vec<(f64, f64)>> = loaded
+        .iter()
+        .map(|l| {
+            l.reviewed
+                .setup
+                .as_ref()
+                .map_or_else(Vec::new, |s| evidence::true_contouring_errors(&l.log.truth, &s.arm, s.contour.get()))
+        })
+        .collect();
     // The set-up's figures (the contour under the path, the torque limits) from the
     // first log's verified config, or not at all.
     let first = loaded[0].reviewed.setup.as_ref();
     let contour = first.map(|s| s.contour.get());
-    files.extend(draw_all(out, &traces, contour, first.map(|s| s.limits.torque_max), trials[0].steady_from)?);
+    files.extend(draw_all(out, &traces, &true_ec, contour, first.map(|s| s.limits.torque_max), trials[0].steady_from)?);
     files.extend(scene_files);
     Ok(Report { trials, markdown, files, notes })
 }

@@ -2,11 +2,12 @@
 //! needs the config the trial ran with (the bit rate, the period), from that
 //! config only once the log's metadata verified (pure functions).
 
+use super::evidence::{timing_evidence, truth_figures, TimingEvidence, TruthFigures};
 use crate::control::Contour;
 use crate::log::{CanRecord, EventRecord, LogState, TimingRecord, TrialLog};
 use crate::log::{Event, GatewayEvent, LoggedControl};
 use crate::metrics::contouring;
-use arm::Vec2;
+use arm::{ArmParams, Vec2};
 use drivers::drive::{DriveEvent, PowerState};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -207,6 +208,10 @@ pub struct TrialSummary {
     pub faults: Vec<String>,
     /// Messages that did not parse.
     pub bad_messages: u64,
+    /// The loop's latencies and the replies it missed, from `/timing`.
+    pub timing_evidence: TimingEvidence,
+    /// What the emulated arm really did, from `/truth` (None: not a HIL trial).
+    pub truth: Option<TruthFigures>,
 }
 
 /// The first time after which |e_c| stays below `bound`, m; None if the last record
@@ -330,13 +335,28 @@ fn event_text(e: &EventRecord) -> Option<String> {
 /// Summarise `log` (read from `file`); `steady_from` overrides the window start
 /// (default: the second half of the recorded trial); `basis` comes from the log's
 /// own config, and is None when its metadata did not verify: then there is no bus
-/// load, and the period is the records' own spacing.
+/// load, and the period is the records' own spacing. Without the arm's
+/// parameters there is no true contouring error ([`summarize_with_arm`]).
 pub fn summarize(
     log: &TrialLog,
     file: &str,
     steady_from: Option<f64>,
     basis: Option<Basis>,
     contour: Option<&dyn Contour>,
+) -> TrialSummary {
+    summarize_with_arm(log, file, steady_from, basis, contour, None)
+}
+
+/// [`summarize`], and with the logged set-up's `arm` (beside its `contour`) the
+/// true contouring error of a log with `/truth`: the tip the true joint angles
+/// put on the contour, over the measured figure's window.
+pub fn summarize_with_arm(
+    log: &TrialLog,
+    file: &str,
+    steady_from: Option<f64>,
+    basis: Option<Basis>,
+    contour: Option<&dyn Contour>,
+    arm: Option<&ArmParams>,
 ) -> TrialSummary {
     let c = &log.control;
     let period = basis.map(|b| b.period).or_else(|| period_of(c)).unwrap_or(0.0);
@@ -349,6 +369,10 @@ pub fn summarize(
     let fe_peak = percentiles(&mut fe);
     let [wake, work, work_cpu] = timing_figures(&log.timing);
     let stop_reason = log.stop_reason().map(|r| r.name());
+    // The truth over the cycles the measured records cover: to one period past
+    // the last /control record.
+    let until = c.last().map_or(f64::NEG_INFINITY, |r| if period > 0.0 { r.t + period } else { f64::INFINITY });
+    let truth = truth_figures(&log.timing, &log.truth, (from, until), arm.zip(contour));
     TrialSummary {
         file: file.to_string(),
         controller: log.verified("controller").unwrap_or("?").to_string(),
@@ -381,6 +405,8 @@ pub fn summarize(
         stop_reason,
         faults: log.events.iter().filter_map(event_text).collect(),
         bad_messages: log.bad_messages,
+        timing_evidence: timing_evidence(&log.timing),
+        truth,
     }
 }
 
