@@ -161,10 +161,10 @@ impl Link {
             // timer's frame competes for the wire from its own instant.
             let mut last_timer = None;
             loop {
-                let timer = self.emulator_deadline(emu).filter(|&e| e <= now && last_timer.is_none_or(|l| e > l));
+                let timer = self.emulator_deadline(emu).filter(|&e| e <= now && last_timer < Some(e));
                 let delivery = self.wire.as_ref().and_then(Wire::next_deadline).filter(|&d| d <= now);
                 match (timer, delivery) {
-                    (Some(e), d) if d.is_none_or(|d| e <= d) => {
+                    (Some(e), d) if !matches!(d, Some(d) if d < e) => {
                         last_timer = Some(e);
                         self.timeout(emu, e);
                     }

@@ -314,7 +314,7 @@ mod tests {
         loop {
             // The next thing that happens: a cycle's burst or a delivery.
             let d = w.next_deadline();
-            if next_cycle <= until && d.is_none_or(|d| next_cycle <= d) {
+            if next_cycle <= until && !matches!(d, Some(d) if d < next_cycle) {
                 for fr in burst {
                     w.offer(Side::Gateway, *fr, next_cycle);
                 }
