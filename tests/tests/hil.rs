@@ -16,6 +16,14 @@ use std::time::{Duration, Instant};
 use system_tests::time_axis::assert_one_axis;
 use system_tests::{repo_root, workspace_bin};
 
+/// One HIL trial at a time: each is two real-time processes, and two cores shared
+/// by several would measure each other, not the link.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn tmpdir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("gw-hil-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -52,7 +60,7 @@ fn children(pid: u32, name: &str) -> Vec<i32> {
         let comm = head.split_once(" (").map(|x| x.1).unwrap_or("");
         let ppid = rest.split_whitespace().nth(1).and_then(|p| p.parse::<u32>().ok());
         if ppid == Some(pid) && comm == name {
-            out.extend(head.split_whitespace().next().and_then(|p| p.parse().ok()));
+            out.extend(head.split_whitespace().next().and_then(|p| p.parse::<i32>().ok()));
         }
     }
     out
@@ -62,6 +70,7 @@ fn children(pid: u32, name: &str) -> Vec<i32> {
 /// logged, the emulator's truth beside it on one time axis.
 #[test]
 fn a_hil_trial_of_each_protocol_completes_with_both_loops() {
+    let _one = serial();
     for cfg in ["cicese-arm.toml", "odrive-arm.toml", "mit-ak80-arm.toml"] {
         let d = tmpdir(cfg.trim_end_matches(".toml"));
         let o = gateway(&["trial", "--hil", "--config", &config(cfg), "--seconds", "10", "--out", d.to_str().unwrap()]);
@@ -94,8 +103,9 @@ fn a_hil_trial_of_each_protocol_completes_with_both_loops() {
 /// `session::STOP_BUDGET_CYCLES`, the log is finalised and the reason named.
 #[test]
 fn killing_sim_drive_mid_trial_ends_in_the_safe_stop() {
+    let _one = serial();
     let d = tmpdir("kill");
-    let mut gw = Command::new(workspace_bin("gateway"))
+    let gw = Command::new(workspace_bin("gateway"))
         .args(["trial", "--hil", "--controller", "dahl", "--seconds", "10", "--out", d.to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -143,6 +153,7 @@ fn killing_sim_drive_mid_trial_ends_in_the_safe_stop() {
 /// dropped by both, never a frame taken, and the trial completes.
 #[test]
 fn foreign_datagrams_are_counted_and_command_nothing() {
+    let _one = serial();
     let d = tmpdir("foreign");
     let (a, b) = two_ports();
     let link = format!("udp:127.0.0.1:{a}@127.0.0.1:{b}");
@@ -196,6 +207,7 @@ fn foreign_datagrams_are_counted_and_command_nothing() {
 /// trajectory could see.
 #[test]
 fn lockstep_over_the_udp_link_matches_in_process() {
+    let _one = serial();
     let (d1, d2) = (tmpdir("inproc"), tmpdir("udp-lockstep"));
     let (a, b) = two_ports();
     let link = format!("udp:127.0.0.1:{a}@127.0.0.1:{b}");

@@ -186,7 +186,8 @@ fn data_frames_agree_with_can_cannelloni_s_frame_codec() {
     if !probe.status.success() {
         let why = String::from_utf8_lossy(&probe.stderr);
         let why = why.trim().lines().last().unwrap_or("");
-        let why = format!("python-can or can-cannelloni is not installed ({why}); install with: {CAN_CANNELLONI_INSTALL}");
+        let why =
+            format!("python-can or can-cannelloni is not installed ({why}); install with: {CAN_CANNELLONI_INSTALL}");
         assert!(std::env::var_os("CI").is_none(), "{why}: .ci/run installs it, so under CI this is a failure");
         skip(test, &why);
         return;
