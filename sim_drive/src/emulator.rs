@@ -139,7 +139,7 @@ pub struct Summary {
     /// The most frames waiting for the modelled wire at once.
     pub max_backlog: u64,
     /// Frames a full transmit queue of the modelled wire refused.
-    pub wire_dropped: u64,
+    pub wire_refused: u64,
     /// The drives' processing delay: a frame a drive sends in answer to one it
     /// received is ready this long after that one's end of frame, µs.
     pub processing_delay_us: u64,

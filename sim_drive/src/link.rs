@@ -274,7 +274,7 @@ impl Link {
             s.late_frames = w.late;
             s.max_queueing_us = w.max_queueing.as_micros_f64();
             s.max_backlog = w.max_backlog as u64;
-            s.wire_dropped = w.dropped;
+            s.wire_refused = w.dropped;
             s.processing_delay_us = self.cfg.processing_delay.as_micros();
         }
         s

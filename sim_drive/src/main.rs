@@ -57,7 +57,7 @@ random. The truth records carry the active ones, f_ext and tau_ext.
 Prints each connection loss a drive notices and each disturbance's start and end on stderr, and
 a JSON summary line on exit (SIGINT/SIGTERM end it cleanly), with the modelled wire's figures:
 wire_frames, bus_load_percent, late_frames (delivered more than a period after they were ready),
-max_queueing_us, max_backlog, wire_dropped, and processing_delay_us, drift_ppm.";
+max_queueing_us, max_backlog, wire_refused, and processing_delay_us, drift_ppm.";
 
 static STOP: AtomicBool = AtomicBool::new(false);
 

@@ -108,7 +108,7 @@ fn the_tpdos_come_back_no_earlier_than_the_wire_and_the_drives_allow() {
     println!("{summary:?}");
     assert!(summary.bus_model && summary.processing_delay_us == 100 && summary.drift_ppm == 0.0);
     // Boot-ups, NMT, SYNC, two TPDOs.
-    assert_eq!((summary.wire_frames, summary.late_frames, summary.wire_dropped), (6, 0, 0));
+    assert_eq!((summary.wire_frames, summary.late_frames, summary.wire_refused), (6, 0, 0));
     assert!(summary.bus_load_percent > 0.0 && summary.bus_load_percent < 10.0, "{summary:?}");
 }
 
