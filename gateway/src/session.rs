@@ -86,8 +86,12 @@ pub struct Session<B: Bus, C: Controller> {
     tclock: TrialClock,
     /// Items logged before trial time 0 was known, moved to it at the start.
     before_start: Vec<LogItem<C::Record>>,
-    /// The instant the current cycle's SYNC (or commands) went out.
+    /// What this cycle's samples answer: the instant its SYNC went out, or, for
+    /// a protocol whose cycle starts with nothing on the bus (MIT mode: each
+    /// reply answers a command), the previous cycle's commands.
     cycle_sent: Instant,
+    /// When the previous cycle's commands went out.
+    commands_sent: Instant,
     /// Drives whose sample was missing in the previous cycle (bit i = drive i).
     last_missing: u8,
     /// Samples that missed their cycle's reply deadline and came later, so far.
@@ -148,6 +152,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
             tclock: TrialClock::new(pacing, period, t0),
             before_start: Vec::with_capacity(BEFORE_START_ITEMS),
             cycle_sent: t0,
+            commands_sent: t0,
             last_missing: 0,
             late_replies: 0,
             stop_reason: None,
@@ -242,20 +247,21 @@ impl<B: Bus, C: Controller> Session<B, C> {
     /// Send what the drives queued, as one burst (a UDP link puts it in one
     /// datagram). On a failed send the rest is dropped, not kept: a command that
     /// could not go out now must not go out late.
-    fn flush(&mut self) -> Result<(), StopReason> {
-        let mut queued = false;
+    /// Gives how many frames went out.
+    fn flush(&mut self) -> Result<usize, StopReason> {
+        let mut queued = 0;
         while let Some(f) = self.drives.poll_frame() {
             if self.bus.send(&f).is_err() {
                 while self.drives.poll_frame().is_some() {}
                 return Err(StopReason::Bus);
             }
-            queued = true;
+            queued += 1;
             self.log_frame(&f, true);
         }
-        if queued && self.bus.flush().is_err() {
+        if queued > 0 && self.bus.flush().is_err() {
             return Err(StopReason::Bus);
         }
-        Ok(())
+        Ok(queued)
     }
 
     fn receive(&mut self, timeout: Duration) -> Result<bool, StopReason> {
@@ -379,9 +385,11 @@ impl<B: Bus, C: Controller> Session<B, C> {
             }
         }
         let all_answering = (0..n).all(|j| self.drives.feedback(j).age == 0);
-        self.cycle_sent = now();
-        self.drives.begin_cycle(self.cycle_sent);
-        self.flush()?;
+        self.drives.begin_cycle(now());
+        self.cycle_sent = match self.flush()? {
+            0 => self.commands_sent,
+            _ => now(),
+        };
         let deadline = self.clock.reply_deadline(wake, self.stop_reason.is_none() && all_answering);
         let start = now();
         let cpu0 = thread_cpu_ns();
@@ -496,7 +504,12 @@ impl<B: Bus, C: Controller> Session<B, C> {
         let report = self.drives.end_cycle(torques, now());
         self.last_missing = report.missing;
         let sent = match self.flush() {
-            Ok(()) => true,
+            Ok(n) => {
+                if n > 0 {
+                    self.commands_sent = now();
+                }
+                true
+            }
             Err(r) => {
                 self.begin_stop(r);
                 false

@@ -84,6 +84,10 @@ struct Sample {
     at: Instant,
 }
 
+/// Late replies a drive may owe when no `missing_reply_cycles` bounds them: a
+/// few cycles of a motor or bus that fell behind.
+const OWED_WITHOUT_LIMIT: u32 = 8;
+
 #[derive(Debug, Clone)]
 struct Drive {
     node: u8,
@@ -92,10 +96,14 @@ struct Drive {
     zero_offset: f64,
     /// The last frame sent, until a reply comes.
     outstanding: Option<Sent>,
-    /// The frame before the outstanding one went unanswered when this one was sent:
-    /// one late reply to it may still come, so one reply more than frames is not
-    /// foreign, and the first reply proves nothing about what was sent last.
-    grace: bool,
+    /// Frames before the outstanding one that went unanswered when the next was
+    /// sent: a late reply to each may still come (a bus or a motor that fell
+    /// behind for a few cycles), so that many replies more than frames are not
+    /// foreign, and while any is owed a reply proves nothing about what was sent
+    /// last. At most `missing_reply_cycles` (by then the trial stops; without
+    /// it [`OWED_WITHOUT_LIMIT`]), so a stream of replies nobody asked for is
+    /// still found out.
+    owed: u32,
     /// The cycle in which the last frame went out (0 = during boot).
     sent_cycle: u64,
     /// Frames in a row that went unanswered, counted at each cycle's end.
@@ -193,7 +201,7 @@ impl Mit {
                 direction: d.direction as f64,
                 zero_offset: d.zero_offset_rad,
                 outstanding: None,
-                grace: false,
+                owed: 0,
                 sent_cycle: 0,
                 silent: 0,
                 sample: Sample::default(),
@@ -254,8 +262,14 @@ impl Mit {
 
     /// Queue frame `f` to drive `i` as `sent`: the one frame of its cycle.
     fn send(&mut self, i: usize, f: Frame, sent: Sent) {
+        let cap = match self.missing_reply_cycles {
+            0 => OWED_WITHOUT_LIMIT,
+            n => n,
+        };
         let d = &mut self.drives[i];
-        d.grace = d.outstanding.is_some();
+        if d.outstanding.is_some() {
+            d.owed = (d.owed + 1).min(cap);
+        }
         d.outstanding = Some(sent);
         d.sent_cycle = self.cycle;
         self.out.push_back(f);
@@ -401,7 +415,7 @@ impl Mit {
             // An answer to a probe, whichever: the drive is there.
             let d = &mut self.drives[i];
             d.outstanding = None;
-            d.grace = false;
+            d.owed = 0;
             d.probe_replies += 1;
             d.last_probe_reply = Some(now);
         }
@@ -411,9 +425,9 @@ impl Mit {
         let booting = self.phase == Phase::Booting;
         let answered = match d.outstanding.take() {
             _ if booting => None,
-            Some(s) => Some((s, !d.grace)),
-            None if d.grace => {
-                d.grace = false;
+            Some(s) => Some((s, d.owed == 0)),
+            None if d.owed > 0 => {
+                d.owed -= 1;
                 None
             }
             None => return self.foreign(f, Some(node), ForeignKind::Reply),
@@ -790,6 +804,28 @@ mod tests {
         d.reply();
         route(&mut m, &mut d, true, &mut held);
         assert_eq!(foreign_replies(&mut m), 1);
+    }
+
+    /// A motor (or the bus) that fell behind for two cycles answers all three
+    /// frames late: none is foreign; one more is.
+    #[test]
+    fn replies_late_by_several_cycles_are_not_foreign() {
+        let (mut m, mut d) = one();
+        let mut held = Vec::new();
+        route(&mut m, &mut d, true, &mut held);
+        for _ in 0..3 {
+            m.begin_cycle(Instant::ZERO);
+            m.end_cycle(&[0.0], Instant::ZERO);
+            route(&mut m, &mut d, false, &mut held);
+        }
+        assert_eq!(held.len(), 3, "three replies held back");
+        for f in held.drain(..) {
+            m.handle_frame(&f, Instant::ZERO);
+        }
+        assert_eq!(foreign_replies(&mut m), 0, "three late replies to three frames");
+        d.reply();
+        route(&mut m, &mut d, true, &mut held);
+        assert_eq!(foreign_replies(&mut m), 1, "a fourth reply is another master's");
     }
 
     #[test]

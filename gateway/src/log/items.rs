@@ -40,9 +40,13 @@ pub struct TimingRecord {
     /// runs on the newest sample, and this is how stale it was.
     #[serde(default)]
     pub sample_age_us: [f64; 2],
-    /// From the cycle's start on the bus (the SYNC sent; the commands, for a
-    /// protocol without SYNC) to the last of this cycle's samples received, µs;
-    /// 0 when none came. On a real bus this includes every frame's wire time.
+    /// From what this cycle's samples answer going out (the SYNC; in MIT mode,
+    /// the previous cycle's commands, which each reply answers) to the last of
+    /// the cycle's samples received, µs; 0 when none came. On a real bus this
+    /// includes every frame's wire time and the drives' processing. ODrive axes
+    /// send their estimates on their own timers: there it is the time from the
+    /// previous commands, and `sample_age_us` is the figure that says how fresh
+    /// a sample was.
     #[serde(default)]
     pub feedback_us: f64,
     /// Samples that missed their cycle's reply deadline and came later, so far.
