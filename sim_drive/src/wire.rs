@@ -208,14 +208,22 @@ impl Wire {
     /// The next SOF if nothing else is offered: when and which waiting frame
     /// (index), the lowest arbitration field among those ready then; ties (the
     /// same identifier from both sides) by readiness, then by offer.
+    ///
+    /// The gateway is one node with one transmit queue, sent in order (SocketCAN
+    /// keeps a socket's frames in order, as the master relies on: a mode is set
+    /// before the state that needs it): only the oldest of its waiting frames
+    /// takes part in arbitration. The drives' frames each compete, as the frames
+    /// of several nodes (and of a controller's several mailboxes) do.
     fn next_start(&self) -> Option<(Instant, usize)> {
-        let first = self.waiting.iter().map(|w| w.ready).min()?;
+        let head = self.waiting.iter().filter(|w| w.from == Side::Gateway).map(|w| w.seq).min();
+        let eligible = |w: &Waiting| w.from != Side::Gateway || Some(w.seq) == head;
+        let first = self.waiting.iter().filter(|w| eligible(w)).map(|w| w.ready).min()?;
         let start = first.max(self.free);
         let (i, _) = self
             .waiting
             .iter()
             .enumerate()
-            .filter(|(_, w)| w.ready <= start)
+            .filter(|(_, w)| eligible(w) && w.ready <= start)
             .min_by_key(|(_, w)| (w.key, w.ready, w.seq))?;
         Some((start, i))
     }
@@ -384,6 +392,23 @@ mod tests {
         assert_eq!(w.stats().max_backlog, 6);
     }
 
+    /// The gateway's frames go in the order it sent them (one node, one queue),
+    /// whatever their ids; against the drives' frames only its oldest competes.
+    #[test]
+    fn the_gateway_s_frames_keep_their_order() {
+        let mut w = wire(1_000_000);
+        // ODrive node 2: Set_Controller_Mode (0x04B) before Set_Axis_State (0x047).
+        w.offer(Side::Gateway, f("04B#0100000001000000"), us(10));
+        w.offer(Side::Gateway, f("047#08000000"), us(10));
+        w.offer(Side::Drives, f("041#0000000008000000"), us(10));
+        let mut order = Vec::new();
+        while let Some(c) = w.poll(us(100_000)) {
+            order.push(c.frame.to_string());
+        }
+        // 0x041 beats the gateway's head 0x04B; then the gateway's, in its order.
+        assert_eq!(order, ["041#0000000008000000", "04B#0100000001000000", "047#08000000"]);
+    }
+
     /// A frame ready while another is on the wire waits for its end, even with a
     /// lower id; then frames waiting at that instant arbitrate.
     #[test]
@@ -435,9 +460,11 @@ mod tests {
         assert!(s.backlog > 50, "the backlog grew: {s:?}");
         assert!(s.max_queueing > MS, "{s:?}");
         assert!(s.load_percent() > 99.0, "{s:?}");
-        // Lowest id first: the SYNCs always go, the RPDOs (0x201..) starve behind the TPDOs.
-        assert_eq!(got.iter().filter(|c| c.frame.id() == 0x080).count(), 50);
-        assert!(got.iter().filter(|c| c.frame.id() >= 0x200).count() < 50);
+        // The drives' TPDOs (lower ids, other nodes) win every arbitration against
+        // the master's RPDOs, and the master's queue goes in its order: its SYNCs
+        // wait behind its own RPDOs, and fewer than one a period get out.
+        assert!(got.iter().filter(|c| c.frame.id() == 0x080).count() < 50);
+        assert!(got.iter().filter(|c| c.frame.id() >= 0x200).count() < 4 * 50);
 
         let two: Vec<Frame> = std::iter::once(f("080#")).chain((1..=2).map(rpdo)).collect();
         let two_t: Vec<Frame> = (1..=2).map(tpdo).collect();
@@ -501,8 +528,8 @@ mod tests {
         // 1 ms period at 125 kbit/s: 8 µs a bit. An SDO of 124 bits ends 121 bits
         // (968 µs) after its SOF.
         let mut w = Wire::new(WireConfig { bitrate: 125_000, period: MS, capacity: 8 }, Instant::ZERO);
-        w.offer(Side::Gateway, f("601#4000100000000000"), us(0));
         w.offer(Side::Gateway, f("080#"), us(0));
+        w.offer(Side::Gateway, f("601#4000100000000000"), us(0));
         let sync = w.poll(us(10_000)).unwrap();
         let sdo = w.poll(us(10_000)).unwrap();
         assert_eq!((sync.end, sync.late), (us(48 * 8), false));
@@ -560,14 +587,28 @@ mod tests {
                 // No idle wire while this frame waited: it starts when ready or
                 // when the wire came free.
                 proptest::prop_assert_eq!(c.start, c.ready.max(free));
-                // Every frame still waiting at this SOF and ready by then has a
-                // higher (or equal) arbitration field.
+                // Every frame still waiting at this SOF, ready by then and taking
+                // part (each of the drives'; of the gateway's, only its oldest)
+                // has a higher (or equal) arbitration field.
+                // (When this frame is the gateway's, it was its head: the gateway's
+                // later frames were not taking part.)
+                let mut gateway_head_seen = c.from == Side::Gateway;
                 for later in &carried[k + 1..] {
+                    if later.from == Side::Gateway {
+                        if gateway_head_seen {
+                            continue;
+                        }
+                        gateway_head_seen = true;
+                    }
                     if later.ready <= c.start {
                         proptest::prop_assert!(arbitration_key(&later.frame) >= arbitration_key(&c.frame));
                     }
                 }
             }
+            // The gateway's frames in the order it offered them.
+            let sent: Vec<Frame> = offers.iter().filter(|o| o.2).map(|o| o.0).collect();
+            let went: Vec<Frame> = carried.iter().filter(|c| c.from == Side::Gateway).map(|c| c.frame).collect();
+            proptest::prop_assert_eq!(sent, went);
             let s = w.stats();
             let busy: u64 = carried.iter().map(|c| bit(c.bits).as_nanos()).sum();
             proptest::prop_assert_eq!(s.busy.as_nanos(), busy);
