@@ -41,9 +41,10 @@ pub struct OdriveFront {
     started: bool,
     /// Lockstep: time since each axis's last estimate on the emulator's clock, s.
     since_estimate: [f64; 2],
-    /// Real time: when the plant was last advanced, and each axis's next estimate.
+    /// Real time: when the plant was last advanced, and the slot of each axis's
+    /// last estimate.
     advanced: Option<Instant>,
-    next_estimate: [Option<Instant>; 2],
+    last_estimate: [Option<Instant>; 2],
     /// Lockstep: the emulator's clock, from the wall-clock instant of the first
     /// round on, one period per round: the axes' heartbeats run on it, so that a
     /// drive error is heard a fixed number of cycles after it happens.
@@ -69,7 +70,7 @@ impl OdriveFront {
             started: false,
             since_estimate: [f64::INFINITY; 2],
             advanced: None,
-            next_estimate: [None; 2],
+            last_estimate: [None; 2],
             clock: None,
             last_round: None,
             wall_heartbeats: false,
@@ -210,20 +211,27 @@ impl OdriveFront {
         if core.pacing == Pacing::Realtime {
             for i in 0..2 {
                 let Some(rate) = self.devices[i].encoder_rate() else { continue };
-                let due = *self.next_estimate[i].get_or_insert(now);
+                let due = self.estimate_due(i, rate, now);
                 if due <= now {
                     self.advance_to(core, now);
                     self.set_estimates(core, i);
                     self.devices[i].send_estimates();
-                    // Late by more than a period (the host was busy): the timer
-                    // restarts from now, as the firmware's does.
-                    let next = due + rate;
-                    self.next_estimate[i] = Some(if next <= now { now + rate } else { next });
+                    // The slot it was due in; late by more than a period (the host
+                    // was busy), the timer restarts from now, as the firmware's does.
+                    self.last_estimate[i] = Some(if due + rate <= now { now } else { due });
                 }
             }
         }
         self.apply_torques(core, now, [false; 2]);
         self.drain(core);
+    }
+
+    /// When axis `i`'s next estimate is due at `rate`: its last one plus the rate
+    /// as it is now (the firmware compares the time since its last send with
+    /// `encoder_msg_rate_ms` each pass, so a new rate holds from the next
+    /// message on, not after a period of the old one); `now` before the first.
+    fn estimate_due(&self, i: usize, rate: Duration, now: Instant) -> Instant {
+        self.last_estimate[i].map_or(now, |last| last + rate)
     }
 
     /// How long without a round before the rounds count as stopped: two heartbeat
@@ -266,7 +274,7 @@ impl OdriveFront {
         let estimates: Vec<Instant> = match pacing {
             Pacing::Realtime => (0..2)
                 .filter(|&i| self.devices[i].encoder_rate().is_some())
-                .map(|i| self.next_estimate[i].unwrap_or(Instant::ZERO))
+                .filter_map(|i| self.devices[i].encoder_rate().map(|r| self.estimate_due(i, r, Instant::ZERO)))
                 .collect(),
             Pacing::Lockstep => Vec::new(),
         };
