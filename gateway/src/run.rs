@@ -125,6 +125,7 @@ fn start_emulator(
     log_path: &Path,
     lockstep: bool,
     truth: Option<&Path>,
+    rt_priority: u8,
 ) -> Result<(Child, PathBuf), String> {
     let cfg = log_path.with_extension("sim.toml");
     std::fs::write(&cfg, setup_toml).map_err(|e| format!("{}: {e}", cfg.display()))?;
@@ -136,6 +137,9 @@ fn start_emulator(
     }
     if let Some(t) = truth {
         cmd.arg("--truth").arg(t);
+    }
+    if rt_priority > 0 {
+        cmd.args(["--rt-priority", &rt_priority.to_string()]);
     }
     let child = cmd.stdout(Stdio::piped()).spawn().map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
     // The emulated drives send boot-up on start; the master resets them anyway.
@@ -297,7 +301,10 @@ impl WithController for Trial<'_> {
                 if hil {
                     truth = Some(spec.log_path.with_extension("truth.jsonl"));
                 }
-                let (c, cfg) = start_emulator(&theirs, &spec.setup_toml, &spec.log_path, !hil, truth.as_deref())?;
+                // On its own clock the emulator gets the loop's priority: drives on
+                // their own hardware are never preempted by the host's other work.
+                let prio = if hil { spec.setup.runtime.priority } else { 0 };
+                let (c, cfg) = start_emulator(&theirs, &spec.setup_toml, &spec.log_path, !hil, truth.as_deref(), prio)?;
                 child = Some(c);
                 sim_cfg = Some(cfg);
                 loop_thread(

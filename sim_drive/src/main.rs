@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 const USAGE: &str = "\
 usage: sim_drive --iface IFACE --config FILE [--lockstep] [--fault SPEC]... [--seed N] [--truth FILE]
                  [--live [ADDR]] [--live-rate HZ|all] [--bus-model on|off]
-                 [--processing-delay-us N] [--drift-ppm X]
+                 [--processing-delay-us N] [--drift-ppm X] [--rt-priority N]
        sim_drive --export-eds
   --iface IFACE  a SocketCAN interface (vcan0, can0) or a UDP link udp:BIND_HOST:PORT@PEER_HOST:PORT
   --lockstep     every cycle (a SYNC, or a round of commands) advances the physics exactly one
@@ -31,6 +31,11 @@ usage: sim_drive --iface IFACE --config FILE [--lockstep] [--fault SPEC]... [--s
   --drift-ppm X  the drives' clock runs X ppm fast (negative: slow) against the host's: their
                  heartbeats, timers and real-time physics (default: [sim.bus] drift_ppm, 0;
                  at most ±5000)
+  --rt-priority N
+                 serve under SCHED_FIFO priority N (1–99) with its memory locked, where permitted
+                 (a warning where not): drives on their own hardware are never preempted by the
+                 host's other work, and an emulator on a shared host should not be either
+                 (`gateway trial --hil` asks for the gateway's own [runtime] priority)
   --fault SPEC   kind=drop|delay|freeze|fault|no-heartbeat|silent,node=N,at=CYCLE|at_s=S[,fraction=F][,cycles=K]
   --seed N       seed of the fault generator and of the disturbances' random elements
                  (default: [sim] seed)
@@ -59,6 +64,78 @@ a JSON summary line on exit (SIGINT/SIGTERM end it cleanly), with the modelled w
 wire_frames, bus_load_percent, late_frames (delivered more than a period after they were ready),
 max_queueing_us, max_backlog, wire_refused, and processing_delay_us, drift_ppm.";
 
+/// SCHED_FIFO at `priority` and mlockall for this (the serving) thread; a
+/// warning for each that is not permitted here.
+fn real_time(priority: u8) -> Vec<String> {
+    let mut warnings = Vec::new();
+    // SAFETY: mlockall takes flags only.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        warnings.push(format!("mlockall failed ({}): pages may fault while serving", std::io::Error::last_os_error()));
+    }
+    let p = libc::sched_param { sched_priority: priority as i32 };
+    // SAFETY: pid 0 = this thread; a valid sched_param.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) } != 0 {
+        warnings.push(format!(
+            "SCHED_FIFO priority {priority} not permitted ({}): serving with normal scheduling",
+            std::io::Error::last_os_error()
+        ));
+    }
+    warnings
+}
+
+/// `--truth`'s file, written by a thread of its own behind a ring: a write that
+/// blocks on the file system (milliseconds, now and then) must not stall the
+/// drives, which answer on their own clock.
+struct TruthWriter {
+    ring: rtrb::Producer<sim_drive::TruthRecord>,
+    dropped: u64,
+    thread: std::thread::JoinHandle<std::io::Result<()>>,
+}
+
+/// Truth records the ring holds: ten seconds of cycles at 1 kHz.
+const TRUTH_RING: usize = 10_000;
+
+impl TruthWriter {
+    fn start(file: std::fs::File) -> TruthWriter {
+        let (ring, mut rx) = rtrb::RingBuffer::<sim_drive::TruthRecord>::new(TRUTH_RING);
+        let thread = std::thread::spawn(move || {
+            // Normal scheduling for the file's writes (a thread inherits the
+            // serving thread's SCHED_FIFO).
+            let p = libc::sched_param { sched_priority: 0 };
+            // SAFETY: pid 0 = this thread; a valid sched_param.
+            unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &p) };
+            let mut w = std::io::BufWriter::new(file);
+            loop {
+                match rx.pop() {
+                    Ok(t) => {
+                        serde_json::to_writer(&mut w, &t)?;
+                        w.write_all(b"\n")?;
+                    }
+                    Err(_) if rx.is_abandoned() => break,
+                    Err(_) => std::thread::sleep(std::time::Duration::from_millis(2)),
+                }
+            }
+            w.flush()
+        });
+        TruthWriter { ring, dropped: 0, thread }
+    }
+
+    /// Never blocks: a full ring counts the record as dropped.
+    fn push(&mut self, t: sim_drive::TruthRecord) {
+        if self.ring.push(t).is_err() {
+            self.dropped += 1;
+        }
+    }
+
+    /// Write what is left and close the file; the records dropped.
+    fn finish(self) -> std::io::Result<u64> {
+        let TruthWriter { ring, dropped, thread } = self;
+        drop(ring);
+        thread.join().map_err(|_| std::io::Error::other("the truth writer panicked"))??;
+        Ok(dropped)
+    }
+}
+
 static STOP: AtomicBool = AtomicBool::new(false);
 
 extern "C" fn on_signal(_: libc::c_int) {
@@ -80,6 +157,7 @@ fn run() -> Result<(), String> {
     let (mut iface, mut config, mut lockstep, mut faults, mut seed, mut truth) =
         (None, None, false, Vec::new(), None, None);
     let (mut live, mut live_rate) = (None, None);
+    let mut rt_priority: Option<u8> = None;
     let (mut bus_model, mut delay_us, mut drift_ppm) = (None, None, None);
     let mut it = args.iter().peekable();
     while let Some(a) = it.next() {
@@ -104,6 +182,15 @@ fn run() -> Result<(), String> {
             "--processing-delay-us" => {
                 delay_us = Some(val()?.parse::<u64>().map_err(|e| format!("--processing-delay-us: {e}"))?)
             }
+            "--rt-priority" => {
+                rt_priority = Some(
+                    val()?
+                        .parse::<u8>()
+                        .ok()
+                        .filter(|p| (1..=99).contains(p))
+                        .ok_or("--rt-priority: a SCHED_FIFO priority, 1–99")?,
+                )
+            }
             "--drift-ppm" => drift_ppm = Some(val()?.parse::<f64>().map_err(|e| format!("--drift-ppm: {e}"))?),
             "--export-eds" => {
                 print!("{}", drivers::device::profile::GENERIC_EDS);
@@ -117,6 +204,11 @@ fn run() -> Result<(), String> {
         }
     }
     let iface = iface.ok_or(format!("--iface is required\n{USAGE}"))?;
+    if let Some(p) = rt_priority {
+        for w in real_time(p) {
+            eprintln!("sim_drive: warning: {w}");
+        }
+    }
     let config = config.ok_or(format!("--config is required\n{USAGE}"))?;
     let setup = SimSetup::load(std::path::Path::new(&config))?;
     let mut all_faults = setup.sections.faults.clone();
@@ -192,7 +284,7 @@ fn run() -> Result<(), String> {
         None => None,
     };
     let mut truth_out = match &truth {
-        Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| format!("{p}: {e}"))?)),
+        Some(p) => Some(TruthWriter::start(std::fs::File::create(p).map_err(|e| format!("{p}: {e}"))?)),
         None => None,
     };
     let truth_line = |t: &sim_drive::TruthRecord| {
@@ -200,8 +292,7 @@ fn run() -> Result<(), String> {
             v.push(t);
         }
         if let Some(w) = truth_out.as_mut() {
-            let _ = serde_json::to_writer(&mut *w, t);
-            let _ = w.write_all(b"\n");
+            w.push(*t);
         }
     };
     let summary = sim_drive::run::serve_with(&mut emu, &mut bus, &link, &STOP, truth_line, |node, e, t| match e {
@@ -211,8 +302,11 @@ fn run() -> Result<(), String> {
         _ => eprintln!("sim_drive: {:.3} s: node {node}: {e}", t.as_secs_f64()),
     })
     .map_err(|e| e.to_string())?;
-    if let Some(mut w) = truth_out {
-        w.flush().map_err(|e| format!("truth log: {e}"))?;
+    if let Some(w) = truth_out {
+        let dropped = w.finish().map_err(|e| format!("truth log: {e}"))?;
+        if dropped > 0 {
+            eprintln!("sim_drive: truth: {dropped} records not taken by the writer's ring (not in the file)");
+        }
     }
     if let Some(v) = view.take() {
         if v.dropped() > 0 {
