@@ -71,6 +71,15 @@ pub const VM_CIA_SLACK: [&str; 8] = [
     "runtime.lockstep_reply_timeout_ms=800",
 ];
 
+/// Host slack for HIL trials (`gateway trial --hil`), whose two processes run on
+/// the wall clock: the reply check's `bus.missing_reply_cycles`, 5 in the shipped
+/// set-ups, raised to 15. This shared machine stalls whole now and then, the
+/// gateway's SCHED_FIFO loop and the emulator's at once (wake-ups 3.8–7.2 ms late
+/// were seen in one 10 s trial, with no other load), and five periods without a
+/// sample then end a trial a real bus would have carried. Tests of the stop itself
+/// use the shipped value.
+pub const HIL_SLACK: [&str; 2] = ["--set", "bus.missing_reply_cycles=15"];
+
 /// The repository's root folder.
 pub fn repo_root() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

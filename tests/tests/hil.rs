@@ -14,7 +14,7 @@ use std::path::PathBuf;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 use system_tests::time_axis::assert_one_axis;
-use system_tests::{repo_root, workspace_bin};
+use system_tests::{repo_root, workspace_bin, HIL_SLACK};
 
 /// One HIL trial at a time: each is two real-time processes, and two cores shared
 /// by several would measure each other, not the link.
@@ -73,7 +73,9 @@ fn a_hil_trial_of_each_protocol_completes_with_both_loops() {
     let _one = serial();
     for cfg in ["cicese-arm.toml", "odrive-arm.toml", "mit-ak80-arm.toml"] {
         let d = tmpdir(cfg.trim_end_matches(".toml"));
-        let o = gateway(&["trial", "--hil", "--config", &config(cfg), "--seconds", "10", "--out", d.to_str().unwrap()]);
+        println!("host slack: {}", HIL_SLACK.join(" "));
+        let args = ["trial", "--hil", "--config", &config(cfg), "--seconds", "10", "--out", d.to_str().unwrap()];
+        let o = gateway(&[&args[..], &HIL_SLACK].concat());
         assert!(o.status.success(), "{cfg}: {}", text(&o));
         let out = String::from_utf8_lossy(&o.stdout);
         println!("{cfg}:\n{out}");
@@ -160,6 +162,7 @@ fn foreign_datagrams_are_counted_and_command_nothing() {
     let mut gw = Command::new(workspace_bin("gateway"))
         .args(["trial", "--hil", "--iface", &link, "--controller", "dahl", "--seconds", "3", "--out"])
         .arg(&d)
+        .args(HIL_SLACK)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
