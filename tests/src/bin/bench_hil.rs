@@ -44,6 +44,7 @@ fn trial(cfg: &str, hil: bool, seconds: f64, out: &Path) -> Result<Vec<(String, 
     if hil {
         cmd.arg("--hil");
     }
+    cmd.args(system_tests::HIL_SLACK);
     let o = cmd.output().map_err(|e| e.to_string())?;
     let mut rows = Vec::new();
     for name in ["dahl", "viscous"] {
@@ -107,7 +108,8 @@ fn main() -> Result<(), String> {
     let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
     println!(
         "lockstep vs HIL ({seconds} s trials, median of {rounds} rounds, {cpus} CPUs; HIL: sim_drive on its own clock, \
-         bus model at the set-up's bit rate, UDP link on loopback)\n"
+         bus model at the set-up's bit rate, UDP link on loopback; host slack {})\n",
+        system_tests::HIL_SLACK.join(" ")
     );
     println!(
         "| protocol | loop | mode | completed | peak / RMS e_c measured | peak / RMS e_c true | latency p50 / p99 / max | \
