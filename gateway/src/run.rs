@@ -267,7 +267,7 @@ impl WithController for Trial<'_> {
         let mut child: Option<Child> = None;
         #[allow(unused_mut)]
         let mut sim_cfg: Option<PathBuf> = None;
-        #[allow(unused_mut)]
+        #[cfg(feature = "emulator")]
         let mut truth: Option<PathBuf> = None;
         let mut warnings = Vec::new();
         let (setup, seconds) = (&spec.setup, spec.seconds);
