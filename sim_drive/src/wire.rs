@@ -13,13 +13,12 @@
 //! its end of frame (the end of EOF, when ISO 11898-1 makes it valid for them);
 //! the wire is free for the next SOF three bit times later.
 //!
-//! Every waiting frame takes part in arbitration, as if each had a transmit
-//! buffer of its own in its controller; a node whose controller sends its queue in
-//! order (one buffer behind SocketCAN's FIFO) would hold a frame behind its
-//! predecessors from the same node instead. Either way a frame with a high
-//! identifier waits while lower ones keep the wire busy: during a gateway's SDO
-//! set-up of two drives, answered back to back, its heartbeat (0x77F) can wait
-//! many milliseconds for a gap, as on a real bus.
+//! Who takes part in arbitration: the gateway is one node with one transmit
+//! queue sent in order (SocketCAN keeps a socket's frames in order), so only its
+//! oldest waiting frame competes; the drives' frames each compete, as the frames
+//! of several nodes (and of a controller's several mailboxes) do. A frame with a
+//! high identifier waits while other nodes' lower ones keep the wire busy, and
+//! the frames behind it in its node's queue wait with it.
 //!
 //! Time comes in only as arguments: the same model runs in the serve loop on the
 //! host's clock and in tests on made-up instants.
