@@ -179,9 +179,10 @@ fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
 
-/// A record's trial time as the log's log_time and the live message's timestamp.
-fn t_ns(t: f64) -> u64 {
-    (t * 1e9) as u64
+/// A record's trial time as the log's log_time and the live message's timestamp:
+/// the trial's start (the log's `clock` metadata) plus the time.
+fn t_ns(log: &TrialLog, t: f64) -> u64 {
+    log.clock.expect("the log's clock metadata").log_time_ns(t)
 }
 
 /// The trial ended as a complete trial does: its whole length, the log finished.
@@ -252,7 +253,7 @@ fn check_control(topic: &Value, log: &TrialLog, what: &str) -> (usize, usize) {
         let m = by_cycle.get(&cycle).unwrap_or_else(|| panic!("{what}: /control cycle {cycle} is not in the log"));
         // Both sides print the shortest round-trip decimal: the same double, or a bug.
         assert_eq!([f(&r[1]), f(&r[2])], m.q, "{what}: /control q at cycle {cycle}");
-        assert_eq!(ns(&r[3]), t_ns(m.t), "{what}: /control timestamp at cycle {cycle} (t = {} s)", m.t);
+        assert_eq!(ns(&r[3]), t_ns(log, m.t), "{what}: /control timestamp at cycle {cycle} (t = {} s)", m.t);
     }
     let (lo, hi) = (*seen.iter().min().unwrap(), *seen.iter().max().unwrap());
     let expected = log.control.iter().filter(|r| r.cycle % EVERY == 0 && (lo..=hi).contains(&r.cycle)).count();
@@ -264,7 +265,7 @@ fn check_control(topic: &Value, log: &TrialLog, what: &str) -> (usize, usize) {
 /// quaternion, every transform stamped with the message's time; the frames
 /// chain base → link1 → link2 → tip with the link lengths of the set-up.
 fn check_tf(topic: &Value, log: &TrialLog, what: &str) -> (usize, usize) {
-    let by_ns: HashMap<u64, _> = log.control.iter().map(|r| (t_ns(r.t), r)).collect();
+    let by_ns: HashMap<u64, _> = log.control.iter().map(|r| (t_ns(log, r.t), r)).collect();
     let mut seen = HashSet::new();
     let mut worst = 0.0f64;
     for r in topic["records"].as_array().unwrap() {
@@ -303,7 +304,7 @@ fn check_tf(topic: &Value, log: &TrialLog, what: &str) -> (usize, usize) {
 /// `/timing`: decimated like `/control`, each record one of the log's.
 fn check_timing(topic: &Value, log: &TrialLog, what: &str, total_cycles: usize) {
     assert_valid(topic, "/timing");
-    let logged: HashSet<(u64, u64)> = log.timing.iter().map(|r| (r.cycle, t_ns(r.t))).collect();
+    let logged: HashSet<(u64, u64)> = log.timing.iter().map(|r| (r.cycle, t_ns(log, r.t))).collect();
     let mut seen = HashSet::new();
     for r in topic["records"].as_array().unwrap() {
         let (cycle, ts) = (r[0].as_u64().unwrap(), ns(&r[1]));
@@ -324,8 +325,8 @@ fn check_events(topic: &Value, log: &TrialLog, from_ns: u64, what: &str) {
     let due: Vec<(u64, Value)> = log
         .events
         .iter()
-        .filter(|e| t_ns(e.t) >= from_ns)
-        .map(|e| (t_ns(e.t), serde_json::to_value(e).unwrap()))
+        .filter(|e| t_ns(log, e.t) >= from_ns)
+        .map(|e| (t_ns(log, e.t), serde_json::to_value(e).unwrap()))
         .collect();
     println!("{what}: /events received {}, the log has {} from the first /control received on", got.len(), due.len());
     for (ts, e) in &due {
@@ -333,7 +334,7 @@ fn check_events(topic: &Value, log: &TrialLog, from_ns: u64, what: &str) {
     }
     for (ts, g) in &got {
         assert!(
-            log.events.iter().any(|e| t_ns(e.t) == *ts && serde_json::to_value(e).unwrap() == **g),
+            log.events.iter().any(|e| t_ns(log, e.t) == *ts && serde_json::to_value(e).unwrap() == **g),
             "{what}: received event at {ts} ns is not the log's: {g}"
         );
     }
@@ -342,7 +343,7 @@ fn check_events(topic: &Value, log: &TrialLog, from_ns: u64, what: &str) {
 /// `/scene`: at most 20 Hz, on cycles that carry `/tf`.
 fn check_scene(topic: &Value, log: &TrialLog, what: &str) {
     assert_valid(topic, "/scene");
-    let by_ns: HashMap<u64, u64> = log.control.iter().map(|r| (t_ns(r.t), r.cycle)).collect();
+    let by_ns: HashMap<u64, u64> = log.control.iter().map(|r| (t_ns(log, r.t), r.cycle)).collect();
     let stamps: Vec<u64> = topic["records"].as_array().unwrap().iter().map(|r| ns(&r[0])).collect();
     for ts in &stamps {
         let cycle = by_ns.get(ts).unwrap_or_else(|| panic!("{what}: /scene at {ts} ns is no cycle's time"));
@@ -350,8 +351,12 @@ fn check_scene(topic: &Value, log: &TrialLog, what: &str) {
     }
     let gap = stamps.windows(2).map(|w| w[1].saturating_sub(w[0])).min().unwrap_or(u64::MAX);
     println!("{what}: /scene received {}, shortest interval {:.1} ms", stamps.len(), gap as f64 * 1e-6);
-    // 50 ms less a nanosecond: the stamps are truncated from f64 times.
-    assert!(gap >= 49_999_999, "{what}: /scene faster than 20 Hz: {gap} ns between two");
+    // At most 20 Hz: 50 cycles apart at the 1 ms period. Counted in cycles: the
+    // stamps are the cycles' wake-ups on the wall clock, each a little late by its
+    // own amount, so two 50 periods apart may be a few µs closer than 50 ms.
+    let cycles: Vec<u64> = stamps.iter().map(|ts| by_ns[ts]).collect();
+    let fewest = cycles.windows(2).map(|w| w[1].saturating_sub(w[0])).min().unwrap_or(u64::MAX);
+    assert!(fewest >= 50, "{what}: /scene faster than 20 Hz: {fewest} cycles between two");
 }
 
 /// l1 and l2 of the embedded default set-up (the one `gateway trial` runs).
