@@ -17,7 +17,7 @@ pub struct Supervisor {
     saturation_stop_cycles: u32,
     saturated_run: [u32; 2],
     period: f64,
-    last_sample: Option<(Vec2, u64)>,
+    last_sample: Option<(Vec2, u64, f64)>,
 }
 
 impl Supervisor {
@@ -112,12 +112,15 @@ impl Supervisor {
     }
 
     /// Check a fresh sample against the last one: a joint that moved farther than
-    /// `limits.max_joint_speed_deg_s` allows over the cycles between them was not
-    /// measured by its drive. Returns the joint (0-based).
-    pub fn check_motion(&mut self, q: &Vec2, cycle: u64) -> Option<usize> {
-        let prev = self.last_sample.replace((*q, cycle));
-        let (q0, c0) = prev?;
-        let dt = cycle.saturating_sub(c0).max(1) as f64 * self.period;
+    /// `limits.max_joint_speed_deg_s` allows over the time between them was not
+    /// measured by its drive. Returns the joint (0-based). The time is the longer
+    /// of the cycles between them times the period and the trial time `t` between
+    /// them: after a stall of the loop (periods skipped, not cycles) drives on
+    /// their own clock have moved on by the stall, not by one period.
+    pub fn check_motion(&mut self, q: &Vec2, cycle: u64, t: f64) -> Option<usize> {
+        let prev = self.last_sample.replace((*q, cycle, t));
+        let (q0, c0, t0) = prev?;
+        let dt = (cycle.saturating_sub(c0).max(1) as f64 * self.period).max(t - t0);
         (0..2).find(|&i| (q[i] - q0[i]).abs() > self.limits.max_joint_speed_deg_s[i].to_radians() * dt)
     }
 
@@ -167,6 +170,23 @@ mod tests {
             max_joint_speed_deg_s: [2000.0; 2],
         };
         Supervisor::new(limits, ArmParams::CICESE, 1e-3, 5, 3)
+    }
+
+    /// 2000 °/s allows 2° a period. A 5° step one cycle after the last sample is
+    /// no arm's, unless 10 ms of trial time passed (the loop stalled while the
+    /// drives' arm moved on); two cycles allow twice the step whatever the clock.
+    #[test]
+    fn a_step_is_judged_over_the_time_that_passed() {
+        let d = 5f64.to_radians();
+        let mut s = sup();
+        assert_eq!(s.check_motion(&Vec2::new(0.0, 1.0), 10, 0.010), None, "the first sample");
+        assert_eq!(s.check_motion(&Vec2::new(d, 1.0), 11, 0.011), Some(0), "5° in 1 ms");
+        let mut s = sup();
+        s.check_motion(&Vec2::new(0.0, 1.0), 10, 0.010);
+        assert_eq!(s.check_motion(&Vec2::new(d, 1.0), 11, 0.020), None, "5° in a 10 ms stall");
+        let mut s = sup();
+        s.check_motion(&Vec2::new(0.0, 1.0), 10, 0.010);
+        assert_eq!(s.check_motion(&Vec2::new(0.0, 1.0 + 3f64.to_radians()), 12, 0.010), None, "3° in 2 cycles");
     }
 
     #[test]

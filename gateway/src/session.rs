@@ -454,7 +454,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
         // The start posture is the drives' first sample, checked like every other.
         let q = Vec2::new(self.drives.feedback(0).q, self.drives.feedback(1).q);
         if (0..2).all(|j| self.drives.feedback(j).age == 0) {
-            if let Some(j) = self.sup.check_motion(&q, self.drives.cycle()) {
+            if let Some(j) = self.sup.check_motion(&q, self.drives.cycle(), self.tclock.cycle_t()) {
                 let drive = self.drives.drive_id(j);
                 self.begin_stop(StopReason::ImplausibleFeedback { drive, kind: ImplausibleKind::PositionStep });
                 return [0.0; 2];
