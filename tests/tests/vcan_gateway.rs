@@ -394,9 +394,13 @@ fn a_slow_set_up_still_boots_and_enables() {
         .filter(|e| matches!(e.event, gateway::log::Event::Drive(drivers::drive::DriveEvent::Configured { .. })))
         .map(|e| e.t)
         .fold(0.0, f64::max);
-    println!("slow set-up: both drives configured at t = {configured:.3} s; whole trial {wall:?}");
+    // The set-up comes before trial time 0: measured from the first event (a
+    // drive's boot-up, after the master's reset) to the last drive configured.
+    let first = log.events.iter().map(|e| e.t).fold(f64::INFINITY, f64::min);
+    let set_up = configured - first;
+    println!("slow set-up: both drives configured {set_up:.3} s after the first event; whole trial {wall:?}");
     // 20 ms per SDO and more than 30 SDOs per drive: the set-up really was slow.
-    assert!(configured > 0.6, "the set-up took only {configured} s: the delay did not apply");
+    assert!(set_up > 0.6, "the set-up took only {set_up} s: the delay did not apply");
 }
 
 /// The default trial against the emulator serving each shipped profile other
