@@ -119,10 +119,23 @@ pub fn assert_one_axis(log: &Path, what: &str) -> Axis {
     assert!(timing.1 >= control.1, "{what}: the stop's cycles come after the last control record");
     if let Some(truth) = axis.span_s("/truth") {
         // The emulator's cycles are the gateway's: each begins at the plant when
-        // its SYNC (or command) has crossed the link and the modelled wire.
-        for (end, a, b) in [("first", truth.0, timing.0), ("last", truth.1, timing.1)] {
-            assert!((a - b).abs() <= two, "{what}: /truth's {end} stamp {a} s, /timing's {b} s");
-        }
+        // its SYNC (or command) has crossed the link and the modelled wire. They
+        // start with the first cycle, and cover the last control cycle; in the
+        // stop they may end earlier than /timing (MIT mode's exit frames are no
+        // round of commands to the motors), never later.
+        assert!(
+            (truth.0 - timing.0).abs() <= two,
+            "{what}: /truth's first stamp {} s, /timing's {} s",
+            truth.0,
+            timing.0
+        );
+        assert!(
+            truth.1 >= control.1 - two && truth.1 <= timing.1 + two,
+            "{what}: /truth's last stamp {} s, the last /control {} s, /timing's last {} s",
+            truth.1,
+            control.1,
+            timing.1
+        );
     }
     axis
 }
