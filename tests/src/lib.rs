@@ -107,3 +107,21 @@ pub fn assert_same_trajectory(la: &gateway::log::TrialLog, lb: &gateway::log::Tr
         assert_eq!(x.tau, y.tau, "{what} cycle {}: tau differs", x.cycle);
     }
 }
+
+/// A fresh, empty folder for one test's files: `gw-<name>-<pid>` in the temp dir.
+pub fn tmpdir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("gw-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Run this workspace's `gateway` binary with `args` and wait for it.
+pub fn gateway(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(workspace_bin("gateway")).args(args).output().expect("run gateway")
+}
+
+/// A process's stdout and stderr, for assertion messages.
+pub fn text(o: &std::process::Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}

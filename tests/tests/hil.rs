@@ -11,10 +11,10 @@
 
 use gateway::log::{read_log, Event, GatewayEvent, StopReason};
 use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use system_tests::time_axis::assert_one_axis;
-use system_tests::{repo_root, workspace_bin, HIL_SLACK};
+use system_tests::{gateway, repo_root, text, workspace_bin, HIL_SLACK};
 
 /// One HIL trial at a time: each is two real-time processes, and two cores shared
 /// by several would measure each other, not the link.
@@ -24,19 +24,9 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// This test's folder `name` (see [`system_tests::tmpdir`]).
 fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("gw-hil-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn gateway(args: &[&str]) -> Output {
-    Command::new(workspace_bin("gateway")).args(args).output().expect("run gateway")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+    system_tests::tmpdir(&format!("hil-{name}"))
 }
 
 fn config(name: &str) -> String {

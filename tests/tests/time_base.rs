@@ -3,23 +3,12 @@
 //! channels' first and last stamps agree (read with the `mcap` crate).
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
 use system_tests::time_axis::assert_one_axis;
-use system_tests::workspace_bin;
+use system_tests::{gateway, text};
 
+/// This test's folder `name` (see [`system_tests::tmpdir`]).
 fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("gw-time-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn gateway(args: &[&str]) -> Output {
-    Command::new(workspace_bin("gateway")).args(args).output().expect("run gateway")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+    system_tests::tmpdir(&format!("time-{name}"))
 }
 
 #[test]
