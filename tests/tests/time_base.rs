@@ -13,6 +13,7 @@ fn tmpdir(name: &str) -> PathBuf {
 
 #[test]
 fn lockstep_and_real_time_logs_share_one_time_axis() {
+    let mut lockstep = None;
     for (how, extra) in [("lockstep", None), ("realtime", Some("--realtime"))] {
         let d = tmpdir(how);
         let mut args = vec!["trial", "--controller", "dahl", "--seconds", "1", "--out", d.to_str().unwrap()];
@@ -20,12 +21,22 @@ fn lockstep_and_real_time_logs_share_one_time_axis() {
         let o = gateway(&args);
         assert!(o.status.success(), "{how}: {}", text(&o));
         let axis = assert_one_axis(&d.join("dahl.mcap"), how);
-        // 1000 control records, a period apart: exactly so in lockstep; on the wall
-        // clock at least so (a missed period is skipped, never caught up).
         let (first, last) = axis.span_s("/control").unwrap();
-        match extra {
-            None => assert!((last - first - 0.999).abs() < 1e-6, "{how}: {first} … {last}"),
-            Some(_) => assert!(last - first >= 0.999 - 1e-6, "{how}: {first} … {last}"),
+        let count = axis.spans["/control"].2;
+        assert_eq!(count, 1000, "{how}: 1000 control records");
+        match lockstep {
+            // 1000 records a period apart: exactly so in lockstep.
+            None => {
+                assert!((last - first - 0.999).abs() < 1e-6, "{how}: {first} … {last}");
+                lockstep = Some((first, last));
+            }
+            // On the wall clock each cycle wakes at or after its deadline (a missed
+            // period is skipped, never caught up), so neither end is earlier than
+            // lockstep's; the span itself may be shorter by the first wake's lateness.
+            Some((l_first, l_last)) => {
+                assert!(first >= l_first - 1e-9, "{how}: the first record {first} s before its deadline {l_first} s");
+                assert!(last >= l_last - 1e-9, "{how}: the last record {last} s before its deadline {l_last} s");
+            }
         }
     }
 }
