@@ -1,29 +1,33 @@
-//! The gateway: the controllers and the contours they follow, the set-up, the
-//! real-time session over any drive protocol, safety, telemetry sinks and trial
-//! logs, and their offline review.
+//! The gateway's command line and its wiring: a trial or a run from a set-up
+//! ([`run`]), the in-process emulated drives ([`emulated`], `emulator` feature),
+//! the CANopen probe ([`probe`]) and parameter sweeps ([`sweep`]).
 //!
-//! The emulated drives come in only through the `emulator` feature ([`emulated`]),
-//! which `gateway trial` uses; a gateway for real drives builds without it.
+//! The pieces live in their own crates, each re-exported here under the name it
+//! has always had, so that one path (`gateway::config`, `gateway::log`, …) reaches
+//! them whichever crate holds them:
+//! - `gateway_core`: the real-time core (control, set-up, protocols, session,
+//!   safety, rt, the log writer and sinks); no plotting, no log reader, no async
+//!   runtime, no argument parser;
+//! - `review` (its figures with the `review` feature): the log reader, metrics,
+//!   report, identification, replay.
 
-pub mod bus_faults;
-pub mod config;
-pub mod control;
+pub use gateway_core::{bus_faults, config, control, protocols, record, rt, safety, session, sinks, trial_clock, view};
+pub use review::{identify, metrics};
+#[cfg(feature = "review")]
+pub use review::{replay, report};
+
+/// The trial log: the core's records and writer, and the review's reader.
+pub mod log {
+    pub use gateway_core::log::*;
+    pub use review::log::{framing, legacy, read};
+    pub use review::log::{
+        read_log, read_log_bytes, read_log_with, LogState, LoggedControl, MetadataCheck, SceneSnapshot, TrialLog,
+    };
+}
+
 #[cfg(feature = "emulator")]
 pub mod emulated;
-pub mod identify;
-pub mod log;
-pub mod metrics;
 pub mod probe;
-pub mod protocols;
-pub mod record;
-pub mod replay;
-pub mod report;
-pub mod rt;
 pub mod run;
-pub mod safety;
-pub mod session;
-pub mod sinks;
-#[cfg(feature = "emulator")]
+#[cfg(all(feature = "emulator", feature = "review"))]
 pub mod sweep;
-pub mod trial_clock;
-pub mod view;

@@ -44,6 +44,7 @@ enum Command {
     ///
     /// Writes summary.md, summary.json and the figures (PNG and SVG) in DIR; with
     /// two or more logs, a comparison against the first.
+    #[cfg(feature = "review")]
     Report(ReportArgs),
     /// Scan a CAN bus, read-only: which node ids answer, who they are, their state.
     ///
@@ -54,6 +55,7 @@ enum Command {
     ///
     /// Prints the fit with uncertainties and a [control.friction] snippet for the
     /// config.
+    #[cfg(feature = "review")]
     Identify(IdentifyArgs),
     /// Run a controller again on a trial's logged measurements and compare its
     /// torques with the logged ones.
@@ -62,11 +64,12 @@ enum Command {
     /// (--config, --controller): a regression check of a code or gain change
     /// against real trials. Prints max and RMS difference and the first cycle that
     /// differs; writes a figure with --out.
+    #[cfg(feature = "review")]
     Replay(ReplayArgs),
     /// Many trials over grids and random draws of any set-up field, on all cores or
     /// as shards (`--shard K/N`, then `gateway sweep merge DIR`): results.csv and a
     /// report of the distributions.
-    #[cfg(feature = "emulator")]
+    #[cfg(all(feature = "emulator", feature = "review"))]
     Sweep(gateway::sweep::SweepArgs),
     /// Print a shell completion script on stdout.
     Completions {
@@ -143,6 +146,7 @@ struct TrialArgs {
 }
 
 /// The live view's options, shared by `trial` and `run`.
+#[cfg(feature = "live")]
 #[derive(clap::Args)]
 struct LiveArgs {
     /// Serve the trial live to Foxglove (its WebSocket protocol) on ADDR: host:port,
@@ -158,10 +162,12 @@ struct LiveArgs {
     live_rate: Option<gateway::sinks::live::Rate>,
 }
 
+#[cfg(feature = "live")]
 fn live_rate(s: &str) -> Result<gateway::sinks::live::Rate, String> {
     gateway::sinks::live::Rate::parse(s)
 }
 
+#[cfg(feature = "live")]
 impl LiveArgs {
     /// `[sinks.live]` of the set-up, as the options ask (a table in the file is
     /// kept when no option is given).
@@ -177,6 +183,18 @@ impl LiveArgs {
         settings.rate_hz.every(setup.period)?;
         let table = toml::Value::try_from(&settings).map_err(|e| e.to_string())?;
         setup.sinks.insert("live".into(), table);
+        Ok(())
+    }
+}
+
+/// Without the live view (no `live` feature) there are no options for it.
+#[cfg(not(feature = "live"))]
+#[derive(clap::Args)]
+struct LiveArgs {}
+
+#[cfg(not(feature = "live"))]
+impl LiveArgs {
+    fn apply(&self, _: &mut Setup) -> Result<(), String> {
         Ok(())
     }
 }
@@ -211,6 +229,7 @@ struct CheckConfigArgs {
     file: PathBuf,
 }
 
+#[cfg(feature = "review")]
 #[derive(clap::Args)]
 struct ReportArgs {
     /// Trial logs; the first is the baseline of the comparison.
@@ -224,6 +243,7 @@ struct ReportArgs {
     steady_from: Option<f64>,
 }
 
+#[cfg(feature = "review")]
 #[derive(clap::Args)]
 struct ReplayArgs {
     /// Trial log to replay (a truncated one replays what it holds).
@@ -244,6 +264,7 @@ struct ReplayArgs {
     out: Option<PathBuf>,
 }
 
+#[cfg(feature = "review")]
 #[derive(clap::Args)]
 struct IdentifyArgs {
     /// Trial log to fit.
@@ -264,6 +285,7 @@ fn positive_seconds(v: &str) -> Result<f64, String> {
     }
 }
 
+#[cfg(feature = "review")]
 /// A time in s for --steady-from: finite and ≥ 0.
 fn non_negative_seconds(v: &str) -> Result<f64, String> {
     let s: f64 = v.parse().map_err(|_| format!("not a number: `{v}`"))?;
@@ -276,14 +298,7 @@ fn non_negative_seconds(v: &str) -> Result<f64, String> {
 
 fn main() -> ExitCode {
     let command = Cli::parse().command;
-    if matches!(
-        command,
-        Command::CheckConfig(_)
-            | Command::Report(_)
-            | Command::Identify(_)
-            | Command::Replay(_)
-            | Command::Completions { .. }
-    ) {
+    if matches!(command, Command::CheckConfig(_) | Command::Completions { .. }) || review_command(&command) {
         // A reader that stops early (`gateway check-config … | head`) ends these
         // commands' output, as for any command-line tool, instead of a panic on
         // the closed pipe. Not `trial`, `run` or `probe`: they own a bus and must
@@ -296,11 +311,14 @@ fn main() -> ExitCode {
         Command::Trial(a) => trial(a),
         Command::Run(a) => run(a),
         Command::CheckConfig(a) => check_config(a),
+        #[cfg(feature = "review")]
         Command::Report(a) => report(a),
+        #[cfg(feature = "review")]
         Command::Identify(a) => identify(a),
+        #[cfg(feature = "review")]
         Command::Replay(a) => replay(a),
         Command::Probe(a) => gateway::probe::run(a),
-        #[cfg(feature = "emulator")]
+        #[cfg(all(feature = "emulator", feature = "review"))]
         Command::Sweep(a) => gateway::sweep::main(a),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "gateway", &mut std::io::stdout());
@@ -314,6 +332,17 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// True for the offline review commands (they read files and write text).
+#[cfg(feature = "review")]
+fn review_command(c: &Command) -> bool {
+    matches!(c, Command::Report(_) | Command::Identify(_) | Command::Replay(_))
+}
+
+#[cfg(not(feature = "review"))]
+fn review_command(_: &Command) -> bool {
+    false
 }
 
 /// A progress bar on stderr: redrawn in place on a terminal, a line per quarter
@@ -338,6 +367,7 @@ fn progress_bar(label: &str, done: u64, total: u64, last: &mut Option<u64>) {
     }
 }
 
+#[cfg(feature = "review")]
 fn identify(a: IdentifyArgs) -> Result<(), String> {
     let log = gateway::log::read_log_with(&a.file, false)?;
     let name = a.file.display().to_string();
@@ -385,6 +415,7 @@ fn identify(a: IdentifyArgs) -> Result<(), String> {
     Ok(())
 }
 
+#[cfg(feature = "review")]
 fn report(a: ReportArgs) -> Result<(), String> {
     let out = a.out.unwrap_or_else(|| a.logs[0].parent().unwrap_or(Path::new(".")).join("report"));
     let r = gateway::report::report(&a.logs, &out, a.steady_from)?;
@@ -396,6 +427,7 @@ fn report(a: ReportArgs) -> Result<(), String> {
     Ok(())
 }
 
+#[cfg(feature = "review")]
 fn replay(a: ReplayArgs) -> Result<(), String> {
     let log = gateway::log::read_log_with(&a.file, false)?;
     let setup = match &a.config {
@@ -607,6 +639,7 @@ fn execute(p: Plan) -> Result<(), String> {
             break;
         }
     }
+    #[cfg(feature = "live")]
     gateway::sinks::live::close_servers();
     print_table(&results, seconds, papers_arm);
     let failed: Vec<String> = results

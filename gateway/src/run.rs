@@ -382,25 +382,13 @@ pub fn is_clean(reason: StopReason) -> bool {
     reason == StopReason::Completed
 }
 
-/// Install SIGINT/SIGTERM handling on a small tokio runtime: the flag is set and the
-/// loop goes into the safe stop.
+/// Set `stop` on SIGINT or SIGTERM, so that the loop goes into the safe stop.
+/// signal-hook's flag handler only stores to the atomic (async-signal-safe), so no
+/// thread or runtime is needed; the control loop reads the flag each cycle.
 pub fn watch_signals(stop: Arc<AtomicBool>) {
-    std::thread::Builder::new()
-        .name("signals".into())
-        .spawn(move || {
-            let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else { return };
-            rt.block_on(async move {
-                use tokio::signal::unix::{signal, SignalKind};
-                let (Ok(mut int), Ok(mut term)) = (signal(SignalKind::interrupt()), signal(SignalKind::terminate()))
-                else {
-                    return;
-                };
-                tokio::select! {
-                    _ = int.recv() => {}
-                    _ = term.recv() => {}
-                }
-                stop.store(true, Ordering::Relaxed);
-            });
-        })
-        .ok();
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
+            eprintln!("warning: signal {sig} not watched ({e}); the trial ends only at its end or on a fault");
+        }
+    }
 }

@@ -5,6 +5,8 @@
 pub mod arm_view;
 pub mod foxglove;
 pub mod protocol;
+#[cfg(feature = "server")]
 pub mod server;
 
+#[cfg(feature = "server")]
 pub use server::{parse_addr, ChannelId, ChannelSpec, ClientReport, Config, Server, ServerStats, DEFAULT_ADDR};

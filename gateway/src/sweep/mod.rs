@@ -82,21 +82,7 @@ fn parse_shard(s: &str) -> Result<(u64, u64), String> {
     }
 }
 
-/// What the sweep writes beside its results, for `merge` and the report.
-#[derive(serde::Serialize, serde::Deserialize, Debug, Clone, PartialEq)]
-pub struct Manifest {
-    /// The spec, as it was given on the command line.
-    pub spec: String,
-    /// Trials in the whole sweep.
-    pub trials: u64,
-    /// The result columns that are axis values.
-    pub axes: Vec<String>,
-    /// Controllers, in order.
-    pub controllers: Vec<String>,
-}
-
-/// The manifest's name in the output directory.
-pub const MANIFEST: &str = "sweep.json";
+pub use review::sweep_files::{read_manifest, Manifest, MANIFEST};
 
 /// What a sweep run did.
 #[derive(Debug, Clone)]
@@ -187,14 +173,6 @@ fn merge(dir: &Path) -> Result<(), String> {
     let r = crate::report::sweep::report(dir)?;
     println!("wrote the report: {}", r.display());
     Ok(())
-}
-
-/// The manifest of the sweep in `dir`.
-pub fn read_manifest(dir: &Path) -> Result<Manifest, String> {
-    let p = dir.join(MANIFEST);
-    let text =
-        std::fs::read_to_string(&p).map_err(|e| format!("{}: {e} (not a sweep's output directory?)", p.display()))?;
-    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
 }
 
 /// Run the trials of `spec` that `opts` selects on `opts.jobs` threads and write

@@ -19,8 +19,7 @@ use crate::control::ControllerKind;
 use crate::metrics::improvement_percent;
 use std::path::{Path, PathBuf};
 
-/// The merged (or unsharded) result file's name.
-pub const RESULTS: &str = "results.csv";
+pub use review::sweep_files::{line, parse, RESULTS};
 
 /// One trial's row, as cells.
 #[derive(Debug, Clone, PartialEq)]
@@ -105,22 +104,6 @@ pub fn row(spec: &SweepSpec, t: &super::spec::TrialValues, outcome: &Result<Vec<
     Row { index: t.index, cells }
 }
 
-/// One CSV field, quoted when it must be.
-fn field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
-/// One CSV line, with its line feed.
-pub fn line(cells: &[String]) -> String {
-    let mut s = cells.iter().map(|c| field(c)).collect::<Vec<_>>().join(",");
-    s.push('\n');
-    s
-}
-
 /// Write `header` and `rows` (sorted by index here) to `path`, through a temporary
 /// file renamed into place, so a reader never sees half a file.
 pub fn write(path: &Path, header: &[String], rows: &mut [Row]) -> Result<(), String> {
@@ -132,43 +115,6 @@ pub fn write(path: &Path, header: &[String], rows: &mut [Row]) -> Result<(), Str
     let tmp = path.with_extension("csv.partial");
     std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
     std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
-}
-
-/// Split CSV text into records of fields (RFC 4180 quoting).
-pub fn parse(text: &str) -> Result<Vec<Vec<String>>, String> {
-    let mut records = Vec::new();
-    let (mut rec, mut cur, mut quoted, mut chars) = (Vec::new(), String::new(), false, text.chars().peekable());
-    let mut line = 1;
-    while let Some(c) = chars.next() {
-        match (quoted, c) {
-            (true, '"') if chars.peek() == Some(&'"') => {
-                chars.next();
-                cur.push('"');
-            }
-            (true, '"') => quoted = false,
-            (true, c) => {
-                line += usize::from(c == '\n');
-                cur.push(c);
-            }
-            (false, '"') if cur.is_empty() => quoted = true,
-            (false, ',') => rec.push(std::mem::take(&mut cur)),
-            (false, '\r') if chars.peek() == Some(&'\n') => {}
-            (false, '\n') => {
-                rec.push(std::mem::take(&mut cur));
-                records.push(std::mem::take(&mut rec));
-                line += 1;
-            }
-            (false, c) => cur.push(c),
-        }
-    }
-    if quoted {
-        return Err(format!("line {line}: a quoted field is not closed"));
-    }
-    if !cur.is_empty() || !rec.is_empty() {
-        rec.push(cur);
-        records.push(rec);
-    }
-    Ok(records)
 }
 
 /// A shard's result file: `results-shard-K-of-N.csv`.

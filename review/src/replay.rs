@@ -10,11 +10,11 @@
 //! cycle it touches. Replay stops at the first gap in the cycle numbers (a damaged
 //! log): past it the controller's state would no longer be the trial's.
 
-use crate::config::Setup;
-use crate::control::{Controller, ControllerKind, Measurement, WithController};
 use crate::log::{LoggedControl, TrialLog};
-use crate::safety::saturate;
 use arm::Vec2;
+use gateway_core::config::Setup;
+use gateway_core::control::{Controller, ControllerKind, Measurement, WithController};
+use gateway_core::safety::saturate;
 use serde::Serialize;
 
 /// What a replay found.

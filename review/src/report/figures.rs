@@ -1,10 +1,10 @@
 //! The report's figures, as PNG and SVG: the paper's Figs. 4–8, the timing
 //! histograms and, for a HIL trial, the true contouring error beside the measured. Text is drawn with a bundled font, so no system fonts are needed.
 
-use crate::control::Contour;
 use crate::log::LoggedControl;
 use crate::log::TrialLog;
 use arm::Vec2;
+use gateway_core::control::Contour;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;

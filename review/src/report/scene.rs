@@ -294,7 +294,7 @@ pub fn place(snap: &SceneSnapshot) -> PlacedScene {
     out
 }
 
-/// The legend's words for the arm view's entities ([`crate::view`]); another
+/// The legend's words for the arm view's entities ([`gateway_core::view`]); another
 /// entity is listed by its id.
 fn describe(id: &str) -> String {
     match id {
@@ -708,9 +708,9 @@ pub fn draw_files(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Setup;
-    use crate::record::ControlRecord;
-    use crate::view::ArmView;
+    use gateway_core::config::Setup;
+    use gateway_core::record::ControlRecord;
+    use gateway_core::view::ArmView;
     use live::foxglove::FrameTransform;
 
     /// The view of the default set-up after `seconds` of the tip moving along an
@@ -852,7 +852,7 @@ mod tests {
     #[test]
     fn the_report_draws_a_scene_only_from_a_log_with_one() {
         use crate::log::{LogItem, Sink};
-        use crate::sinks::mcap::McapSink;
+        use gateway_core::sinks::mcap::McapSink;
         let setup = Setup::embedded_default();
         let dir = std::env::temp_dir().join(format!("gateway-scene-report-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -860,7 +860,7 @@ mod tests {
             let view = with_view.then(|| ArmView::of(&setup));
             let path = dir.join(format!("{name}.mcap"));
             let mut sink =
-                McapSink::<crate::control::FieldLoopRecord>::create(&path, &Default::default(), view).unwrap();
+                McapSink::<gateway_core::control::FieldLoopRecord>::create(&path, &Default::default(), view).unwrap();
             for k in 0..300u64 {
                 let q = [1.0 + 1e-3 * k as f64, 1.7];
                 let y = arm::forward(&setup.arm, &arm::Vec2::new(q[0], q[1]));

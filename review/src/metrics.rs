@@ -1,6 +1,6 @@
 //! Figures of merit computed from `/control` records.
 
-use crate::record::ControlRecord;
+use gateway_core::record::ControlRecord;
 
 /// Contouring-error figures over the steady-state window.
 #[derive(Debug, Clone, Copy, PartialEq)]

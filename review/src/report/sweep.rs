@@ -3,7 +3,7 @@
 //! trials with the command that re-runs each alone.
 
 use super::figures::{err, register_font};
-use crate::sweep::{read_manifest, results, Manifest};
+use crate::sweep_files::{self as results, read_manifest, Manifest};
 use plotters::prelude::*;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -7,10 +7,10 @@
 
 use super::checksum::{self, Seal};
 use super::framing::{self, Damage, DataCrc};
-use crate::control::FieldLoopRecord;
 use crate::log::items::{CanRecord, Event, EventRecord, GatewayEvent, StopReason, TimingRecord};
-use crate::record::ControlRecord;
 use drivers::drive::DriveEvent;
+use gateway_core::control::FieldLoopRecord;
+use gateway_core::record::ControlRecord;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -85,7 +85,7 @@ pub struct TrialLog {
     pub scene: Option<SceneSnapshot>,
     /// Where trial time 0 lies (the `clock` metadata), when its checksum holds;
     /// `None` for a log from before the one time base (its times start at 0 ns).
-    pub clock: Option<crate::trial_clock::TrialStart>,
+    pub clock: Option<gateway_core::trial_clock::TrialStart>,
     /// `/truth`: what the emulated arm really did, per cycle (HIL trials).
     pub truth: Vec<super::TruthRecord>,
     /// The `trial` metadata record (config, versions), if it was found, verified
@@ -199,7 +199,7 @@ pub fn read_log_bytes(bytes: &[u8], with_can: bool) -> Result<TrialLog, String> 
     log.metadata = scan.metadata.map(|(_, m)| m).unwrap_or_default();
     log.clock = scan.clock.filter(|m| checksum::check(m) == Seal::Matches).and_then(|m| {
         let n = |k: &str| m.get(k).and_then(|v| v.parse::<u64>().ok());
-        Some(crate::trial_clock::TrialStart {
+        Some(gateway_core::trial_clock::TrialStart {
             unix_ns: n("start_unix_ns")?,
             monotonic_ns: n("start_monotonic_ns")?,
             wall_clock: m.get("time_base").is_some_and(|v| v.starts_with("wall")),

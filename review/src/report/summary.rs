@@ -3,12 +3,12 @@
 //! config only once the log's metadata verified (pure functions).
 
 use super::evidence::{timing_evidence, truth_figures, TimingEvidence, TruthFigures};
-use crate::control::Contour;
 use crate::log::{CanRecord, EventRecord, LogState, TimingRecord, TrialLog};
 use crate::log::{Event, GatewayEvent, LoggedControl};
 use crate::metrics::contouring;
 use arm::{ArmParams, Vec2};
 use drivers::drive::{DriveEvent, PowerState};
+use gateway_core::control::Contour;
 use serde::Serialize;
 use std::collections::BTreeMap;
 

@@ -68,10 +68,12 @@ pub trait TrialSink<R>: Sink<R> + Sized + 'static {
 }
 
 /// Declares each sink's module and [`for_trial`], which starts every sink a trial
-/// asks for.
+/// asks for. A sink behind a cargo feature (`if "feature"`) is still a known name
+/// without it, so that a set-up asking for it gets an error saying what the build
+/// lacks rather than "no such sink".
 macro_rules! sinks {
-    ($($(#[$doc:meta])* $module:ident::$ty:ident,)*) => {
-        $($(#[$doc])* pub mod $module;)*
+    ($($(#[$doc:meta])* $module:ident::$ty:ident $(if $feature:literal)?,)*) => {
+        $($(#[$doc])* $(#[cfg(feature = $feature)])? pub mod $module;)*
 
         /// Every sink's name: its module's, and its `[sinks.<name>]` table.
         pub const NAMES: &[&str] = &[$(stringify!($module),)*];
@@ -82,9 +84,20 @@ macro_rules! sinks {
         ) -> Result<Vec<Box<dyn Sink<R>>>, String> {
             let mut out: Vec<Box<dyn Sink<R>>> = Vec::new();
             $(
+                $(#[cfg(feature = $feature)])?
                 if let Some(s) = <$module::$ty<R> as TrialSink<R>>::for_trial(t)? {
                     out.push(Box::new(s));
                 }
+                $(
+                    #[cfg(not(feature = $feature))]
+                    if t.settings(stringify!($module)).is_some() {
+                        return Err(format!(
+                            "[sinks.{}]: this gateway was built without its `{}` feature",
+                            stringify!($module),
+                            $feature
+                        ));
+                    }
+                )?
             )*
             Ok(out)
         }
@@ -95,5 +108,5 @@ sinks! {
     /// The trial log file.
     mcap::McapSink,
     /// The live view (Foxglove WebSocket), when `[sinks.live]` asks for it.
-    live::LiveSink,
+    live::LiveSink if "live",
 }

@@ -5,14 +5,13 @@ pub mod evidence;
 pub mod figures;
 pub mod scene;
 pub mod summary;
-#[cfg(feature = "emulator")]
 pub mod sweep;
 
-use crate::config::Setup;
 use crate::log::framing::counts;
 use crate::log::{read_log, LogState, MetadataCheck, TrialLog};
 use crate::metrics::improvement_percent;
 use figures::{draw_all, Trace};
+use gateway_core::config::Setup;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 pub use summary::{summarize, summarize_with_arm, Basis, Counted, FrameCounters, TrialSummary};
@@ -123,7 +122,7 @@ pub fn review(log: &TrialLog, file: &str, steady_from: Option<f64>) -> Reviewed 
     let basis = setup.as_ref().map(|s| Basis {
         bitrate: s.bus.bitrate,
         period: s.period,
-        cycle_start_id: crate::protocols::cycle_start_id(s),
+        cycle_start_id: gateway_core::protocols::cycle_start_id(s),
     });
     let mut summary = summarize_with_arm(
         log,

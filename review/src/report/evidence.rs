@@ -8,9 +8,9 @@
 //! with the latencies that separate them.
 
 use super::summary::{percentiles, Percentiles};
-use crate::control::Contour;
 use crate::log::{TimingRecord, TruthRecord};
 use arm::{ArmParams, Vec2};
+use gateway_core::control::Contour;
 use serde::Serialize;
 
 /// A count over a trial, and the same per 10 000 cycles, so that trials of
@@ -211,7 +211,7 @@ pub fn truth_figures(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::contour::CircleField;
+    use gateway_core::control::contour::CircleField;
 
     fn timing(t: f64, work_us: f64) -> TimingRecord {
         TimingRecord { t, work_us, ..Default::default() }

@@ -1,0 +1,85 @@
+//! A sweep's output directory as files: the manifest (`sweep.json`) and the results
+//! table (`results.csv`, RFC 4180), one dialect written by `gateway sweep` and
+//! read by its report ([`crate::report::sweep`]), so neither needs the other.
+
+use std::path::Path;
+
+/// The merged (or unsharded) result file's name.
+pub const RESULTS: &str = "results.csv";
+
+/// What the sweep writes beside its results, for `merge` and the report.
+#[derive(serde::Serialize, serde::Deserialize, Debug, Clone, PartialEq)]
+pub struct Manifest {
+    /// The spec, as it was given on the command line.
+    pub spec: String,
+    /// Trials in the whole sweep.
+    pub trials: u64,
+    /// The result columns that are axis values.
+    pub axes: Vec<String>,
+    /// Controllers, in order.
+    pub controllers: Vec<String>,
+}
+
+/// The manifest's name in the output directory.
+pub const MANIFEST: &str = "sweep.json";
+
+/// The manifest of the sweep in `dir`.
+pub fn read_manifest(dir: &Path) -> Result<Manifest, String> {
+    let p = dir.join(MANIFEST);
+    let text =
+        std::fs::read_to_string(&p).map_err(|e| format!("{}: {e} (not a sweep's output directory?)", p.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
+}
+
+/// One CSV field, quoted when it must be.
+fn field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// One CSV line, with its line feed.
+pub fn line(cells: &[String]) -> String {
+    let mut s = cells.iter().map(|c| field(c)).collect::<Vec<_>>().join(",");
+    s.push('\n');
+    s
+}
+
+/// Split CSV text into records of fields (RFC 4180 quoting).
+pub fn parse(text: &str) -> Result<Vec<Vec<String>>, String> {
+    let mut records = Vec::new();
+    let (mut rec, mut cur, mut quoted, mut chars) = (Vec::new(), String::new(), false, text.chars().peekable());
+    let mut line = 1;
+    while let Some(c) = chars.next() {
+        match (quoted, c) {
+            (true, '"') if chars.peek() == Some(&'"') => {
+                chars.next();
+                cur.push('"');
+            }
+            (true, '"') => quoted = false,
+            (true, c) => {
+                line += usize::from(c == '\n');
+                cur.push(c);
+            }
+            (false, '"') if cur.is_empty() => quoted = true,
+            (false, ',') => rec.push(std::mem::take(&mut cur)),
+            (false, '\r') if chars.peek() == Some(&'\n') => {}
+            (false, '\n') => {
+                rec.push(std::mem::take(&mut cur));
+                records.push(std::mem::take(&mut rec));
+                line += 1;
+            }
+            (false, c) => cur.push(c),
+        }
+    }
+    if quoted {
+        return Err(format!("line {line}: a quoted field is not closed"));
+    }
+    if !cur.is_empty() || !rec.is_empty() {
+        rec.push(cur);
+        records.push(rec);
+    }
+    Ok(records)
+}
