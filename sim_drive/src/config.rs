@@ -7,11 +7,11 @@
 //! cannot work, by dotted field path, for the caller to locate in the file.
 
 use crate::disturbances::{self, DisturbanceSpec};
-use crate::emulator::DriveModels;
 use crate::faults::FaultSpec;
 use crate::front::cia402::CiaDrives;
 use crate::front::mit::MitDrives;
 use crate::front::odrive::OdriveDrives;
+use crate::front::DriveModels;
 use crate::plant::PlantConfig;
 use arm::range::{above, sig, within};
 use arm::ArmParams;

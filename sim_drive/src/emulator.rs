@@ -1,58 +1,24 @@
-//! Two emulated drives on one bus with the arm behind them, sans-IO: CiA 402 CST
-//! drives, ODrive axes or MIT-mode motors, as the set-up's protocol names
-//! ([`DriveModels`]; each protocol's drives are a module of [`crate::front`]).
+//! Two emulated drives on one bus with the arm behind them, sans-IO: the drives
+//! of the set-up's protocol ([`DriveModels`]; each protocol's drives are a front
+//! in [`crate::front`], which this module reaches through the registry's
+//! [`AnyFront`] only, naming no protocol).
 //!
 //! Frames and time in, frames out; the same object runs over vcan, over the
 //! in-memory bus and in tests.
 
-use crate::disturbances::{DisturbanceEvent, DisturbanceSpec, Schedule};
+use crate::disturbances::{DisturbanceSpec, Schedule};
 use crate::faults::{FaultKind, FaultSpec};
-use crate::front::cia402::{CiaDrives, CiaFront};
-use crate::front::mit::{MitDrives, MitFront};
-use crate::front::odrive::{OdriveDrives, OdriveFront};
-use crate::front::{Core, FrameClass};
+use crate::front::{AnyFront, Core, FrameClass, Registered};
 use crate::plant::{Plant, PlantConfig};
 use arm::ArmParams;
-use drivers::device::{profile, CstDevice, DeviceEvent};
-use drivers::eds::{Eds, EdsError};
-use drivers::mit::device::MitEvent;
-use drivers::odrive::device::AxisEvent;
+use drivers::device::profile;
+use drivers::eds::Eds;
 use drivers::time::Instant;
 use drivers::Frame;
-use serde::Serialize;
 use std::collections::VecDeque;
 
-/// How the physics advances.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Pacing {
-    /// Every cycle (SYNC, or round of commands) advances exactly one period:
-    /// deterministic on any machine.
-    Lockstep,
-    /// The physics follows the time between cycles (microsecond clock passed in).
-    Realtime,
-}
-
-/// The drives in front of the plant, by protocol.
-#[derive(Debug, Clone, PartialEq)]
-pub enum DriveModels {
-    /// CiA 402 drives in cyclic synchronous torque mode.
-    Cia402(CiaDrives),
-    /// ODrive axes over CANSimple.
-    Odrive(OdriveDrives),
-    /// MIT-mode motors.
-    Mit(MitDrives),
-}
-
-impl DriveModels {
-    /// The drives' ids on the bus, joint order.
-    pub fn nodes(&self) -> Vec<u8> {
-        match self {
-            DriveModels::Cia402(d) => d.units.iter().map(|u| u.node).collect(),
-            DriveModels::Odrive(d) => d.axes.iter().map(|a| a.node).collect(),
-            DriveModels::Mit(d) => d.drives.iter().map(|m| m.node).collect(),
-        }
-    }
-}
+pub use crate::front::{DriveModels, EmulatorError, EmulatorEvent, Pacing};
+pub use crate::report::{Summary, TruthRecord};
 
 /// Everything the emulator needs.
 #[derive(Debug, Clone)]
@@ -97,182 +63,10 @@ impl EmulatorConfig {
     }
 }
 
-/// What the emulator did, for its log and for tests.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
-pub struct Summary {
-    /// Cycles handled: SYNCs, or rounds of commands for a protocol without SYNC.
-    pub syncs: u64,
-    /// Simulated time, s.
-    pub sim_time: f64,
-    /// Frames sent (after faults).
-    pub sent: u64,
-    /// Frames a fault swallowed.
-    pub dropped: u64,
-    /// Frames received.
-    pub received: u64,
-    /// Frames addressed to a drive that it found malformed.
-    pub bad_frames: u64,
-    /// Cycles with torque applied on at least one joint.
-    pub torque_syncs: u64,
-    /// True joint angles at the end, rad.
-    pub q: [f64; 2],
-    /// True joint velocities at the end, rad/s.
-    pub qd: [f64; 2],
-    /// Torque acting at the end, N·m.
-    pub tau: [f64; 2],
-    /// Connection losses the drives noticed (heartbeat, RPDO deadline, watchdog).
-    pub comm_losses: u64,
-    /// The serve loop modelled the wire ([`crate::wire`]); the wire's figures
-    /// below are 0 otherwise.
-    pub bus_model: bool,
-    /// Frames the modelled wire carried, both ways.
-    pub wire_frames: u64,
-    /// The modelled wire's load over the run: busy time (every frame's bits
-    /// through its intermission) over elapsed time, %.
-    pub bus_load_percent: f64,
-    /// Frames the modelled wire delivered late: more than one period after they
-    /// were ready ([`crate::wire`]).
-    pub late_frames: u64,
-    /// The longest a frame waited for the modelled wire (arbitration lost, the
-    /// wire busy), µs.
-    pub max_queueing_us: f64,
-    /// The most frames waiting for the modelled wire at once.
-    pub max_backlog: u64,
-    /// Frames a full transmit queue of the modelled wire refused.
-    pub wire_refused: u64,
-    /// The drives' processing delay: a frame a drive sends in answer to one it
-    /// received is ready this long after that one's end of frame, µs.
-    pub processing_delay_us: u64,
-    /// The drives' clock against the host's, ppm: the emulator's clock runs at
-    /// (1 + ppm·10⁻⁶) of the host's.
-    pub drift_ppm: f64,
-}
-
-/// The plant's truth at one cycle: what the arm really did.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
-pub struct TruthRecord {
-    /// Cycle number (1 = first).
-    pub sync: u64,
-    /// Simulated time, s.
-    pub t: f64,
-    /// True angles, rad.
-    pub q: [f64; 2],
-    /// True velocities, rad/s.
-    pub qd: [f64; 2],
-    /// Friction state z.
-    pub z: [f64; 2],
-    /// Torque acting from this instant for the coming period, N·m.
-    pub tau: [f64; 2],
-    /// Encoder counts sent (CiA 402), or the plant's counts at its resolution.
-    pub counts: [i32; 2],
-    /// The `[[disturbances]]` acting at the end of the period that ended here: bit
-    /// i for entry i.
-    pub disturbances: u16,
-    /// The force on the tip from outside (tip forces, a hand holding it), N, base
-    /// frame.
-    pub f_ext: [f64; 2],
-    /// Joint torques from outside the motors, N·m: Jᵀ f_ext plus, on a blocked
-    /// joint, the obstacle's torque that keeps it still.
-    pub tau_ext: [f64; 2],
-    /// When this cycle began in the emulator, ns. Served by [`crate::run`]: the
-    /// host's CLOCK_MONOTONIC (which another process on the host shares), at the
-    /// end of frame of the SYNC on the modelled wire (without the model: when the
-    /// SYNC came from the transport); for a protocol without SYNC, of the command
-    /// that began the round. Reached directly: the instant the caller passed, on
-    /// its own clock. In lockstep too, the same clock.
-    pub mono_ns: u64,
-    /// Per joint, when the torque in `tau` took effect, on the clock of
-    /// `mono_ns`. CiA 402: the SYNC at which the drive applied the target torque
-    /// its RPDO brought during the period before (cyclic synchronous mode delays
-    /// a command one period), so equal to `mono_ns`. ODrive and MIT mode, whose
-    /// commands act the moment they arrive: the end of frame of the joint's last
-    /// torque command before this cycle began, or when a watchdog, a timeout or a
-    /// fault last changed the torque. 0: no torque command yet.
-    pub applied_mono_ns: [u64; 2],
-    /// Frames the modelled wire delivered late so far (0 without the bus model).
-    pub late_frames: u64,
-    /// The modelled wire's load so far, % (0 without the bus model).
-    pub bus_load_percent: f64,
-}
-
-/// Something a drive noticed, for the emulator's log.
-#[derive(Debug, Clone, PartialEq)]
-pub enum EmulatorEvent {
-    /// A CiA 402 drive's event (a connection loss and its reaction).
-    Cia(DeviceEvent),
-    /// An ODrive axis's (its watchdog, a silent master, a state change).
-    Odrive(AxisEvent),
-    /// An MIT-mode motor's (motor mode, its CAN timeout, a silent master).
-    Mit(MitEvent),
-    /// A disturbance in the plant began or ended (node 0: no drive's).
-    Disturbance(DisturbanceEvent),
-}
-
-impl std::fmt::Display for EmulatorEvent {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            EmulatorEvent::Cia(DeviceEvent::CommunicationLost { cause, action }) => {
-                write!(f, "connection lost ({cause:?}): {action:?}")
-            }
-            EmulatorEvent::Cia(e) => write!(f, "{e:?}"),
-            EmulatorEvent::Odrive(AxisEvent::WatchdogExpired) => {
-                write!(f, "watchdog expired: WATCHDOG_TIMER_EXPIRED, axis to idle, torque off")
-            }
-            EmulatorEvent::Odrive(AxisEvent::MasterSilent { torque_nm }) => write!(
-                f,
-                "no message from the master and no watchdog configured: the axis keeps applying {torque_nm} N·m"
-            ),
-            EmulatorEvent::Odrive(AxisEvent::State { state }) => write!(f, "axis state {state}"),
-            EmulatorEvent::Odrive(e) => write!(f, "{e:?}"),
-            EmulatorEvent::Mit(MitEvent::CanTimeout { after_ms }) => {
-                write!(f, "CAN timeout after {after_ms} ms: motor mode left, torque off")
-            }
-            EmulatorEvent::Mit(MitEvent::MasterSilent { torque_nm }) => {
-                write!(f, "no frame from the master and no CAN timeout set: the motor keeps applying {torque_nm} N·m")
-            }
-            EmulatorEvent::Mit(e) => write!(f, "{e:?}"),
-            EmulatorEvent::Disturbance(e) => write!(f, "{e}"),
-        }
-    }
-}
-
-/// Why the drives a configuration describes cannot be emulated.
-#[derive(Debug, thiserror::Error)]
-pub enum EmulatorError {
-    /// A CiA 402 drive's profile cannot be served.
-    #[error("a drive's profile cannot be served: {0}")]
-    Profile(EdsError),
-    /// The drives' description does not work (an unknown model).
-    #[error("{0}")]
-    Drives(String),
-    /// The disturbances cannot be kept (too many).
-    #[error("{0}")]
-    Disturbances(String),
-}
-
-// One per emulator, never moved in a hot path: the size difference is harmless.
-#[allow(clippy::large_enum_variant)]
-enum Front {
-    Cia(CiaFront),
-    Odrive(OdriveFront),
-    Mit(MitFront),
-}
-
-/// Dispatch to the protocol's front.
-macro_rules! front {
-    ($self:expr, $f:ident => $body:expr) => {
-        match $self {
-            Front::Cia($f) => $body,
-            Front::Odrive($f) => $body,
-            Front::Mit($f) => $body,
-        }
-    };
-}
-
 /// The two drives and the arm.
 pub struct Emulator {
     core: Core,
-    front: Front,
+    front: AnyFront,
     delayed: VecDeque<(u64, Frame)>,
     out: VecDeque<Frame>,
 }
@@ -293,15 +87,7 @@ impl Emulator {
             Schedule::resolve(&cfg.disturbances, cfg.seed, &cfg.arm).map_err(EmulatorError::Disturbances)?,
         );
         let mut core = Core::new(plant, cfg.period, cfg.pacing, cfg.faults.clone(), cfg.seed);
-        let front = match &cfg.drives {
-            DriveModels::Cia402(d) => {
-                let mut f = CiaFront::new(d, cfg.plant.counts_per_rev).map_err(EmulatorError::Profile)?;
-                f.set_feedback(&mut core);
-                Front::Cia(f)
-            }
-            DriveModels::Odrive(d) => Front::Odrive(OdriveFront::new(d, &mut core)),
-            DriveModels::Mit(d) => Front::Mit(MitFront::new(d).map_err(EmulatorError::Drives)?),
-        };
+        let front = AnyFront::new(&cfg.drives, &cfg.plant, &mut core)?;
         let mut e = Emulator { core, front, delayed: VecDeque::with_capacity(64), out: VecDeque::with_capacity(64) };
         e.collect(false);
         Ok(e)
@@ -312,25 +98,16 @@ impl Emulator {
         &self.core.plant
     }
 
-    /// A CiA 402 drive, by index (config order); `None` for another protocol.
-    pub fn cia_device(&self, i: usize) -> Option<&CstDevice> {
-        match &self.front {
-            Front::Cia(f) => Some(f.device(i)),
-            _ => None,
-        }
-    }
-
-    /// A CiA 402 drive, by index (config order).
-    ///
-    /// # Panics
-    /// When the drives are not CiA 402 ones (tests only).
-    pub fn device(&self, i: usize) -> &CstDevice {
-        self.cia_device(i).expect("CiA 402 drives")
+    /// The drives, when they are `F`'s (a front of [`crate::front`], such as
+    /// `front::cia402::CiaFront`, whose devices it gives); `None` for another
+    /// protocol's.
+    pub fn front<F: Registered>(&self) -> Option<&F> {
+        F::of(&self.front)
     }
 
     /// Joint `i`'s drive id on the bus.
     pub fn node(&self, i: usize) -> u8 {
-        front!(&self.front, f => f.node(i))
+        self.front.node(i)
     }
 
     /// What happened so far.
@@ -341,7 +118,7 @@ impl Emulator {
         s.qd = st.qd.into();
         s.tau = self.core.plant.applied_torque().into();
         s.sim_time = self.core.plant.time();
-        s.bad_frames = front!(&self.front, f => f.bad_frames());
+        s.bad_frames = self.front.bad_frames();
         s
     }
 
@@ -381,7 +158,7 @@ impl Emulator {
             }
         }
         let core = &mut self.core;
-        while let Some((node, class, f)) = front!(&mut self.front, fr => fr.poll_frame()) {
+        while let Some((node, class, f)) = self.front.poll_frame() {
             if core.active(FaultKind::Silent, node)
                 || (core.active(FaultKind::NoHeartbeat, node) && class == FrameClass::Heartbeat)
             {
@@ -408,7 +185,7 @@ impl Emulator {
     pub fn handle_frame(&mut self, f: &Frame, now: Instant) {
         self.core.summary.received += 1;
         let before = self.core.cycle();
-        front!(&mut self.front, fr => fr.handle_frame(&mut self.core, f, now));
+        self.front.handle_frame(&mut self.core, f, now);
         let stepped = self.core.cycle() != before;
         self.collect(stepped);
     }
@@ -416,7 +193,7 @@ impl Emulator {
     /// Timers due at `now` (heartbeats, watchdogs, timer-driven samples).
     pub fn handle_timeout(&mut self, now: Instant) {
         let before = self.core.cycle();
-        front!(&mut self.front, fr => fr.handle_timeout(&mut self.core, now));
+        self.front.handle_timeout(&mut self.core, now);
         let stepped = self.core.cycle() != before;
         self.collect(stepped);
     }
@@ -424,19 +201,13 @@ impl Emulator {
     /// When a drive next needs [`Emulator::handle_timeout`] (heartbeats, delayed
     /// SDO replies, heartbeat consumers, RPDO deadlines, watchdogs, sample timers).
     pub fn next_deadline(&self) -> Option<Instant> {
-        match &self.front {
-            Front::Cia(f) => f.next_deadline(),
-            Front::Odrive(f) => f.next_deadline(self.core.pacing),
-            Front::Mit(f) => f.next_deadline(),
-        }
+        self.front.next_deadline(&self.core)
     }
 
-    /// When the next delayed reply is due, if one waits.
+    /// When the next delayed reply is due, if one waits
+    /// ([`crate::front::Front::next_delayed_reply`]).
     pub fn next_sdo_reply(&self) -> Option<Instant> {
-        match &self.front {
-            Front::Cia(f) => f.next_sdo_reply(),
-            _ => None,
-        }
+        self.front.next_delayed_reply()
     }
 }
 
@@ -458,6 +229,7 @@ impl drivers::rig::Devices for Emulator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::front::cia402::{CiaDrives, CiaFront};
     use crate::plant::PlantConfig;
     use arm::Vec2;
     use arm::{DahlParams, FrictionModel};
@@ -468,6 +240,13 @@ mod tests {
     use drivers::units::JointUnits;
 
     const PERIOD: Duration = Duration::from_micros(1000);
+
+    impl Emulator {
+        /// CiA 402 drive `i` (config order): these tests' drives are CiA 402 ones.
+        fn device(&self, i: usize) -> &drivers::device::CstDevice {
+            self.front::<CiaFront>().expect("CiA 402 drives").device(i)
+        }
+    }
 
     const fn unit(node: u8, counts_per_rev: u32, rated_torque_mnm: u32) -> JointUnits {
         JointUnits { node, counts_per_rev, rated_torque_mnm, direction: 1, zero_offset_counts: 0 }

@@ -2,9 +2,11 @@
 //!
 //! `plant` is the arm with friction as a sampled system, the way two CiA 402 drives
 //! in cyclic synchronous torque mode see it: torque applied at a SYNC, held for one
-//! period, encoder counts latched at the next SYNC. `emulator` puts two device-side
-//! CiA 402 state machines from `drivers` in front of it, with fault injection;
-//! `disturbances` is what the world does to the arm (forces, holds, payloads).
+//! period, encoder counts latched at the next SYNC. `front` holds each protocol's
+//! two device-side drives (CiA 402, ODrive, MIT mode), one file each, listed in its
+//! `fronts!` registry; `emulator` puts the set-up's in front of the plant, with
+//! fault injection, and `report` is what it tells; `disturbances` is what the
+//! world does to the arm (forces, holds, payloads).
 
 pub mod config;
 pub mod direct;
@@ -15,6 +17,7 @@ pub mod front;
 pub mod link;
 pub mod live_view;
 pub mod plant;
+pub mod report;
 pub mod run;
 pub mod wire;
 

@@ -251,8 +251,7 @@ fn run() -> Result<(), String> {
         libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
         libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
     }
-    let mut bus =
-        iface::open(&iface, &sim_drive::run::acceptance_of(&setup.models), false).map_err(|e| e.to_string())?;
+    let mut bus = iface::open(&iface, &setup.models.acceptance(), false).map_err(|e| e.to_string())?;
     if let Some(w) = bus.warning() {
         eprintln!("sim_drive: {w}");
     }

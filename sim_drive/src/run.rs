@@ -9,6 +9,11 @@ use drivers::bus::{Bus, BusError, Incoming};
 use drivers::time::{Duration, Instant};
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// What CiA 402 drives' CAN controllers accept, here for the serve loop's callers
+/// (it is the CiA 402 front's; any protocol's is
+/// [`crate::front::DriveModels::acceptance`]).
+pub use crate::front::cia402::acceptance;
+
 /// The longest the loop waits before it looks at `stop` again.
 const STOP_POLL: Duration = Duration::from_millis(20);
 
@@ -115,50 +120,5 @@ pub fn serve_with(
             Err(e) => return Err(e),
         }
         link.handle_timeout(emu, now());
-    }
-}
-
-/// What the drives' CAN controllers accept, by protocol, as a real drive's
-/// hardware filter does (see [`acceptance`]; ODrive: every command id of its
-/// node, `node << 5 | cmd`; MIT mode: its own id).
-pub fn acceptance_of(models: &crate::emulator::DriveModels) -> Vec<drivers::bus::IdFilter> {
-    use crate::emulator::DriveModels;
-    use drivers::bus::IdFilter;
-    match models {
-        DriveModels::Cia402(_) => acceptance(&models.nodes()),
-        DriveModels::Odrive(d) => d.axes.iter().map(|a| IdFilter { id: (a.node as u16) << 5, mask: 0x7E0 }).collect(),
-        DriveModels::Mit(d) => d.drives.iter().map(|m| IdFilter::exact(m.node as u16)).collect(),
-    }
-}
-
-/// What CiA 402 drives' CAN controllers accept, as a real drive's hardware filter
-/// does: NMT, SYNC, every heartbeat (they consume a master's), and each drive's
-/// own receive PDOs and SDO requests. Traffic on every other id never reaches
-/// the emulator, so another node's flood cannot slow it down.
-pub fn acceptance(nodes: &[u8]) -> Vec<drivers::bus::IdFilter> {
-    use drivers::bus::IdFilter;
-    use drivers::canopen::cob;
-    let mut f =
-        vec![IdFilter::exact(cob::NMT), IdFilter::exact(cob::SYNC), IdFilter { id: cob::HEARTBEAT, mask: 0x780 }];
-    for &n in nodes {
-        f.extend(cob::RPDO.iter().chain([&cob::SDO_RX]).map(|base| IdFilter::exact(base + n as u16)));
-    }
-    f
-}
-
-#[cfg(test)]
-mod acceptance_tests {
-    use super::acceptance;
-
-    #[test]
-    fn the_drives_hear_their_own_ids_and_the_network_ones_only() {
-        let f = acceptance(&[1, 2]);
-        let hears = |id: u16| f.iter().any(|x| x.accepts(id));
-        for id in [0x000, 0x080, 0x201, 0x302, 0x401, 0x502, 0x601, 0x602, 0x77F, 0x701, 0x705] {
-            assert!(hears(id), "0x{id:03X}");
-        }
-        for id in [0x081, 0x181, 0x281, 0x581, 0x603, 0x203, 0x67F, 0x100, 0x17F] {
-            assert!(!hears(id), "0x{id:03X}");
-        }
     }
 }

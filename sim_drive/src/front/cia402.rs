@@ -2,13 +2,16 @@
 //! each SYNC, the torque the drive latched acts for the coming period, and the
 //! encoder counts sampled at the SYNC go out in the TPDOs.
 
-use super::{Core, FrameClass};
+use super::{Core, EmulatorError, Front, FrameClass};
+use crate::plant::PlantConfig;
+use drivers::bus::IdFilter;
 use drivers::canopen::cob;
 use drivers::device::{CstDevice, DeviceConfig, DeviceEvent, DriveObjects, Identity};
 use drivers::eds::{Eds, EdsError};
 use drivers::time::{Duration, Instant};
 use drivers::units::JointUnits;
 use drivers::Frame;
+use std::fmt;
 
 /// The CiA 402 drives of an emulator: their units, data sheets and the
 /// emulator's options beyond the standard.
@@ -38,7 +41,7 @@ pub struct CiaFront {
 impl CiaFront {
     /// Two drives that have just powered up (boot-up messages queued), each with
     /// the plant's encoder resolution.
-    pub fn new(d: &CiaDrives, counts_per_rev: [u32; 2]) -> Result<CiaFront, EdsError> {
+    fn power_up(d: &CiaDrives, counts_per_rev: [u32; 2]) -> Result<CiaFront, EdsError> {
         let units = [0, 1].map(|i| JointUnits { counts_per_rev: counts_per_rev[i], ..d.units[i] });
         let device_cfg = DeviceConfig {
             vendor_rpdo_watchdog_syncs: d.vendor_rpdo_watchdog_syncs,
@@ -67,11 +70,6 @@ impl CiaFront {
         &self.devices[i]
     }
 
-    /// Joint `i`'s node id.
-    pub fn node(&self, i: usize) -> u8 {
-        self.devices[i].node()
-    }
-
     /// Put the plant's state (through the faults) in the devices' TPDO objects.
     pub fn set_feedback(&mut self, core: &mut Core) -> [i32; 2] {
         let st = *core.plant.state();
@@ -86,21 +84,6 @@ impl CiaFront {
             self.devices[i].set_feedback(c, vel.clamp(i32::MIN as f64, i32::MAX as f64) as i32, tq);
         }
         counts
-    }
-
-    /// Feed one frame; a SYNC advances the plant.
-    pub fn handle_frame(&mut self, core: &mut Core, f: &Frame, now: Instant) {
-        let mut sync = false;
-        for d in &mut self.devices {
-            if core.active(crate::FaultKind::Silent, d.node()) {
-                continue; // a cut cable hears nothing either
-            }
-            sync |= d.handle_frame(f, now);
-        }
-        if sync {
-            self.on_sync(core, now);
-        }
-        self.drain_events(core);
     }
 
     /// A SYNC: advance the physics over the period that ended with the torque that
@@ -132,14 +115,6 @@ impl CiaFront {
         core.record_truth(counts, now);
     }
 
-    /// Heartbeats, delayed SDO replies, consumers and watchdogs due at `now`.
-    pub fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
-        for d in &mut self.devices {
-            d.handle_timeout(now);
-        }
-        self.drain_events(core);
-    }
-
     /// Take the drives' events: a connection loss whose action stops the torque
     /// takes the torque off the arm at once (the drive's power stage is off, or
     /// its quick stop has begun), not only at the next SYNC, which may never come.
@@ -151,14 +126,62 @@ impl CiaFront {
                     if action.stops_torque() {
                         core.plant.cut_torque(i);
                     }
-                    core.push_event(self.devices[i].node(), crate::emulator::EmulatorEvent::Cia(e));
+                    core.push_event(self.devices[i].node(), e);
                 }
             }
         }
     }
+}
+
+impl Front for CiaFront {
+    type Models = CiaDrives;
+    type Event = DeviceEvent;
+
+    /// The devices, their TPDO objects holding the plant's initial state.
+    fn new(d: &CiaDrives, plant: &PlantConfig, core: &mut Core) -> Result<CiaFront, EmulatorError> {
+        let mut f = CiaFront::power_up(d, plant.counts_per_rev).map_err(EmulatorError::Profile)?;
+        f.set_feedback(core);
+        Ok(f)
+    }
+
+    fn nodes(d: &CiaDrives) -> Vec<u8> {
+        d.units.iter().map(|u| u.node).collect()
+    }
+
+    /// See [`acceptance`].
+    fn acceptance(d: &CiaDrives) -> Vec<IdFilter> {
+        acceptance(&Self::nodes(d))
+    }
+
+    fn node(&self, i: usize) -> u8 {
+        self.devices[i].node()
+    }
+
+    /// Feed one frame; a SYNC advances the plant.
+    fn handle_frame(&mut self, core: &mut Core, f: &Frame, now: Instant) {
+        let mut sync = false;
+        for d in &mut self.devices {
+            if core.active(crate::FaultKind::Silent, d.node()) {
+                continue; // a cut cable hears nothing either
+            }
+            sync |= d.handle_frame(f, now);
+        }
+        if sync {
+            self.on_sync(core, now);
+        }
+        self.drain_events(core);
+    }
+
+    /// Heartbeats, delayed SDO replies, consumers and watchdogs due at `now`.
+    fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
+        for d in &mut self.devices {
+            d.handle_timeout(now);
+        }
+        self.drain_events(core);
+    }
 
     /// The next frame a drive sends, with its node and class.
-    pub fn poll_frame(&mut self) -> Option<(u8, FrameClass, Frame)> {
+    fn poll_frame(&mut self) -> Option<(u8, FrameClass, Frame)> {
         self.devices.iter_mut().find_map(|d| {
             let node = d.node();
             d.poll_frame().map(|f| {
@@ -175,18 +198,53 @@ impl CiaFront {
         })
     }
 
-    /// When a drive next needs `handle_timeout`.
-    pub fn next_deadline(&self) -> Option<Instant> {
+    fn next_deadline(&self, _: &Core) -> Option<Instant> {
         self.devices.iter().filter_map(|d| d.next_deadline()).min()
     }
 
     /// When the next delayed SDO reply is due, if one waits.
-    pub fn next_sdo_reply(&self) -> Option<Instant> {
+    fn next_delayed_reply(&self) -> Option<Instant> {
         self.devices.iter().filter_map(|d| d.next_sdo_reply()).min()
     }
 
-    /// Frames addressed to a drive that it found malformed.
-    pub fn bad_frames(&self) -> u64 {
+    fn bad_frames(&self) -> u64 {
         self.devices.iter().map(|d| d.counters().bad_frames).sum()
+    }
+
+    fn fmt_event(e: &DeviceEvent, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match e {
+            DeviceEvent::CommunicationLost { cause, action } => write!(f, "connection lost ({cause:?}): {action:?}"),
+            e => write!(f, "{e:?}"),
+        }
+    }
+}
+
+/// What CiA 402 drives' CAN controllers accept, as a real drive's hardware filter
+/// does: NMT, SYNC, every heartbeat (they consume a master's), and each drive's
+/// own receive PDOs and SDO requests. Traffic on every other id never reaches
+/// the emulator, so another node's flood cannot slow it down.
+pub fn acceptance(nodes: &[u8]) -> Vec<IdFilter> {
+    let mut f =
+        vec![IdFilter::exact(cob::NMT), IdFilter::exact(cob::SYNC), IdFilter { id: cob::HEARTBEAT, mask: 0x780 }];
+    for &n in nodes {
+        f.extend(cob::RPDO.iter().chain([&cob::SDO_RX]).map(|base| IdFilter::exact(base + n as u16)));
+    }
+    f
+}
+
+#[cfg(test)]
+mod acceptance_tests {
+    use super::acceptance;
+
+    #[test]
+    fn the_drives_hear_their_own_ids_and_the_network_ones_only() {
+        let f = acceptance(&[1, 2]);
+        let hears = |id: u16| f.iter().any(|x| x.accepts(id));
+        for id in [0x000, 0x080, 0x201, 0x302, 0x401, 0x502, 0x601, 0x602, 0x77F, 0x701, 0x705] {
+            assert!(hears(id), "0x{id:03X}");
+        }
+        for id in [0x081, 0x181, 0x281, 0x581, 0x603, 0x203, 0x67F, 0x100, 0x17F] {
+            assert!(!hears(id), "0x{id:03X}");
+        }
     }
 }

@@ -8,13 +8,15 @@
 //! firmware's CAN timeout (when the set-up gives the motors one) runs on the wall
 //! clock in both.
 
-use super::{Core, FrameClass};
-use crate::emulator::{EmulatorEvent, Pacing};
+use super::{Core, EmulatorError, Front, FrameClass, Pacing};
+use crate::plant::PlantConfig;
 use crate::FaultKind;
+use drivers::bus::IdFilter;
 use drivers::mit::device::{MitDevice, MitDeviceConfig, MitEvent, Received};
 use drivers::mit::{MitDrive, MitSettings};
 use drivers::time::Instant;
 use drivers::Frame;
+use std::fmt;
 
 /// The error code a `fault` injects: 2, over-current (CubeMars).
 pub const INJECTED_ERROR: u8 = 2;
@@ -65,14 +67,9 @@ pub struct MitFront {
 
 impl MitFront {
     /// Two motors at rest out of motor mode.
-    pub fn new(d: &MitDrives) -> Result<MitFront, String> {
+    fn power_up(d: &MitDrives) -> Result<MitFront, String> {
         let devices = [MitDevice::new(d.device_config(0)?), MitDevice::new(d.device_config(1)?)];
         Ok(MitFront { devices, drives: d.drives.clone(), answered: [false; 2], started: false, advanced: None })
-    }
-
-    /// Motor `i`'s id.
-    pub fn node(&self, i: usize) -> u8 {
-        self.devices[i].node()
     }
 
     /// Motor `i`.
@@ -107,9 +104,43 @@ impl MitFront {
         self.answered = [false; 2];
     }
 
+    fn drain(&mut self, core: &mut Core) {
+        for i in 0..2 {
+            while let Some(e) = self.devices[i].poll_event() {
+                if matches!(e, MitEvent::CanTimeout { .. } | MitEvent::MasterSilent { .. }) {
+                    core.summary.comm_losses += 1;
+                }
+                core.push_event(self.devices[i].node(), e);
+            }
+        }
+    }
+}
+
+impl Front for MitFront {
+    type Models = MitDrives;
+    type Event = MitEvent;
+
+    /// The motors, or why a model is not in the set-up's `protocol.mit.models`.
+    fn new(d: &MitDrives, _: &PlantConfig, _: &mut Core) -> Result<MitFront, EmulatorError> {
+        MitFront::power_up(d).map_err(EmulatorError::Drives)
+    }
+
+    fn nodes(d: &MitDrives) -> Vec<u8> {
+        d.drives.iter().map(|m| m.node).collect()
+    }
+
+    /// Each motor's own id.
+    fn acceptance(d: &MitDrives) -> Vec<IdFilter> {
+        d.drives.iter().map(|m| IdFilter::exact(m.node as u16)).collect()
+    }
+
+    fn node(&self, i: usize) -> u8 {
+        self.devices[i].node()
+    }
+
     /// Feed one frame: the motor it addresses answers with its state now, and
     /// applies the command from now.
-    pub fn handle_frame(&mut self, core: &mut Core, f: &Frame, now: Instant) {
+    fn handle_frame(&mut self, core: &mut Core, f: &Frame, now: Instant) {
         for i in 0..2 {
             if core.active(FaultKind::Silent, self.devices[i].node()) {
                 continue; // a cut cable hears nothing either
@@ -141,7 +172,7 @@ impl MitFront {
     }
 
     /// The CAN timeouts.
-    pub fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
+    fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
         for i in 0..2 {
             self.devices[i].handle_timeout(now);
             self.apply_torque(core, i, now, false);
@@ -149,32 +180,31 @@ impl MitFront {
         self.drain(core);
     }
 
-    fn drain(&mut self, core: &mut Core) {
-        for i in 0..2 {
-            while let Some(e) = self.devices[i].poll_event() {
-                if matches!(e, MitEvent::CanTimeout { .. } | MitEvent::MasterSilent { .. }) {
-                    core.summary.comm_losses += 1;
-                }
-                core.push_event(self.devices[i].node(), EmulatorEvent::Mit(e));
-            }
-        }
-    }
-
     /// The next reply a motor sends, with its id and class (every one is a sample).
-    pub fn poll_frame(&mut self) -> Option<(u8, FrameClass, Frame)> {
+    fn poll_frame(&mut self) -> Option<(u8, FrameClass, Frame)> {
         self.devices.iter_mut().find_map(|d| {
             let node = d.node();
             d.poll_frame().map(|f| (node, FrameClass::Sample, f))
         })
     }
 
-    /// When a motor next needs `handle_timeout`.
-    pub fn next_deadline(&self) -> Option<Instant> {
+    fn next_deadline(&self, _: &Core) -> Option<Instant> {
         self.devices.iter().filter_map(|d| d.next_deadline()).min()
     }
 
-    /// Frames addressed to a motor that it found malformed.
-    pub fn bad_frames(&self) -> u64 {
+    fn bad_frames(&self) -> u64 {
         self.devices.iter().map(|d| d.bad_frames()).sum()
+    }
+
+    fn fmt_event(e: &MitEvent, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match e {
+            MitEvent::CanTimeout { after_ms } => {
+                write!(f, "CAN timeout after {after_ms} ms: motor mode left, torque off")
+            }
+            MitEvent::MasterSilent { torque_nm } => {
+                write!(f, "no frame from the master and no CAN timeout set: the motor keeps applying {torque_nm} N·m")
+            }
+            e => write!(f, "{e:?}"),
+        }
     }
 }

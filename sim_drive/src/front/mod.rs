@@ -1,17 +1,38 @@
 //! The drives in front of the plant, one module per protocol: how each hears the
 //! gateway's frames, when the plant advances, and what each sends back. The
 //! plant, the fault schedule and the truth log are shared ([`Core`]).
+//!
+//! Each protocol's drives are a type implementing [`Front`] in their own file,
+//! with the types a set-up describes them by ([`Front::Models`]) and the events
+//! they log ([`Front::Event`]), listed once in the `fronts!` registry at the
+//! bottom of this file. The registry writes everything that names every
+//! protocol: [`DriveModels`], [`EmulatorEvent`], the running [`AnyFront`] and
+//! their dispatch.
+//!
+//! This module sits below the emulator: it needs nothing of
+//! [`crate::emulator`] or [`crate::config`] (both use it), so the fronts, the
+//! emulator and the set-up reader form no circle.
 
-pub mod cia402;
-pub mod mit;
-pub mod odrive;
-
-use crate::disturbances::MAX_DISTURBANCES;
-use crate::emulator::{EmulatorEvent, Pacing, Summary, TruthRecord};
+use crate::disturbances::{DisturbanceEvent, MAX_DISTURBANCES};
 use crate::faults::{FaultKind, FaultSpec, SplitMix};
-use crate::plant::Plant;
+use crate::plant::{Plant, PlantConfig};
+use crate::report::{Summary, TruthRecord};
+use drivers::bus::IdFilter;
+use drivers::eds::EdsError;
 use drivers::time::Instant;
+use drivers::Frame;
 use std::collections::VecDeque;
+use std::fmt;
+
+/// How the physics advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pacing {
+    /// Every cycle (SYNC, or round of commands) advances exactly one period:
+    /// deterministic on any machine.
+    Lockstep,
+    /// The physics follows the time between cycles (microsecond clock passed in).
+    Realtime,
+}
 
 /// What a drive's frame is, for the faults that pick some frames only.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,10 +91,11 @@ impl Core {
         }
     }
 
-    /// Keep a drive's event for the log (the oldest 1024 while nobody reads them).
-    pub fn push_event(&mut self, node: u8, e: EmulatorEvent) {
+    /// Keep a drive's event for the log (the oldest 1024 while nobody reads them):
+    /// a front's own [`Front::Event`], which the registry wraps in its variant.
+    pub fn push_event(&mut self, node: u8, e: impl Into<EmulatorEvent>) {
         if self.events.len() < 1024 {
-            self.events.push_back((node, e));
+            self.events.push_back((node, e.into()));
         }
     }
 
@@ -183,6 +205,247 @@ impl Core {
             self.summary.torque_syncs += 1;
         }
     }
+}
+
+/// Why the drives a configuration describes cannot be emulated.
+#[derive(Debug, thiserror::Error)]
+pub enum EmulatorError {
+    /// A CiA 402 drive's profile cannot be served.
+    #[error("a drive's profile cannot be served: {0}")]
+    Profile(EdsError),
+    /// The drives' description does not work (an unknown model).
+    #[error("{0}")]
+    Drives(String),
+    /// The disturbances cannot be kept (too many).
+    #[error("{0}")]
+    Disturbances(String),
+}
+
+/// One protocol's two drives in front of the shared [`Core`]: everything the
+/// emulator asks of a protocol. A new protocol is a type implementing this in
+/// `front/<protocol>.rs` and its line in `fronts!`.
+///
+/// The frame, timer and poll methods run for every frame on the bus: they must
+/// not allocate (the serve loop allocates nothing per frame).
+pub trait Front: Sized {
+    /// The drives as a set-up describes them (ids, data sheets, the protocol's
+    /// settings): what [`DriveModels`] carries for this protocol.
+    type Models: Clone + fmt::Debug + PartialEq;
+    /// What one of the drives notices (a connection loss, a state change), for
+    /// the emulator's log. Its own type per front: the registry wraps it in the
+    /// front's [`EmulatorEvent`] variant with `From`.
+    type Event: Clone + fmt::Debug + PartialEq;
+
+    /// The drives at power-on in front of `core`'s plant (`plant`: its set-up),
+    /// their first messages queued; or why `models` cannot be emulated.
+    fn new(models: &Self::Models, plant: &PlantConfig, core: &mut Core) -> Result<Self, EmulatorError>;
+
+    /// The drives' ids on the bus, joint order.
+    fn nodes(models: &Self::Models) -> Vec<u8>;
+
+    /// What the drives' CAN controllers accept, as a real drive's hardware filter
+    /// does: traffic on every other id never reaches the emulator, so another
+    /// node's flood cannot slow it down.
+    fn acceptance(models: &Self::Models) -> Vec<IdFilter>;
+
+    /// Joint `i`'s drive id on the bus.
+    fn node(&self, i: usize) -> u8;
+
+    /// Feed one frame from the bus at `now`: the drives answer, and the plant
+    /// advances when the protocol's cycle says so.
+    fn handle_frame(&mut self, core: &mut Core, f: &Frame, now: Instant);
+
+    /// Timers due at `now` (heartbeats, watchdogs, timer-driven samples).
+    fn handle_timeout(&mut self, core: &mut Core, now: Instant);
+
+    /// The next frame a drive sends, with its node and class (for the faults).
+    fn poll_frame(&mut self) -> Option<(u8, FrameClass, Frame)>;
+
+    /// When a drive next needs [`Front::handle_timeout`].
+    fn next_deadline(&self, core: &Core) -> Option<Instant>;
+
+    /// When the next reply a drive holds back is due, if one waits (CiA 402's
+    /// `sdo_reply_delay_ms`); a front whose drives answer at once has none.
+    fn next_delayed_reply(&self) -> Option<Instant> {
+        None
+    }
+
+    /// Frames addressed to a drive that it found malformed.
+    fn bad_frames(&self) -> u64;
+
+    /// How one of its events reads in the emulator's log.
+    fn fmt_event(e: &Self::Event, f: &mut fmt::Formatter<'_>) -> fmt::Result;
+}
+
+/// A front the registry lists: found by its type in an [`AnyFront`], for tests
+/// and tools that look at one protocol's devices
+/// ([`crate::emulator::Emulator::front`]).
+pub trait Registered: Front {
+    /// The front in `any`, if it is this protocol's.
+    fn of(any: &AnyFront) -> Option<&Self>;
+}
+
+/// The registry of fronts: declares each front's module and writes every type and
+/// `match` that names every protocol.
+///
+/// Why a macro: the emulator keeps the running front as an enum of the concrete
+/// types, so that each frame is a `match` and a direct call the compiler can
+/// inline — no `Box<dyn Front>` (an indirect call per frame, and the boxing) on
+/// the hot path. An enum has to list every protocol, and so does each `match` on
+/// it; written by hand, the list was repeated in `DriveModels`, the emulator's
+/// `Front`, `nodes`, `try_new`, `next_deadline`, `acceptance_of` and
+/// `EmulatorEvent` (and its `Display`), each to be kept in step with the others.
+/// The macro writes them all from one list; a trait alone cannot, since it cannot
+/// enumerate its implementations.
+///
+/// Each entry: `Variant => module::FrontType, events EventVariant;` — the
+/// [`DriveModels`] (and [`AnyFront`]) variant, the module (`front/<module>.rs`,
+/// declared here) and its type implementing [`Front`], and its
+/// [`EmulatorEvent`] variant.
+macro_rules! fronts {
+    ($($(#[$doc:meta])* $variant:ident => $module:ident::$ty:ident, events $event:ident;)*) => {
+        $(pub mod $module;)*
+
+        /// The drives in front of the plant, by protocol: each registered front's
+        /// [`Front::Models`].
+        #[derive(Debug, Clone, PartialEq)]
+        pub enum DriveModels {
+            $($(#[$doc])* $variant(<$module::$ty as Front>::Models),)*
+        }
+
+        impl DriveModels {
+            /// The drives' ids on the bus, joint order.
+            pub fn nodes(&self) -> Vec<u8> {
+                match self {
+                    $(DriveModels::$variant(m) => <$module::$ty as Front>::nodes(m),)*
+                }
+            }
+
+            /// What the drives' CAN controllers accept, by protocol, as a real
+            /// drive's hardware filter does ([`Front::acceptance`]).
+            pub fn acceptance(&self) -> Vec<IdFilter> {
+                match self {
+                    $(DriveModels::$variant(m) => <$module::$ty as Front>::acceptance(m),)*
+                }
+            }
+        }
+
+        /// Something a drive noticed, or the plant, for the emulator's log.
+        #[derive(Debug, Clone, PartialEq)]
+        pub enum EmulatorEvent {
+            $(
+                #[doc = concat!("What a drive of [`DriveModels::", stringify!($variant), "`] noticed ([`",
+                    stringify!($module), "::", stringify!($ty), "`]'s [`Front::Event`]).")]
+                $event(<$module::$ty as Front>::Event),
+            )*
+            /// A disturbance in the plant began or ended (node 0: no drive's).
+            Disturbance(DisturbanceEvent),
+        }
+
+        impl fmt::Display for EmulatorEvent {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                match self {
+                    $(EmulatorEvent::$event(e) => <$module::$ty as Front>::fmt_event(e, f),)*
+                    EmulatorEvent::Disturbance(e) => write!(f, "{e}"),
+                }
+            }
+        }
+
+        $(
+            impl From<<$module::$ty as Front>::Event> for EmulatorEvent {
+                fn from(e: <$module::$ty as Front>::Event) -> EmulatorEvent {
+                    EmulatorEvent::$event(e)
+                }
+            }
+        )*
+
+        /// The running drives of the emulator's protocol. An enum of the concrete
+        /// fronts, so that every call below is a `match` and a static call.
+        // One per emulator, never moved in a hot path: the size difference is harmless.
+        #[allow(clippy::large_enum_variant)]
+        pub enum AnyFront {
+            $($(#[$doc])* $variant($module::$ty),)*
+        }
+
+        $(
+            impl Registered for $module::$ty {
+                fn of(any: &AnyFront) -> Option<&Self> {
+                    match any {
+                        AnyFront::$variant(f) => Some(f),
+                        #[allow(unreachable_patterns)]
+                        _ => None,
+                    }
+                }
+            }
+        )*
+
+        impl AnyFront {
+            /// The drives `models` describes, at power-on ([`Front::new`]).
+            pub fn new(models: &DriveModels, plant: &PlantConfig, core: &mut Core) -> Result<AnyFront, EmulatorError> {
+                match models {
+                    $(DriveModels::$variant(m) => <$module::$ty as Front>::new(m, plant, core).map(AnyFront::$variant),)*
+                }
+            }
+
+            /// Joint `i`'s drive id on the bus.
+            pub fn node(&self, i: usize) -> u8 {
+                match self {
+                    $(AnyFront::$variant(f) => f.node(i),)*
+                }
+            }
+
+            /// [`Front::handle_frame`].
+            pub fn handle_frame(&mut self, core: &mut Core, frame: &Frame, now: Instant) {
+                match self {
+                    $(AnyFront::$variant(f) => f.handle_frame(core, frame, now),)*
+                }
+            }
+
+            /// [`Front::handle_timeout`].
+            pub fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
+                match self {
+                    $(AnyFront::$variant(f) => f.handle_timeout(core, now),)*
+                }
+            }
+
+            /// [`Front::poll_frame`].
+            pub fn poll_frame(&mut self) -> Option<(u8, FrameClass, Frame)> {
+                match self {
+                    $(AnyFront::$variant(f) => f.poll_frame(),)*
+                }
+            }
+
+            /// [`Front::next_deadline`].
+            pub fn next_deadline(&self, core: &Core) -> Option<Instant> {
+                match self {
+                    $(AnyFront::$variant(f) => f.next_deadline(core),)*
+                }
+            }
+
+            /// [`Front::next_delayed_reply`].
+            pub fn next_delayed_reply(&self) -> Option<Instant> {
+                match self {
+                    $(AnyFront::$variant(f) => f.next_delayed_reply(),)*
+                }
+            }
+
+            /// [`Front::bad_frames`].
+            pub fn bad_frames(&self) -> u64 {
+                match self {
+                    $(AnyFront::$variant(f) => f.bad_frames(),)*
+                }
+            }
+        }
+    };
+}
+
+fronts! {
+    /// CiA 402 drives in cyclic synchronous torque mode.
+    Cia402 => cia402::CiaFront, events Cia;
+    /// ODrive axes over CANSimple.
+    Odrive => odrive::OdriveFront, events Odrive;
+    /// MIT-mode motors.
+    Mit => mit::MitFront, events Mit;
 }
 
 #[cfg(test)]

@@ -11,14 +11,16 @@
 //! gateway's cycle: the samples are not aligned with it. Heartbeats and the
 //! watchdog run on the wall clock in both.
 
-use super::{Core, FrameClass};
-use crate::emulator::{EmulatorEvent, Pacing};
+use super::{Core, EmulatorError, Front, FrameClass, Pacing};
+use crate::plant::PlantConfig;
 use crate::FaultKind;
+use drivers::bus::IdFilter;
 use drivers::odrive::device::{AxisDevice, AxisDeviceConfig, AxisEvent, Input};
 use drivers::odrive::{OdriveAxis, OdriveSettings};
 use drivers::time::{Duration, Instant};
 use drivers::Frame;
 use std::f64::consts::TAU;
+use std::fmt;
 
 /// The axis error a `fault` injects: DRV_FAULT (the gate driver reported a fault).
 pub const INJECTED_ERROR: u32 = 0x20;
@@ -59,7 +61,7 @@ pub struct OdriveFront {
 impl OdriveFront {
     /// Two axes at power-on (first heartbeats queued), estimates at the plant's
     /// initial state.
-    pub fn new(d: &OdriveDrives, core: &mut Core) -> OdriveFront {
+    fn power_up(d: &OdriveDrives, core: &mut Core) -> OdriveFront {
         let now = Instant::ZERO;
         let devices = [0, 1]
             .map(|i| AxisDevice::new(AxisDeviceConfig { node: d.axes[i].node, endpoints: d.settings.endpoints }, now));
@@ -79,11 +81,6 @@ impl OdriveFront {
             f.set_estimates(core, i);
         }
         f
-    }
-
-    /// Axis `i`'s node id.
-    pub fn node(&self, i: usize) -> u8 {
-        self.devices[i].node()
     }
 
     /// Axis `i`.
@@ -164,8 +161,56 @@ impl OdriveFront {
         self.commanded = [false; 2];
     }
 
+    /// When axis `i`'s next estimate is due at `rate`: its last one plus the rate
+    /// as it is now (the firmware compares the time since its last send with
+    /// `encoder_msg_rate_ms` each pass, so a new rate holds from the next
+    /// message on, not after a period of the old one); `now` before the first.
+    fn estimate_due(&self, i: usize, rate: Duration, now: Instant) -> Instant {
+        self.last_estimate[i].map_or(now, |last| last + rate)
+    }
+
+    /// How long without a round before the rounds count as stopped: two heartbeat
+    /// periods (at least 20 ms).
+    fn round_gap(&self) -> Duration {
+        let rate = self.devices.iter().filter_map(|d| d.heartbeat_rate()).min().unwrap_or(Duration::from_millis(100));
+        (rate + rate).max(Duration::from_millis(20))
+    }
+
+    fn drain(&mut self, core: &mut Core) {
+        for i in 0..2 {
+            while let Some(e) = self.devices[i].poll_event() {
+                if matches!(e, AxisEvent::WatchdogExpired | AxisEvent::MasterSilent { .. }) {
+                    core.summary.comm_losses += 1;
+                }
+                core.push_event(self.devices[i].node(), e);
+            }
+        }
+    }
+}
+
+impl Front for OdriveFront {
+    type Models = OdriveDrives;
+    type Event = AxisEvent;
+
+    fn new(d: &OdriveDrives, _: &PlantConfig, core: &mut Core) -> Result<OdriveFront, EmulatorError> {
+        Ok(OdriveFront::power_up(d, core))
+    }
+
+    fn nodes(d: &OdriveDrives) -> Vec<u8> {
+        d.axes.iter().map(|a| a.node).collect()
+    }
+
+    /// Every command id of each axis's node, `node << 5 | cmd`.
+    fn acceptance(d: &OdriveDrives) -> Vec<IdFilter> {
+        d.axes.iter().map(|a| IdFilter { id: (a.node as u16) << 5, mask: 0x7E0 }).collect()
+    }
+
+    fn node(&self, i: usize) -> u8 {
+        self.devices[i].node()
+    }
+
     /// Feed one frame: a command takes effect now.
-    pub fn handle_frame(&mut self, core: &mut Core, f: &Frame, now: Instant) {
+    fn handle_frame(&mut self, core: &mut Core, f: &Frame, now: Instant) {
         let mut torque = [false; 2];
         for (i, d) in self.devices.iter_mut().enumerate() {
             if core.active(FaultKind::Silent, d.node()) {
@@ -191,7 +236,7 @@ impl OdriveFront {
     /// Watchdogs on the wall clock; heartbeats too until lockstep rounds begin
     /// (then they run on the emulator's clock, in `round`); in real time, the
     /// estimate timers.
-    pub fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
+    fn handle_timeout(&mut self, core: &mut Core, now: Instant) {
         let rounds = core.pacing == Pacing::Lockstep && self.clock.is_some();
         if rounds && !self.wall_heartbeats && self.last_round.is_some_and(|t| now >= t + self.round_gap()) {
             // No round for a while: the gateway is gone or stalled, and the axes'
@@ -226,34 +271,8 @@ impl OdriveFront {
         self.drain(core);
     }
 
-    /// When axis `i`'s next estimate is due at `rate`: its last one plus the rate
-    /// as it is now (the firmware compares the time since its last send with
-    /// `encoder_msg_rate_ms` each pass, so a new rate holds from the next
-    /// message on, not after a period of the old one); `now` before the first.
-    fn estimate_due(&self, i: usize, rate: Duration, now: Instant) -> Instant {
-        self.last_estimate[i].map_or(now, |last| last + rate)
-    }
-
-    /// How long without a round before the rounds count as stopped: two heartbeat
-    /// periods (at least 20 ms).
-    fn round_gap(&self) -> Duration {
-        let rate = self.devices.iter().filter_map(|d| d.heartbeat_rate()).min().unwrap_or(Duration::from_millis(100));
-        (rate + rate).max(Duration::from_millis(20))
-    }
-
-    fn drain(&mut self, core: &mut Core) {
-        for i in 0..2 {
-            while let Some(e) = self.devices[i].poll_event() {
-                if matches!(e, AxisEvent::WatchdogExpired | AxisEvent::MasterSilent { .. }) {
-                    core.summary.comm_losses += 1;
-                }
-                core.push_event(self.devices[i].node(), EmulatorEvent::Odrive(e));
-            }
-        }
-    }
-
     /// The next frame an axis sends, with its node and class.
-    pub fn poll_frame(&mut self) -> Option<(u8, FrameClass, Frame)> {
+    fn poll_frame(&mut self) -> Option<(u8, FrameClass, Frame)> {
         self.devices.iter_mut().find_map(|d| {
             let node = d.node();
             d.poll_frame().map(|f| {
@@ -267,22 +286,33 @@ impl OdriveFront {
         })
     }
 
-    /// When an axis next needs `handle_timeout`.
-    pub fn next_deadline(&self, pacing: Pacing) -> Option<Instant> {
+    /// The watchdogs (and, until lockstep rounds begin, the heartbeats); in real
+    /// time, the estimate timers too.
+    fn next_deadline(&self, core: &Core) -> Option<Instant> {
+        let pacing = core.pacing;
         let rounds = pacing == Pacing::Lockstep && self.clock.is_some();
         let timers = self.devices.iter().filter_map(|d| if rounds { d.next_watchdog() } else { d.next_deadline() });
-        let estimates: Vec<Instant> = match pacing {
-            Pacing::Realtime => (0..2)
-                .filter(|&i| self.devices[i].encoder_rate().is_some())
-                .filter_map(|i| self.devices[i].encoder_rate().map(|r| self.estimate_due(i, r, Instant::ZERO)))
-                .collect(),
-            Pacing::Lockstep => Vec::new(),
-        };
+        let estimates = (0..2)
+            .filter(|_| pacing == Pacing::Realtime)
+            .filter_map(|i| self.devices[i].encoder_rate().map(|r| self.estimate_due(i, r, Instant::ZERO)));
         timers.chain(estimates).min()
     }
 
-    /// Frames addressed to an axis that it found malformed.
-    pub fn bad_frames(&self) -> u64 {
+    fn bad_frames(&self) -> u64 {
         self.devices.iter().map(|d| d.bad_frames()).sum()
+    }
+
+    fn fmt_event(e: &AxisEvent, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match e {
+            AxisEvent::WatchdogExpired => {
+                write!(f, "watchdog expired: WATCHDOG_TIMER_EXPIRED, axis to idle, torque off")
+            }
+            AxisEvent::MasterSilent { torque_nm } => write!(
+                f,
+                "no message from the master and no watchdog configured: the axis keeps applying {torque_nm} N·m"
+            ),
+            AxisEvent::State { state } => write!(f, "axis state {state}"),
+            e => write!(f, "{e:?}"),
+        }
     }
 }
