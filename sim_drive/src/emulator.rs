@@ -98,9 +98,8 @@ impl Emulator {
         &self.core.plant
     }
 
-    /// The drives, when they are `F`'s (a front of [`crate::front`], such as
-    /// `front::cia402::CiaFront`, whose devices it gives); `None` for another
-    /// protocol's.
+    /// The drives, when they are `F`'s (one of the fronts [`crate::front`]
+    /// lists, which gives its devices); `None` for another protocol's.
     pub fn front<F: Registered>(&self) -> Option<&F> {
         F::of(&self.front)
     }

@@ -213,7 +213,8 @@ pub enum EmulatorError {
     /// A CiA 402 drive's profile cannot be served.
     #[error("a drive's profile cannot be served: {0}")]
     Profile(EdsError),
-    /// The drives' description does not work (an unknown model).
+    /// The drives' description does not work (an unknown model): any front's
+    /// reason, in words.
     #[error("{0}")]
     Drives(String),
     /// The disturbances cannot be kept (too many).
@@ -290,13 +291,14 @@ pub trait Registered: Front {
 ///
 /// Why a macro: the emulator keeps the running front as an enum of the concrete
 /// types, so that each frame is a `match` and a direct call the compiler can
-/// inline — no `Box<dyn Front>` (an indirect call per frame, and the boxing) on
-/// the hot path. An enum has to list every protocol, and so does each `match` on
-/// it; written by hand, the list was repeated in `DriveModels`, the emulator's
-/// `Front`, `nodes`, `try_new`, `next_deadline`, `acceptance_of` and
-/// `EmulatorEvent` (and its `Display`), each to be kept in step with the others.
-/// The macro writes them all from one list; a trait alone cannot, since it cannot
-/// enumerate its implementations.
+/// inline — no `Box<dyn Front>` (an indirect call per frame, and a box) on the
+/// hot path. An enum has to list every protocol, and so does each `match` on it:
+/// the set-up's drives ([`DriveModels`]), their ids and acceptance filters, the
+/// running front, its construction and each call on it, the events and their
+/// text. Written by hand, that list is repeated in each of them, in several
+/// modules, each to be kept in step with the others; a trait alone cannot write
+/// them, since it cannot enumerate its implementations. The macro writes them all
+/// from one list, so a front is its file and its line here.
 ///
 /// Each entry: `Variant => module::FrontType, events EventVariant;` — the
 /// [`DriveModels`] (and [`AnyFront`]) variant, the module (`front/<module>.rs`,
