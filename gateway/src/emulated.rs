@@ -382,6 +382,28 @@ pub fn run_in_process<C: Controller>(
     LoopOutcome { records, stopped: None }
 }
 
+/// Slots between an in-process emulator and the session for the plant's events:
+/// every start and end of every disturbance the plant can hold, so none is lost
+/// even if the session read none until the trial's end.
+const PLANT_EVENT_RING: usize = 2 * sim_drive::disturbances::MAX_DISTURBANCES;
+
+/// The session of a trial against this set-up's drives emulated in this process:
+/// the emulator behind a direct bus, its plant's disturbances wired to `/events`
+/// through a small ring (both ends in the loop's thread). `gateway trial` and every
+/// sweep trial run through it, so that they log the same things.
+pub fn in_process_session<C: Controller>(
+    emulated: &EmulatedSetup,
+    ctrl: C,
+    pacing: crate::rt::Pacing,
+    seconds: f64,
+    ring: rtrb::Producer<crate::log::LogItem<C::Record>>,
+) -> Result<crate::session::Session<sim_drive::direct::DirectBus, C>, String> {
+    let (plant_tx, mut plant_rx) = rtrb::RingBuffer::new(PLANT_EVENT_RING);
+    let bus = sim_drive::direct::DirectBus::new(emulated.emulator_config()).with_disturbance_events(plant_tx);
+    let plant_events = Box::new(move || plant_rx.pop().ok().map(|e| plant_event(&e)));
+    Ok(crate::session::Session::new(&emulated.setup, ctrl, pacing, seconds, bus, ring)?.with_plant_events(plant_events))
+}
+
 /// The plant's account of a disturbance, as the gateway logs it (a copy: nothing
 /// allocates, so it may run in the loop).
 pub fn plant_event(e: &sim_drive::disturbances::DisturbanceEvent) -> crate::log::PlantEvent {

@@ -276,14 +276,8 @@ impl WithController for Trial<'_> {
             Drives::InProcess => {
                 let sim = spec.sim.clone().ok_or("emulated drives need the set-up's [plant] section")?;
                 let emulated = crate::emulated::EmulatedSetup { setup: setup.clone(), sim };
-                // The plant's disturbances, for /events: a small ring (two events per
-                // entry at most) between the emulator and the session, both in the loop.
-                let (plant_tx, mut plant_rx) = rtrb::RingBuffer::new(PLANT_EVENT_RING);
-                let bus =
-                    sim_drive::direct::DirectBus::new(emulated.emulator_config()).with_disturbance_events(plant_tx);
-                let plant_events = Box::new(move || plant_rx.pop().ok().map(|e| crate::emulated::plant_event(&e)));
                 loop_thread(
-                    Session::new(setup, ctrl, pacing, seconds, bus, producer)?.with_plant_events(plant_events),
+                    crate::emulated::in_process_session(&emulated, ctrl, pacing, seconds, producer)?,
                     rt,
                     stop.clone(),
                     progress.clone(),
@@ -370,12 +364,6 @@ impl WithController for Trial<'_> {
 
 /// How often the caller's thread reports progress while the loop runs.
 const PROGRESS_EVERY: Duration = Duration::from_millis(50);
-
-/// Slots between an in-process emulator and the session for the plant's events:
-/// every start and end of every disturbance the plant can hold, so none is lost
-/// even if the session read none until the trial's end.
-#[cfg(feature = "emulator")]
-const PLANT_EVENT_RING: usize = 2 * sim_drive::disturbances::MAX_DISTURBANCES;
 
 /// True for the reasons a completed trial ends with.
 pub fn is_clean(reason: StopReason) -> bool {

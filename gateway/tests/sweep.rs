@@ -251,3 +251,51 @@ fn the_shipped_specs_load() {
     gateway::emulated::EmulatedSetup::parse(&t.text, &fe.base_origin).unwrap();
     SweepSpec::load(&dir.join("tiny.toml")).unwrap();
 }
+
+#[test]
+fn a_kept_sweep_trial_logs_the_plant_events_a_trial_logs() {
+    // The disturbed set-up, its hold moved into a 1 s trial.
+    let d = tmp("disturbed");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/disturbances/hold-tip.toml");
+    let text = std::fs::read_to_string(&src).unwrap();
+    assert!(text.contains("at_s = 20.0"), "the shipped disturbance moved: update this test");
+    let set_up = d.join("held.toml");
+    std::fs::write(&set_up, text.replace("at_s = 20.0", "at_s = 0.3")).unwrap();
+    let p = d.join("spec.toml");
+    let base = toml::Value::String(set_up.display().to_string());
+    std::fs::write(&p, format!("base = {base}\nseed = 1\n[axes]\ntrial.seconds = [1.0]\n")).unwrap();
+    let s = SweepSpec::load(&p).unwrap();
+    let o = RunOptions { keep_logs: true, ..opts(&d.join("out"), 1) };
+    run(&s, &o, &AtomicBool::new(false)).unwrap();
+    let plant = |log: &gateway::log::TrialLog| {
+        log.events.iter().filter(|e| matches!(e.event, gateway::log::Event::Plant(_))).count()
+    };
+    let swept = gateway::log::read_log_with(&d.join("out/logs/000000-dahl.mcap"), false).unwrap();
+    // `gateway trial` on the same set-up.
+    let (ok, _, err) = gateway(&[
+        "trial",
+        "--config",
+        set_up.to_str().unwrap(),
+        "--controller",
+        "dahl",
+        "--seconds",
+        "1",
+        "--out",
+        d.join("trial").to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let trial = gateway::log::read_log_with(&d.join("trial/dahl.mcap"), false).unwrap();
+    // The hold's start and its release, in both.
+    assert_eq!(plant(&trial), 2, "{:?}", trial.events);
+    assert_eq!(plant(&swept), plant(&trial));
+    // In the same cycle (lockstep stamps an event within its cycle by the wall clock).
+    let times = |log: &gateway::log::TrialLog| {
+        let cycle = |t: f64| (t / 0.001).floor() as u64;
+        log.events
+            .iter()
+            .filter(|e| matches!(e.event, gateway::log::Event::Plant(_)))
+            .map(|e| cycle(e.t))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(times(&swept), times(&trial));
+}

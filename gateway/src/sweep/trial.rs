@@ -16,13 +16,12 @@
 //! loop (the benchmark's figures are in the README).
 
 use crate::control::{Controller, ControllerKind, WithController};
-use crate::emulated::EmulatedSetup;
+use crate::emulated::{in_process_session, EmulatedSetup};
 use crate::log::{read_log_with, LogItem, Logger, Sink, StopReason};
 use crate::metrics::{contouring, ContouringSummary};
 use crate::record::ControlRecord;
 use crate::rt::Pacing;
 use crate::run::{sinks, Drives, TrialSpec};
-use crate::session::Session;
 use crate::sinks::SinkStats;
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
@@ -154,8 +153,7 @@ impl WithController for Loop<'_> {
         };
         let (producer, consumer) = rtrb::RingBuffer::new(spec.setup.runtime.ring_capacity);
         let logger = Logger::start(consumer, sinks)?;
-        let bus = sim_drive::direct::DirectBus::new(emulated.emulator_config());
-        let session = Session::new(&spec.setup, ctrl, Pacing::Lockstep, spec.seconds, bus, producer)?;
+        let session = in_process_session(emulated, ctrl, Pacing::Lockstep, spec.seconds, producer)?;
         let (outcome, _) = session.run(stop, &AtomicU64::new(0));
         let stats = logger.finish()?;
         if let Some(e) = stats.sink_errors.first() {
