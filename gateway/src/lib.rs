@@ -16,9 +16,11 @@ pub use review::{identify, metrics};
 #[cfg(feature = "review")]
 pub use review::{replay, report};
 
-/// The trial log: the core's records and writer, and the review's reader.
+/// The trial log: the core's records, the logger thread and its sinks' trait, and
+/// the review's reader.
 pub mod log {
     pub use gateway_core::log::*;
+    pub use gateway_core::sinks::{logger, LogStats, Logger, Sink, SinkStats};
     pub use review::log::{framing, legacy, read};
     pub use review::log::{
         read_log, read_log_bytes, read_log_with, LogState, LoggedControl, MetadataCheck, SceneSnapshot, TrialLog,

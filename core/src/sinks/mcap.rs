@@ -28,7 +28,7 @@ pub const CHUNK_BYTES: u64 = 256 * 1024;
 /// Longest time between chunk flushes.
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
-/// The channels, in the order of [`crate::log::LogStats::messages`], then the view's.
+/// The channels, in the order of [`super::LogStats::messages`], then the view's.
 const TOPICS: [&str; 7] = ["/control", "/timing", "/can", "/events", crate::view::TF, crate::view::SCENE, "/truth"];
 
 /// `/tf` in the log: every 10th cycle, 100 Hz at the paper's period (a 3D view

@@ -1,12 +1,16 @@
 //! Telemetry sinks: where the logger thread sends what the control loop recorded.
 //!
 //! The control thread pushes [`LogItem`]s into a ring and never waits; the logger
-//! thread ([`crate::log::Logger`]) drains the ring and hands every item to each sink
+//! thread ([`logger::Logger`]) drains the ring and hands every item to each sink
 //! in turn. The MCAP file ([`mcap::McapSink`]) is one sink; a new one (a live viewer,
 //! a network stream) is one file here implementing [`Sink`] and [`TrialSink`] plus
 //! one line in the `sinks!` list at the bottom of this file, and touches no control
 //! code. Its settings, if it has any, are the set-up's `[sinks.<name>]` table. A
-//! sink that fails is dropped and the others go on ([`crate::log::LogStats`]).
+//! sink that fails is dropped and the others go on ([`logger::LogStats`]).
+
+pub mod logger;
+
+pub use logger::{LogStats, Logger};
 
 use crate::config::Setup;
 use crate::log::LogItem;

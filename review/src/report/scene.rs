@@ -851,8 +851,9 @@ mod tests {
     /// without (written before the view channels) nothing, and no error.
     #[test]
     fn the_report_draws_a_scene_only_from_a_log_with_one() {
-        use crate::log::{LogItem, Sink};
+        use crate::log::LogItem;
         use gateway_core::sinks::mcap::McapSink;
+        use gateway_core::sinks::Sink;
         let setup = Setup::embedded_default();
         let dir = std::env::temp_dir().join(format!("gateway-scene-report-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

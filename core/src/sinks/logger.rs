@@ -1,8 +1,8 @@
 //! The logger thread: drains the ring into the sinks.
 
-use super::items::LogItem;
-use super::truth::EmulatorTruth;
-use crate::sinks::{Sink, SinkStats};
+use super::{Sink, SinkStats};
+use crate::log::items::LogItem;
+use crate::log::truth::EmulatorTruth;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
