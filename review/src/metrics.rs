@@ -1,4 +1,5 @@
-//! Figures of merit computed from `/control` records.
+//! Figures of merit computed from `/control` records, and the one quantile
+//! definition every figure of the project uses (report, sweep report, benches).
 
 use gateway_core::record::ControlRecord;
 
@@ -51,9 +52,48 @@ pub fn improvement_percent(base: f64, better: f64) -> f64 {
     100.0 * (base - better) / base
 }
 
+/// The `q`-quantile (0 ≤ q ≤ 1) of `sorted` (ascending) by nearest rank: the
+/// smallest sample with at least a share `q` of the sample at or below it (Hyndman
+/// and Fan's definition 1). Always one of the samples, never an interpolated value
+/// between them: a p99 latency is a latency that happened. NaN when empty.
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = (q.clamp(0.0, 1.0) * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
+/// [`quantile`] of an unsorted sample, which it sorts (NaNs last).
+pub fn quantile_of(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    quantile(v, q)
+}
+
+/// The median by [`quantile`].
+pub fn median(v: &[f64]) -> f64 {
+    quantile_of(&mut v.to_vec(), 0.5)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn nearest_rank_quantiles_are_samples() {
+        let v: Vec<f64> = (1..=10).map(f64::from).collect();
+        // Rank ⌈q·n⌉: 0.5 → 5th, 0.95 → 10th, 0.91 → 10th, 0.9 → 9th, 0 → the first.
+        assert_eq!(quantile(&v, 0.5), 5.0);
+        assert_eq!(quantile(&v, 0.9), 9.0);
+        assert_eq!(quantile(&v, 0.91), 10.0);
+        assert_eq!(quantile(&v, 0.0), 1.0);
+        assert_eq!(quantile(&v, 1.0), 10.0);
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert!(quantile(&[], 0.5).is_nan());
+        // 1000 samples: p99 is the 990th, p99.9 the 999th.
+        let w: Vec<f64> = (1..=1000).map(f64::from).collect();
+        assert_eq!((quantile(&w, 0.99), quantile(&w, 0.999)), (990.0, 999.0));
+    }
 
     #[test]
     fn paper_improvement() {

@@ -27,13 +27,14 @@ pub struct Percentiles {
     pub max: f64,
 }
 
-/// Nearest-rank percentiles of `v` (sorted in place); zeros when empty.
+/// Nearest-rank percentiles of `v` ([`crate::metrics::quantile`]; sorted in place);
+/// zeros when empty.
 pub fn percentiles(v: &mut [f64]) -> Percentiles {
     if v.is_empty() {
         return Percentiles::default();
     }
     v.sort_by(f64::total_cmp);
-    let at = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    let at = |q: f64| crate::metrics::quantile(v, q);
     Percentiles { n: v.len(), median: at(0.5), p99: at(0.99), p999: at(0.999), max: v[v.len() - 1] }
 }
 

@@ -3,6 +3,7 @@
 //! trials with the command that re-runs each alone.
 
 use super::figures::{err, register_font};
+use crate::metrics::quantile;
 use crate::sweep_files::{self as results, read_manifest, Manifest};
 use plotters::prelude::*;
 use std::fmt::Write as _;
@@ -18,20 +19,6 @@ const WORST: usize = 10;
 struct Column {
     name: String,
     values: Vec<Option<f64>>,
-}
-
-/// Order statistics of a sample (linear interpolation between order statistics).
-fn quantile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let x = p * (sorted.len() - 1) as f64;
-    let (i, f) = (x.floor() as usize, x - x.floor());
-    if i + 1 < sorted.len() {
-        sorted[i] + f * (sorted[i + 1] - sorted[i])
-    } else {
-        sorted[i]
-    }
 }
 
 fn file_name(metric: &str) -> String {

@@ -76,13 +76,10 @@ fn trial(cfg: &str, hil: bool, seconds: f64, out: &Path) -> Result<Vec<(String, 
     Ok(rows)
 }
 
+/// The median of the finite values ([`gateway::metrics::median`]).
 fn median(mut v: Vec<f64>) -> f64 {
     v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    gateway::metrics::median(&v)
 }
 
 fn main() -> Result<(), String> {

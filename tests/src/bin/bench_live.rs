@@ -116,17 +116,7 @@ struct Figures {
     dropped: Vec<f64>,
 }
 
-fn pct(v: &mut [f64], p: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v[((v.len() - 1) as f64 * p).round() as usize]
-}
-
-fn median(v: &[f64]) -> f64 {
-    pct(&mut v.to_vec(), 0.5)
-}
+use gateway::metrics::{median, quantile_of as pct};
 
 fn run_case(e: &EmulatedSetup, case: &Case, seconds: f64, rate: &str, f: &mut Figures) {
     let mut setup = e.setup.clone();

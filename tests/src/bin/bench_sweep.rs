@@ -15,9 +15,8 @@ use gateway::sweep::{run, RunOptions};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+fn median(v: Vec<f64>) -> f64 {
+    gateway::metrics::median(&v)
 }
 
 fn main() {
