@@ -23,7 +23,8 @@ pub mod log {
     pub use gateway_core::sinks::{logger, LogStats, Logger, Sink, SinkStats};
     pub use review::log::{framing, legacy, read};
     pub use review::log::{
-        read_log, read_log_bytes, read_log_with, LogState, LoggedControl, MetadataCheck, SceneSnapshot, TrialLog,
+        read_log, read_log_as, read_log_bytes, read_log_bytes_as, read_log_with, LogState, LoggedControl,
+        MetadataCheck, SceneSnapshot, TrialLog,
     };
 }
 

@@ -30,7 +30,8 @@ use std::sync::Arc;
 type Logged = ControlRecord<BaselineRecord>;
 
 /// A whole lockstep trial of the default set-up with `kind`, in process, and its
-/// `/control` records read back with the baseline's own fields.
+/// `/control` records read back with the baseline's own fields (from the frames,
+/// and through the typed reader, which must agree).
 fn trial(kind: ControllerKind) -> (StopReason, Vec<Logged>) {
     let e = EmulatedSetup::embedded_default();
     let dir = std::env::temp_dir().join(format!("gw-baseline-{}-{}", std::process::id(), kind.name()));
@@ -53,6 +54,10 @@ fn trial(kind: ControllerKind) -> (StopReason, Vec<Logged>) {
         }
     })
     .unwrap();
+    // The typed reader, read as the baseline's own record type, gives the same.
+    let log = gateway::log::read_log_as::<BaselineRecord>(&r.log_path, false).unwrap();
+    assert_eq!((log.bad_messages, log.state), (0, gateway::log::LogState::Complete));
+    assert_eq!(log.control, records);
     let _ = std::fs::remove_dir_all(&dir);
     (r.outcome.reason, records)
 }

@@ -11,6 +11,7 @@ use crate::log::items::{CanRecord, Event, EventRecord, GatewayEvent, StopReason,
 use drivers::drive::DriveEvent;
 use gateway_core::control::FieldLoopRecord;
 use gateway_core::record::ControlRecord;
+use serde::de::DeserializeOwned;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -67,11 +68,14 @@ pub enum MetadataCheck {
     Unverified(String),
 }
 
-/// Everything read from one log.
+/// Everything read from one log, its `/control` records read as
+/// `ControlRecord<R>`: by default as [`LoggedControl`] (the velocity-field loops'
+/// fields, zero where a controller has none), or as any controller's own record
+/// type ([`read_log_as`]), since the reader knows the common part only.
 #[derive(Debug, Clone, Default)]
-pub struct TrialLog {
+pub struct TrialLog<R = FieldLoopRecord> {
     /// `/control`, in order.
-    pub control: Vec<LoggedControl>,
+    pub control: Vec<ControlRecord<R>>,
     /// `/timing`, in order.
     pub timing: Vec<TimingRecord>,
     /// `/can`, in order (empty when not asked for).
@@ -106,7 +110,7 @@ pub struct TrialLog {
     pub lost: Option<BTreeMap<String, u64>>,
 }
 
-impl TrialLog {
+impl<R> TrialLog<R> {
     /// The reason of the safe stop, if one began.
     pub fn stop_reason(&self) -> Option<StopReason> {
         self.events.iter().find_map(|e| match e.event {
@@ -140,7 +144,19 @@ pub fn read_log_with(path: &Path, with_can: bool) -> Result<TrialLog, String> {
 
 /// Read a trial log held in memory (the whole file).
 pub fn read_log_bytes(bytes: &[u8], with_can: bool) -> Result<TrialLog, String> {
-    let mut log = TrialLog::default();
+    read_log_bytes_as(bytes, with_can)
+}
+
+/// [`read_log_with`], its `/control` records read as `ControlRecord<R>` (a
+/// record that does not parse as `R` is counted in [`TrialLog::bad_messages`]).
+pub fn read_log_as<R: DeserializeOwned + Default>(path: &Path, with_can: bool) -> Result<TrialLog<R>, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    read_log_bytes_as(&bytes, with_can).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// [`read_log_bytes`], its `/control` records read as `ControlRecord<R>`.
+pub fn read_log_bytes_as<R: DeserializeOwned + Default>(bytes: &[u8], with_can: bool) -> Result<TrialLog<R>, String> {
+    let mut log = TrialLog::<R>::default();
     // The view channels: the last /tf seen (each /scene follows its cycle's /tf).
     let mut last_tf: Option<Vec<u8>> = None;
     let mut scene: Option<(Vec<u8>, Vec<u8>)> = None;
