@@ -198,8 +198,22 @@ fn dahl_trial_over(iface: &str, dir: &Path, seconds: u32, capture: bool) -> std:
 fn killing_sim_drive_mid_trial_stops_safely() {
     let iface = vcan_ifaces(1)[0].clone();
     let dir = tmpdir("killsim");
+    // Drive 1's RPDO, filtered in the kernel: the trial runs once it carries a
+    // torque with the drive enabled (the set-up's SDOs can take seconds in the
+    // emulated VM: a fixed wait could kill the emulator in the middle of them).
+    let mut listener = SocketCanBus::open(&iface, &[drivers::bus::IdFilter::exact(0x201)], false).unwrap();
     let child = dahl_trial_over(&iface, &dir, 30, true);
-    std::thread::sleep(Duration::from_secs(3));
+    let until = Instant::now() + Duration::from_secs(60);
+    let mut running = false;
+    while !running && Instant::now() < until {
+        if let Ok(Some(Incoming::Frame(f))) = listener.recv_timeout(drivers::time::Duration::from_millis(50)) {
+            running = f.data()[0] == 0x0F && f.data()[2..4] != [0, 0];
+        }
+    }
+    assert!(running, "the trial never commanded a torque within 60 s");
+    // Half a second of control, then the emulator dies.
+    std::thread::sleep(Duration::from_millis(500));
+    drop(listener);
     let sim_cfg = dir.join("dahl.sim.toml");
     let k = Command::new("pkill").args(["-9", "-f", sim_cfg.to_str().unwrap()]).status().unwrap();
     assert!(k.success(), "sim_drive was not running");
