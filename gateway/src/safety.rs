@@ -77,10 +77,22 @@ impl Supervisor {
     /// The one missing-reply check, in every cycling phase: a drive whose latest
     /// sample is `missing_reply_cycles` cycles old.
     pub fn check_replies(&self, drives: &dyn DriveSet) -> Option<StopReason> {
-        (0..drives.joints()).find_map(|j| {
-            let age = drives.feedback(j).age;
-            (age >= self.missing_reply_cycles)
-                .then(|| StopReason::MissingReplies { drive: drives.drive_id(j), cycles: age })
+        self.check_reply_ages(drives.joints(), |j| drives.feedback(j).age, |j| drives.drive_id(j))
+    }
+
+    /// [`Supervisor::check_replies`] on ages already read (the session's one
+    /// feedback snapshot of the cycle): `age(j)` of each of `joints`, `drive_id(j)`
+    /// only asked for the drive that stops the trial.
+    #[inline]
+    pub fn check_reply_ages(
+        &self,
+        joints: usize,
+        age: impl Fn(usize) -> u64,
+        drive_id: impl Fn(usize) -> u8,
+    ) -> Option<StopReason> {
+        (0..joints).find_map(|j| {
+            let age = age(j);
+            (age >= self.missing_reply_cycles).then(|| StopReason::MissingReplies { drive: drive_id(j), cycles: age })
         })
     }
 

@@ -18,6 +18,19 @@
 //! [`crate::bus_faults::BusFaultLog`] (rate-limited) and judged by the supervisor
 //! (bus-off stops). Every `/timing` record carries the bus's and the drive
 //! protocol's frame counters so far.
+//!
+//! # What the cycle measures of itself
+//!
+//! Every cycle reads CLOCK_MONOTONIC (the vDSO: tens of ns) for its wake-up, its
+//! work (`/timing.work_us`) and its reply wait. The control thread's CPU time
+//! (CLOCK_THREAD_CPUTIME_ID) is a system call, about 1 µs a read on the shared VMs
+//! this was measured on, where a whole cycle's work is a few µs; the session reads
+//! it only in one cycle in [`CPU_CLOCK_CYCLES`] (4 reads there: the cycle's and the
+//! reply wait's start and end), so that measuring the work does not make a large
+//! part of it. `/timing.work_cpu_us` and `reply_wait_cpu_us` are present in those
+//! cycles and absent in the others. [`Session::with_stage_probe`] times the
+//! cycle's [`Stage`]s on CLOCK_MONOTONIC for benches; off, it costs a branch a
+//! stage.
 
 use crate::bus_faults::BusFaultLog;
 use crate::config::Setup;
@@ -30,7 +43,7 @@ use crate::safety::Supervisor;
 use crate::trial_clock::{unix_now_ns, TrialClock};
 use arm::Vec2;
 use drivers::bus::{errors, Bus, Incoming};
-use drivers::drive::{DriveEvent, DriveSet, ImplausibleKind, Phase};
+use drivers::drive::{DriveEvent, DriveSet, ImplausibleKind, JointFeedback, Phase};
 use drivers::time::{Duration, Instant};
 use drivers::Frame;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -52,6 +65,125 @@ const BRING_UP_POLL: Duration = Duration::from_millis(1);
 /// that has started cycling never allocates for them. Past it, items count as
 /// ring drops.
 const BEFORE_START_ITEMS: usize = 8192;
+/// The control thread's CPU clock is read in one cycle in this many (the first
+/// of the session's cycles, then every tenth: 100 samples a second at 1 kHz). It
+/// is a system call (≈ 1 µs here, against ≈ 30 ns for CLOCK_MONOTONIC's vDSO),
+/// and read four times a cycle it was a large part of the work it measured.
+pub const CPU_CLOCK_CYCLES: u64 = 10;
+/// Joints whose feedback the cycle keeps in its snapshot (the arm's two; a drive
+/// set with more is asked directly for the rest).
+const SNAPSHOT_JOINTS: usize = 2;
+
+/// The stages of a cycle, in the order they run, as [`Session::with_stage_probe`]
+/// times them: each from the end of the one before (the first from the wake-up),
+/// so that the stages up to [`Stage::Events`] add up to `/timing.work_us`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// What waited on the bus before the SYNC (a late reply, a heartbeat), read
+    /// and counted; in one cycle in [`CPU_CLOCK_CYCLES`] the CPU clock's first read.
+    Pending,
+    /// The cycle's start queued and sent (CiA 402: the SYNC). With an in-process
+    /// emulator behind the bus, its drives answer and its plant steps a period here.
+    Sync,
+    /// The reply wait, to every sample or the deadline, and the frames that came
+    /// with them (each handed to the protocol and logged).
+    ReplyWait,
+    /// The protocol's timers and the drives' events after the read; the cycle's
+    /// feedback snapshot.
+    Timers,
+    /// The supervisor before the step: missing replies, completion, the sample's
+    /// step, the posture (and whatever a cycle that does not step does instead).
+    Supervise,
+    /// The controller's step.
+    Step,
+    /// Saturation, the saturation stop, quantisation to what the bus carries.
+    Saturate,
+    /// The `/control` record into the ring.
+    LogControl,
+    /// The commands: the protocol's end of cycle and its frames out (RPDOs).
+    Commands,
+    /// The drives' events after the commands, up to the end of `work_us`.
+    Events,
+    /// After the work: the `/timing` record built and into the ring (and in one
+    /// cycle in [`CPU_CLOCK_CYCLES`] the CPU clock's last read). Not in `work_us`.
+    LogTiming,
+}
+
+impl Stage {
+    /// Every stage, in order.
+    pub const ALL: [Stage; STAGES] = [
+        Stage::Pending,
+        Stage::Sync,
+        Stage::ReplyWait,
+        Stage::Timers,
+        Stage::Supervise,
+        Stage::Step,
+        Stage::Saturate,
+        Stage::LogControl,
+        Stage::Commands,
+        Stage::Events,
+        Stage::LogTiming,
+    ];
+
+    /// Its name in tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Pending => "pending frames",
+            Stage::Sync => "SYNC out",
+            Stage::ReplyWait => "reply wait",
+            Stage::Timers => "timers, events, snapshot",
+            Stage::Supervise => "supervisor",
+            Stage::Step => "controller step",
+            Stage::Saturate => "saturate, quantise",
+            Stage::LogControl => "/control push",
+            Stage::Commands => "commands out",
+            Stage::Events => "events",
+            Stage::LogTiming => "/timing push (after work)",
+        }
+    }
+}
+
+/// How many [`Stage`]s.
+pub const STAGES: usize = 11;
+
+/// One cycle as the stage probe saw it: ns on CLOCK_MONOTONIC.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StageTimes {
+    /// The drives' cycle number (as `/timing.cycle`).
+    pub cycle: u64,
+    /// A controller step ran in this cycle.
+    pub stepped: bool,
+    /// The CPU clock was read in this cycle (one in [`CPU_CLOCK_CYCLES`]).
+    pub cpu_clock: bool,
+    /// Each stage's time, ns, in [`Stage::ALL`]'s order.
+    pub ns: [u32; STAGES],
+    /// Of each stage's time, that inside the bus's own calls (send, flush,
+    /// receive), ns: system calls on a real bus, and with an in-process emulator
+    /// its drives and its plant.
+    pub bus_ns: [u32; STAGES],
+    /// CLOCK_MONOTONIC reads the probe itself made in the cycle.
+    pub probe_reads: u32,
+}
+
+/// The stage probe's state in a session.
+struct Probe {
+    out: rtrb::Producer<StageTimes>,
+    last: Instant,
+    /// Bus time since the last mark, ns: the next mark's stage's.
+    bus: u64,
+    cur: StageTimes,
+}
+
+impl Probe {
+    #[inline]
+    fn mark(&mut self, stage: Stage, at: Instant) {
+        let ns = |d: u64| d.min(u32::MAX as u64) as u32;
+        self.cur.ns[stage as usize] += ns((at - self.last).as_nanos());
+        self.cur.bus_ns[stage as usize] += ns(self.bus);
+        self.last = at;
+        self.bus = 0;
+    }
+}
 
 /// How the trial ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -102,6 +234,14 @@ pub struct Session<B: Bus, C: Controller> {
     reply_wait: ReplyWait,
     bus_faults: BusFaultLog,
     plant_events: Option<PlantEvents>,
+    /// Cycles begun by [`Session::cycle`], for the CPU clock's one in
+    /// [`CPU_CLOCK_CYCLES`].
+    cycles_begun: u64,
+    /// Each joint's feedback as the read left it: taken once a cycle, at the end
+    /// of the read (nothing is received from then to the next cycle's read), for
+    /// the supervisor, the step and the `/timing` record alike.
+    fb: [JointFeedback; SNAPSHOT_JOINTS],
+    probe: Option<Probe>,
 }
 
 /// Where an in-process plant's events come from: called each cycle until it has
@@ -113,8 +253,8 @@ struct Read {
     /// When the read ended: the controller runs on the samples as they were then.
     at: Instant,
     wait: Duration,
-    /// CPU time of the wait, ns.
-    wait_cpu: u64,
+    /// CPU time of the wait, ns, in the cycles that read the CPU clock.
+    wait_cpu: Option<u64>,
 }
 
 impl<B: Bus, C: Controller> Session<B, C> {
@@ -161,6 +301,9 @@ impl<B: Bus, C: Controller> Session<B, C> {
             reply_wait: setup.runtime.reply_wait,
             bus_faults: BusFaultLog::new(),
             plant_events: None,
+            cycles_begun: 0,
+            fb: [JointFeedback::default(); SNAPSHOT_JOINTS],
+            probe: None,
         })
     }
 
@@ -170,6 +313,39 @@ impl<B: Bus, C: Controller> Session<B, C> {
     pub fn with_plant_events(mut self, source: PlantEvents) -> Self {
         self.plant_events = Some(source);
         self
+    }
+
+    /// Time every cycle's [`Stage`]s on CLOCK_MONOTONIC and hand each cycle's
+    /// [`StageTimes`] to `out` (never waiting: a full ring loses the cycle's). For
+    /// benches: it reads the clock twice per bus call and once per stage, about 30
+    /// more reads a cycle (each ≈ 30 ns through the vDSO).
+    pub fn with_stage_probe(mut self, out: rtrb::Producer<StageTimes>) -> Self {
+        self.probe = Some(Probe { out, last: Instant::ZERO, bus: 0, cur: StageTimes::default() });
+        self
+    }
+
+    /// The end of `stage`, when the stage probe is on.
+    #[inline]
+    fn mark(&mut self, stage: Stage) {
+        if let Some(p) = self.probe.as_mut() {
+            p.mark(stage, now());
+            p.cur.probe_reads += 1;
+        }
+    }
+
+    /// A bus call begins (the probe's clock read, when it is on).
+    #[inline]
+    fn bus_begin(&self) -> Option<Instant> {
+        self.probe.as_ref().map(|_| now())
+    }
+
+    /// The bus call that began at `t0` ended.
+    #[inline]
+    fn bus_end(&mut self, t0: Option<Instant>) {
+        if let (Some(t0), Some(p)) = (t0, self.probe.as_mut()) {
+            p.bus += (now() - t0).as_nanos();
+            p.cur.probe_reads += 2;
+        }
     }
 
     /// The bus (to read an in-process emulator's truth afterwards).
@@ -251,21 +427,32 @@ impl<B: Bus, C: Controller> Session<B, C> {
     fn flush(&mut self) -> Result<usize, StopReason> {
         let mut queued = 0;
         while let Some(f) = self.drives.poll_frame() {
-            if self.bus.send(&f).is_err() {
+            let t0 = self.bus_begin();
+            let sent = self.bus.send(&f);
+            self.bus_end(t0);
+            if sent.is_err() {
                 while self.drives.poll_frame().is_some() {}
                 return Err(StopReason::Bus);
             }
             queued += 1;
             self.log_frame(&f, true);
         }
-        if queued > 0 && self.bus.flush().is_err() {
-            return Err(StopReason::Bus);
+        if queued > 0 {
+            let t0 = self.bus_begin();
+            let flushed = self.bus.flush();
+            self.bus_end(t0);
+            if flushed.is_err() {
+                return Err(StopReason::Bus);
+            }
         }
         Ok(queued)
     }
 
     fn receive(&mut self, timeout: Duration) -> Result<bool, StopReason> {
-        match self.bus.recv_timeout(timeout) {
+        let t0 = self.bus_begin();
+        let got = self.bus.recv_timeout(timeout);
+        self.bus_end(t0);
+        match got {
             Ok(Some(Incoming::Frame(f))) => {
                 self.log_frame(&f, false);
                 self.drives.handle_frame(&f, now());
@@ -369,7 +556,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
     /// Read: start the cycle (SYNC) and collect the samples until every drive
     /// answered or the reply deadline passed. `Err` when the cycle could not even
     /// start: the bus is gone, and nothing more can be done over it.
-    fn read(&mut self, wake: Instant) -> Result<Read, StopReason> {
+    fn read(&mut self, wake: Instant, cpu_clock: bool) -> Result<Read, StopReason> {
         // What is already waiting (a reply that came after the previous cycle's
         // deadline, a heartbeat) is read before the SYNC goes out, so that a late
         // reply counts for the cycle it answers. Read after the SYNC, it would pass
@@ -377,22 +564,28 @@ impl<B: Bus, C: Controller> Session<B, C> {
         // period late, each cycle on the previous cycle's sample, none counted
         // missing.
         let n = self.drives.joints();
-        let before: [Instant; 2] = [0, 1].map(|j| if j < n { self.drives.feedback(j).received } else { Instant::ZERO });
+        // Nothing was received since the previous cycle's snapshot (only the read
+        // receives): its arrival times are the ones before this drain.
+        let before: [Instant; SNAPSHOT_JOINTS] = self.fb.map(|fb| fb.received);
         while let Ok(true) = self.receive(Duration::ZERO) {}
-        for (j, at) in before.iter().enumerate().take(n) {
-            if self.last_missing & (1 << j) != 0 && self.drives.feedback(j).received != *at {
+        let mut all_answering = true;
+        for j in 0..n {
+            let fb = self.drives.feedback(j);
+            if j < SNAPSHOT_JOINTS && self.last_missing & (1 << j) != 0 && fb.received != before[j] {
                 self.late_replies += 1;
             }
+            all_answering &= fb.age == 0;
         }
-        let all_answering = (0..n).all(|j| self.drives.feedback(j).age == 0);
+        self.mark(Stage::Pending);
         self.drives.begin_cycle(now());
         self.cycle_sent = match self.flush()? {
             0 => self.commands_sent,
             _ => now(),
         };
+        self.mark(Stage::Sync);
         let deadline = self.clock.reply_deadline(wake, self.stop_reason.is_none() && all_answering);
         let start = now();
-        let cpu0 = thread_cpu_ns();
+        let cpu0 = cpu_clock.then(thread_cpu_ns);
         while !self.drives.replies_complete() {
             let t = now();
             if t >= deadline {
@@ -427,11 +620,16 @@ impl<B: Bus, C: Controller> Session<B, C> {
         }
         // Frames that came with the replies (EMCY, heartbeats) are read too.
         while let Ok(true) = self.receive(Duration::ZERO) {}
-        let wait = now() - start;
-        let wait_cpu = thread_cpu_ns().saturating_sub(cpu0);
         let at = now();
+        let wait = at - start;
+        let wait_cpu = cpu0.map(|c| thread_cpu_ns().saturating_sub(c));
+        self.mark(Stage::ReplyWait);
         self.drives.handle_timeout(at);
         self.events();
+        for j in 0..n.min(SNAPSHOT_JOINTS) {
+            self.fb[j] = self.drives.feedback(j);
+        }
+        self.mark(Stage::Timers);
         Ok(Read { at, wait, wait_cpu })
     }
 
@@ -441,7 +639,9 @@ impl<B: Bus, C: Controller> Session<B, C> {
     fn update(&mut self) -> [f64; 2] {
         let phase = self.drives.phase();
         if self.stop_reason.is_none() && matches!(phase, Phase::Enabling | Phase::Running) {
-            if let Some(r) = self.sup.check_replies(&*self.drives) {
+            let (fb, drives) = (&self.fb, &*self.drives);
+            let age = |j: usize| if j < SNAPSHOT_JOINTS { fb[j].age } else { drives.feedback(j).age };
+            if let Some(r) = self.sup.check_reply_ages(drives.joints(), age, |j| drives.drive_id(j)) {
                 self.begin_stop(r);
             }
         }
@@ -452,8 +652,8 @@ impl<B: Bus, C: Controller> Session<B, C> {
             return [0.0; 2];
         }
         // The start posture is the drives' first sample, checked like every other.
-        let q = Vec2::new(self.drives.feedback(0).q, self.drives.feedback(1).q);
-        if (0..2).all(|j| self.drives.feedback(j).age == 0) {
+        let q = Vec2::new(self.fb[0].q, self.fb[1].q);
+        if self.fb.iter().all(|fb| fb.age == 0) {
             if let Some(j) = self.sup.check_motion(&q, self.drives.cycle(), self.tclock.cycle_t()) {
                 let drive = self.drives.drive_id(j);
                 self.begin_stop(StopReason::ImplausibleFeedback { drive, kind: ImplausibleKind::PositionStep });
@@ -464,7 +664,10 @@ impl<B: Bus, C: Controller> Session<B, C> {
             self.begin_stop(r);
             return [0.0; 2];
         }
-        match self.ctrl.step(&Measurement { q }) {
+        self.mark(Stage::Supervise);
+        let step = self.ctrl.step(&Measurement { q });
+        self.mark(Stage::Step);
+        match step {
             Ok(out) => {
                 let (tau_cmd, saturated) = self.sup.saturate(out.tau);
                 let stop = self.sup.check_saturation(saturated);
@@ -473,6 +676,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
                     Some(_) => [0.0; 2],
                     None => [self.drives.quantise_torque(0, tau_cmd[0]), self.drives.quantise_torque(1, tau_cmd[1])],
                 };
+                self.mark(Stage::Saturate);
                 self.push(LogItem::Control(ControlRecord {
                     cycle: self.control_cycles,
                     t: self.tclock.cycle_t(),
@@ -485,6 +689,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
                     saturated,
                     ctrl: out.record,
                 }));
+                self.mark(Stage::LogControl);
                 self.control_cycles += 1;
                 if let Some(r) = stop {
                     self.begin_stop(r);
@@ -500,7 +705,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
 
     /// Write: the commands (zero torque unless running), then the cycle's timing.
     /// False when the commands could not be sent: the bus is gone.
-    fn write(&mut self, torques: &[f64; 2], wake: Wake, read: Read, cpu0: u64) -> bool {
+    fn write(&mut self, torques: &[f64; 2], wake: Wake, read: Read, cpu0: Option<u64>) -> bool {
         let report = self.drives.end_cycle(torques, now());
         self.last_missing = report.missing;
         let sent = match self.flush() {
@@ -515,11 +720,15 @@ impl<B: Bus, C: Controller> Session<B, C> {
                 false
             }
         };
+        self.mark(Stage::Commands);
         self.events();
         let done = now();
+        if let Some(p) = self.probe.as_mut() {
+            p.mark(Stage::Events, done);
+        }
         let bus = self.bus.stats();
-        let feedback_us = (0..self.drives.joints().min(2))
-            .map(|j| self.drives.feedback(j))
+        let feedback_us = self.fb[..self.drives.joints().min(SNAPSHOT_JOINTS)]
+            .iter()
             .filter(|fb| fb.valid && fb.age == 0 && fb.received >= self.cycle_sent)
             .map(|fb| (fb.received - self.cycle_sent).as_micros_f64())
             .fold(0.0, f64::max);
@@ -532,12 +741,11 @@ impl<B: Bus, C: Controller> Session<B, C> {
             datagrams_rejected: bus.datagrams_rejected,
             wake_latency_us: wake.late.as_micros_f64(),
             work_us: (done - wake.at).as_micros_f64(),
-            work_cpu_us: thread_cpu_ns().saturating_sub(cpu0) as f64 * 1e-3,
+            work_cpu_us: cpu0.map(|c| thread_cpu_ns().saturating_sub(c) as f64 * 1e-3),
             reply_wait_us: read.wait.as_micros_f64(),
-            reply_wait_cpu_us: read.wait_cpu as f64 * 1e-3,
+            reply_wait_cpu_us: read.wait_cpu.map(|ns| ns as f64 * 1e-3),
             missing: report.missing,
-            sample_age_us: [0, 1].map(|j| {
-                let fb = self.drives.feedback(j);
+            sample_age_us: self.fb.map(|fb| {
                 if fb.valid && read.at >= fb.received {
                     (read.at - fb.received).as_micros_f64()
                 } else {
@@ -554,6 +762,14 @@ impl<B: Bus, C: Controller> Session<B, C> {
             unrelated_frames: self.drives.unrelated_frames(),
         };
         self.push(LogItem::Timing(timing));
+        if let Some(p) = self.probe.as_mut() {
+            p.mark(Stage::LogTiming, now());
+            p.cur.probe_reads += 1;
+            p.cur.cycle = timing.cycle;
+            p.cur.cpu_clock = cpu0.is_some();
+            // A full ring loses this cycle's times, never waits.
+            let _ = p.out.push(p.cur);
+        }
         sent
     }
 
@@ -563,7 +779,14 @@ impl<B: Bus, C: Controller> Session<B, C> {
         if self.drives.phase() == Phase::Stopped {
             return false;
         }
-        let cpu0 = thread_cpu_ns();
+        if let Some(p) = self.probe.as_mut() {
+            p.cur = StageTimes::default();
+            p.last = wake.at;
+            p.bus = 0;
+        }
+        let cpu_clock = self.cycles_begun % CPU_CLOCK_CYCLES == 0;
+        self.cycles_begun += 1;
+        let cpu0 = cpu_clock.then(thread_cpu_ns);
         self.tclock.begin_cycle(wake.at);
         if stop.load(Ordering::Relaxed) {
             self.begin_stop(StopReason::Signal);
@@ -572,14 +795,20 @@ impl<B: Bus, C: Controller> Session<B, C> {
             // Drives that never confirm the stop: give up on the bus.
             return false;
         }
-        let read = match self.read(wake.at) {
+        let read = match self.read(wake.at, cpu_clock) {
             Ok(r) => r,
             Err(r) => {
                 self.begin_stop(r);
                 return false;
             }
         };
+        let control_cycles = self.control_cycles;
         let torques = self.update();
+        // What a cycle that does not step spends in the update is the supervisor's.
+        self.mark(Stage::Supervise);
+        if let Some(p) = self.probe.as_mut() {
+            p.cur.stepped = self.control_cycles > control_cycles;
+        }
         self.write(&torques, wake, read, cpu0) && self.drives.phase() != Phase::Stopped
     }
 

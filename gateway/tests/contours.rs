@@ -12,10 +12,10 @@ use arm::{Mat2, Vec2};
 use common::counted_cycles;
 use drivers::drive::Phase;
 use gateway::config::{ConfigError, Setup};
-use gateway::control::contour::curve::{Curve, Foot};
+use gateway::control::contour::curve::{Curve, Foot, FootHint};
 use gateway::control::dahl::DahlLoop;
 use gateway::control::viscous::ViscousLoop;
-use gateway::control::{Contour, ContourConfig, ControllerKind, FromSetup};
+use gateway::control::{Contour, ContourConfig, ControllerKind, FromSetup, WithController};
 use gateway::emulated::EmulatedSetup;
 use gateway::log::{LoggedControl, StopReason};
 use gateway::metrics::contouring;
@@ -739,5 +739,99 @@ fn the_field_at_once_equals_its_parts() {
             let parts = (c.velocity(y), c.jacobian(y), c.contouring_error(y));
             assert_eq!(format!("{:?}", (at.v, at.dv, at.e_c)), format!("{parts:?}"), "{label} at {y:?}");
         }
+    }
+}
+
+/// The foot searched from a hint ([`Traced::foot_from`]) against the full search,
+/// along `ys` in order with the hint carried from each to the next, as a controller
+/// carries it: bit for bit (every field of the foot by its bits), and through the
+/// [`Contour`] trait's `field_from` and `contouring_error_from` too. Gives how many
+/// positions were compared.
+fn warm_equals_full(label: &str, c: &ContourConfig, ys: &[Vec2]) -> usize {
+    fn bits(f: Option<Foot>) -> Option<[u64; 9]> {
+        f.map(|f| [f.s, f.p.x, f.p.y, f.t.x, f.t.y, f.n.x, f.n.y, f.kappa, f.d].map(f64::to_bits))
+    }
+    let (mut hint, mut field_hint, mut error_hint) = (FootHint::default(), FootHint::default(), FootHint::default());
+    for (k, y) in ys.iter().enumerate() {
+        let (full, warm) = match c {
+            ContourConfig::Ellipse(x) => (x.traced().foot(y), x.traced().foot_from(y, &mut hint)),
+            ContourConfig::Superellipse(x) => (x.traced().foot(y), x.traced().foot_from(y, &mut hint)),
+            ContourConfig::Spline(x) => (x.traced().foot(y), x.traced().foot_from(y, &mut hint)),
+            ContourConfig::Circle(_) => (None, None),
+        };
+        assert_eq!(bits(warm), bits(full), "{label}: position {k} of {}, {y:?}", ys.len());
+        let (at, from) = (c.field_at(y), c.field_from(y, &mut field_hint));
+        assert_eq!(
+            format!("{:?}", (from.v, from.dv, from.e_c)),
+            format!("{:?}", (at.v, at.dv, at.e_c)),
+            "{label} at {y:?}"
+        );
+        let (e, e_from) = (c.contouring_error(y), c.contouring_error_from(y, &mut error_hint));
+        assert_eq!(e.to_bits(), e_from.to_bits(), "{label} at {y:?}");
+    }
+    ys.len()
+}
+
+/// A warm-started foot search finds the full search's foot, to the bit, along the
+/// whole trajectory of every shipped contour's trials (both inner loops and both
+/// baselines, with and without delay compensation: the tips the controllers search
+/// from, measured and predicted alike lie on these paths), and along sequences that
+/// jump (the probes in order: a hint from a metre away, inside and outside; across
+/// the medial axis; the harder contours), so that a stale hint is seen to cost time
+/// only.
+#[test]
+fn the_foot_from_a_hint_is_the_full_searchs_foot() {
+    let _turn = turn();
+    let mut compared = 0;
+    for path in SHIPPED {
+        let e = EmulatedSetup::load(std::path::Path::new(path)).unwrap();
+        for delay in [false, true] {
+            let mut setup = e.setup.clone();
+            setup.control.delay_compensation = delay;
+            for kind in ControllerKind::ALL {
+                let ys = kind.with(&setup, Tips { setup: &setup, plant: &e.sim.plant });
+                assert!(ys.len() > 9000, "{path} {}: {} cycles", kind.name(), ys.len());
+                // Each tip and the tip a period ahead at the same velocity, as the
+                // delay compensation's predicted search and its measured one alternate.
+                let mut both = Vec::with_capacity(2 * ys.len());
+                for w in ys.windows(2) {
+                    both.extend([w[1] + (w[1] - w[0]), w[1]]);
+                }
+                compared +=
+                    warm_equals_full(&format!("{} {} delay {delay}", name(path), kind.name()), &setup.contour, &ys);
+                compared += warm_equals_full(&format!("{} {} ahead", name(path), kind.name()), &setup.contour, &both);
+            }
+        }
+    }
+    for (label, c) in every_contour() {
+        let mut ys = probes(&c);
+        // The medial axis and its surroundings: the centre and a grid across the inside.
+        let poly = c.polyline(64);
+        let centre = centroid(&poly[..64]);
+        for i in -20..=20 {
+            for j in -20..=20 {
+                ys.push(centre + Vec2::new(i as f64, j as f64) * 4e-3);
+            }
+        }
+        ys.push(Vec2::new(f64::NAN, 0.1));
+        ys.push(centre);
+        compared += warm_equals_full(&label, &c, &ys);
+        let reversed: Vec<Vec2> = ys.iter().rev().copied().collect();
+        compared += warm_equals_full(&label, &c, &reversed);
+    }
+    assert!(compared > 500_000, "{compared} positions");
+}
+
+/// A 10 s in-process trial of a controller; its tip positions, cycle by cycle.
+struct Tips<'a> {
+    setup: &'a Setup,
+    plant: &'a sim_drive::PlantConfig,
+}
+
+impl WithController for Tips<'_> {
+    type Out = Vec<Vec2>;
+    fn run<C: gateway::control::Controller>(self, c: C) -> Vec<Vec2> {
+        let out = gateway::emulated::run_in_process(self.setup, self.plant, c, 10.0);
+        out.records.iter().map(|r| Vec2::from(r.y)).collect()
     }
 }

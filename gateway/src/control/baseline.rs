@@ -22,7 +22,7 @@
 //! signed distance at y = h(q), as for the field loop: the report compares like
 //! with like.
 
-use super::contour::{Contour, ContourConfig};
+use super::contour::{Contour, ContourConfig, FootHint};
 use super::delay;
 use super::field_loop::{diag, differenced, Gains, KV_MAX, RATE_MIN, RATE_PERIODS};
 use super::trajectory::{ContourTrajectory, Desired, Plan};
@@ -153,6 +153,9 @@ pub struct BaselineState {
     pub tau_prev: Vec2,
     /// False until the first measurement has been seen.
     pub started: bool,
+    /// Where the last step's search for the tip's nearest point on the contour
+    /// (for e_c) ended, for this step's to start from ([`Contour::contouring_error_from`]).
+    pub foot: FootHint,
 }
 
 /// The baseline's own part of the `/control` record.
@@ -275,11 +278,12 @@ impl<F: Compensation> Controller for BaselineController<F> {
             law::<F>(c, s, m.q, qd, &now)?
         };
         let y_tilde = now.y - y;
+        let mut foot = s.foot;
         let out = Output {
             tau: law.tau,
             qd,
             y,
-            e_c: c.contour.contouring_error(&y),
+            e_c: c.contour.contouring_error_from(&y, &mut foot),
             record: BaselineRecord {
                 y_d: now.y.into(),
                 y_d_dot: now.yd.into(),
@@ -297,6 +301,7 @@ impl<F: Compensation> Controller for BaselineController<F> {
             z_hat: law.z_next,
             tau_prev: law.tau,
             started: true,
+            foot,
             ..*s
         };
         Ok(out)

@@ -10,7 +10,7 @@
 //! `delay_compensation` ([`super::delay`]: the step run on the state predicted one
 //! period ahead, when the torque will act).
 
-use super::contour::{Contour, ContourConfig};
+use super::contour::{Contour, ContourConfig, FootHint};
 use super::delay::{self, Predictor};
 use super::{Controller, FromSetup, Measurement, Output, StepError};
 use crate::config::Setup;
@@ -162,6 +162,10 @@ pub struct FieldLoopState {
     pub v_prev: Vec2,
     /// False until the first measurement has been seen.
     pub started: bool,
+    /// Where the last step's search for the tip's nearest point on the contour
+    /// ended, for this step's to start from (curve contours; the same foot, found
+    /// sooner: [`Contour::field_from`]).
+    pub foot: FootHint,
 }
 
 /// The velocity-field controllers' own part of the `/control` record.
@@ -203,6 +207,8 @@ pub struct Shared {
     pub tau: Vec2,
     /// Contouring error at y, m.
     pub e_c: f64,
+    /// Where this step's foot search ended, for the next one.
+    pub foot: FootHint,
 }
 
 /// A diagonal matrix.
@@ -237,8 +243,10 @@ pub fn shared_step(c: &FieldLoop, s: &FieldLoopState, q: Vec2) -> Result<Shared,
     // ẏ part is exact and needs no differentiated position.
     let rho = if s.started { s.rho + s.v_prev * t - (y - s.y_prev) } else { s.rho };
 
-    // v(y), ∂v/∂y and e_c from one look-up of the contour (one foot search).
-    let at = c.contour.field_at(&y);
+    // v(y), ∂v/∂y and e_c from one look-up of the contour (one foot search, from
+    // the last step's foot).
+    let mut foot = s.foot;
+    let at = c.contour.field_from(&y, &mut foot);
     let (v, dv) = (at.v, at.dv);
     let kmat = diag(c.gains.k);
 
@@ -282,14 +290,23 @@ pub fn shared_step(c: &FieldLoop, s: &FieldLoopState, q: Vec2) -> Result<Shared,
         + ki * xi
         + fv * qd;
 
-    Ok(Shared { y, qd, rho, rho_9, v, omega_d, xi, u, tau, e_c: at.e_c })
+    Ok(Shared { y, qd, rho, rho_9, v, omega_d, xi, u, tau, e_c: at.e_c, foot })
 }
 
 impl Shared {
     /// The state after this period, with the observer's next ẑ.
     #[inline(always)]
     pub fn next_state(&self, q: Vec2, z_hat: Vec2) -> FieldLoopState {
-        FieldLoopState { rho: self.rho, xi: self.xi, z_hat, q_prev: q, y_prev: self.y, v_prev: self.v, started: true }
+        FieldLoopState {
+            rho: self.rho,
+            xi: self.xi,
+            z_hat,
+            q_prev: q,
+            y_prev: self.y,
+            v_prev: self.v,
+            started: true,
+            foot: self.foot,
+        }
     }
 
     /// This period's record, with the ẑ that acted in it.
@@ -365,7 +382,11 @@ impl<I: InnerLoop> FieldController<I> {
         let s = FieldLoopState { q_prev: m.q, ..self.state };
         let (mut out, next) = I::step(c, &s, &Measurement { q: q_next })?;
         out.y = arm::forward(&c.arm, &m.q);
-        out.e_c = c.contour.contouring_error(&out.y);
+        // The measured tip is a period behind the predicted one, whose search
+        // just ended near its foot: this one starts there (and its end is not
+        // kept: the next step searches from the predicted foot).
+        let mut foot = next.foot;
+        out.e_c = c.contour.contouring_error_from(&out.y, &mut foot);
         Ok((out, next))
     }
 }

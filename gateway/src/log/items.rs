@@ -21,16 +21,20 @@ pub struct TimingRecord {
     pub work_us: f64,
     /// CPU time the control thread spent in the whole cycle, µs: from waking to
     /// the commands sent, the reply wait included (the sleep to the cycle's start
-    /// is not).
-    #[serde(default)]
-    pub work_cpu_us: f64,
+    /// is not). Only in one cycle in `session::CPU_CLOCK_CYCLES` (10), absent in
+    /// the others: the thread's CPU clock is a system call (≈ 1 µs on a VM), and
+    /// read in every cycle it was a large part of the work it measured. Includes
+    /// the clock's own reads in that cycle (most of three). Logs from before
+    /// have it in every cycle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub work_cpu_us: Option<f64>,
     /// Time spent waiting for the drives' samples, µs.
     pub reply_wait_us: f64,
     /// CPU time the control thread spent in that wait, µs (part of `work_cpu_us`):
     /// near zero when it sleeps (`[runtime] reply_wait = "sleep"`), about
-    /// `reply_wait_us` when it spins.
-    #[serde(default)]
-    pub reply_wait_cpu_us: f64,
+    /// `reply_wait_us` when it spins. In the same cycles as `work_cpu_us`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reply_wait_cpu_us: Option<f64>,
     /// Drives whose sample did not come in time this cycle (bit i = drive i).
     #[serde(default)]
     pub missing: u8,
@@ -513,7 +517,8 @@ mod tests {
         assert_eq!(StopReason::BusOff.name(), "bus_off");
         let old = r#"{"cycle":7,"t":0.007,"wake_latency_us":20.0,"work_us":5.0,"work_cpu_us":4.0,"reply_wait_us":300.0,"overruns":0,"ring_drops":0}"#;
         let r: TimingRecord = serde_json::from_str(old).unwrap();
-        assert_eq!((r.cycle, r.reply_wait_cpu_us, r.frames_sent, r.bus_errors, r.unrelated_frames), (7, 0.0, 0, 0, 0));
+        assert_eq!((r.cycle, r.reply_wait_cpu_us, r.frames_sent, r.bus_errors, r.unrelated_frames), (7, None, 0, 0, 0));
+        assert_eq!(r.work_cpu_us, Some(4.0));
     }
 
     #[test]

@@ -187,7 +187,8 @@ pub struct TrialSummary {
     pub wake_latency_us: Percentiles,
     /// Cycle work, wall clock, µs.
     pub work_us: Percentiles,
-    /// Cycle work, CPU time of the control thread, µs.
+    /// Cycle work, CPU time of the control thread, µs (over the cycles that read
+    /// the CPU clock: one in ten, `session::CPU_CLOCK_CYCLES`).
     pub work_cpu_us: Percentiles,
     /// Periods missed.
     pub overruns: u64,
@@ -305,7 +306,9 @@ pub fn bus_figures(can: &[CanRecord], bitrate: Option<u32>, period: f64, cycle_s
 pub fn timing_figures(timing: &[TimingRecord]) -> [Percentiles; 3] {
     let mut late: Vec<f64> = timing.iter().map(|t| t.wake_latency_us).collect();
     let mut work: Vec<f64> = timing.iter().map(|t| t.work_us).collect();
-    let mut cpu: Vec<f64> = timing.iter().map(|t| t.work_cpu_us).collect();
+    // The cycles that read the CPU clock (one in ten since it is read so; every
+    // cycle in older logs).
+    let mut cpu: Vec<f64> = timing.iter().filter_map(|t| t.work_cpu_us).collect();
     [percentiles(&mut late), percentiles(&mut work), percentiles(&mut cpu)]
 }
 

@@ -182,7 +182,8 @@ fn run_case(e: &EmulatedSetup, case: &Case, seconds: f64, rate: &str, f: &mut Fi
     // the same in every case and not the viewers' doing.
     let t: Vec<_> = log.timing.iter().filter(|t| t.t >= 1.0).collect();
     let mut late: Vec<f64> = t.iter().map(|t| t.wake_latency_us).collect();
-    let mut cpu: Vec<f64> = t.iter().map(|t| t.work_cpu_us).collect();
+    // The cycles that read the CPU clock (one in `gateway::session::CPU_CLOCK_CYCLES`).
+    let mut cpu: Vec<f64> = t.iter().filter_map(|t| t.work_cpu_us).collect();
     f.late_median.push(pct(&mut late, 0.5));
     f.late_p99.push(pct(&mut late, 0.99));
     f.cpu_median.push(pct(&mut cpu, 0.5));

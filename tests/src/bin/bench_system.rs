@@ -26,7 +26,7 @@ use gateway::emulated::EmulatedSetup;
 use gateway::log::{LogItem, TimingRecord};
 use gateway::rt::{apply, Pacer, Pacing, ReplyWait, RuntimeConfig};
 use gateway::run::{run_trial, Drives, TrialSpec};
-use gateway::session::Session;
+use gateway::session::{Session, Stage, StageTimes, CPU_CLOCK_CYCLES, STAGES};
 use sim_drive::direct::DirectBus;
 use std::process::Command;
 use std::sync::atomic::{AtomicBool, AtomicU64};
@@ -176,11 +176,21 @@ fn cyclictest(priority: u8, cycles: usize) -> Option<Vec<f64>> {
 }
 
 /// The gateway's loop, real-time paced on its own thread with the set-up's
-/// runtime settings, over `bus`, for `seconds` of control: every `/timing` record.
-fn timed_loop<B: Bus + Send + 'static>(setup: &Setup, bus: B, seconds: f64) -> (Vec<TimingRecord>, Vec<String>) {
+/// runtime settings, over `bus`, for `seconds` of control: every `/timing` record,
+/// and with `probe` every cycle's stage times (`Session::with_stage_probe`).
+fn timed_loop<B: Bus + Send + 'static>(
+    setup: &Setup,
+    bus: B,
+    seconds: f64,
+    probe: bool,
+) -> (Vec<TimingRecord>, Vec<StageTimes>, Vec<String>) {
     let (producer, mut consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
-    let session =
+    let mut session =
         Session::new(setup, DahlLoop::from_setup(setup), Pacing::Realtime, seconds, bus, producer).expect("session");
+    let (stage_in, mut stage_out) = rtrb::RingBuffer::new(65536);
+    if probe {
+        session = session.with_stage_probe(stage_in);
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let rt = setup.runtime;
     let s2 = stop.clone();
@@ -191,33 +201,137 @@ fn timed_loop<B: Bus + Send + 'static>(setup: &Setup, bus: B, seconds: f64) -> (
         let (outcome, _) = session.run(&s2, &progress);
         (outcome, warnings)
     });
-    let mut timing = Vec::new();
-    let mut drain = |timing: &mut Vec<TimingRecord>| {
+    let (mut timing, mut stages) = (Vec::new(), Vec::new());
+    let mut drain = |timing: &mut Vec<TimingRecord>, stages: &mut Vec<StageTimes>| {
         while let Ok(item) = consumer.pop() {
             if let LogItem::Timing(t) = item {
                 timing.push(t);
             }
         }
+        while let Ok(s) = stage_out.pop() {
+            stages.push(s);
+        }
     };
     while !control.is_finished() {
-        drain(&mut timing);
+        drain(&mut timing, &mut stages);
         std::thread::sleep(Duration::from_millis(5));
     }
     let (outcome, warnings) = control.join().expect("control thread");
-    drain(&mut timing);
+    drain(&mut timing, &mut stages);
     assert_eq!(outcome.ring_drops, 0, "the bench's own drain fell behind");
     assert_eq!(outcome.reason, gateway::log::StopReason::Completed, "the bench's trial did not complete");
-    (timing, warnings)
+    (timing, stages, warnings)
+}
+
+/// One real-time run of the gateway's loop against the in-process emulated drives,
+/// per cycle, µs.
+struct LoopRun {
+    /// Wake-up latency, every cycle.
+    late: Vec<f64>,
+    /// Work, wall clock (CLOCK_MONOTONIC), every cycle.
+    work: Vec<f64>,
+    /// Work, wall clock, the cycles that did not read the CPU clock.
+    work_no_cpu_clock: Vec<f64>,
+    /// Work, wall clock, the cycles that read it (one in `CPU_CLOCK_CYCLES`).
+    work_cpu_clock: Vec<f64>,
+    /// Work, CPU time, the cycles that read the CPU clock.
+    cpu: Vec<f64>,
+    /// The stage probe's cycles (with `probe`).
+    stages: Vec<StageTimes>,
+    warnings: Vec<String>,
 }
 
 /// The gateway's loop, real-time paced, against the in-process emulated drives, for
-/// `seconds`: (wake-up latency, cycle work wall, cycle work CPU) per cycle, µs.
-fn gateway_loop(e: &EmulatedSetup, seconds: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<String>) {
-    let (timing, warnings) = timed_loop(&e.setup, DirectBus::new(e.emulator_config()), seconds);
-    let late = timing.iter().map(|t| t.wake_latency_us).collect();
-    let work = timing.iter().map(|t| t.work_us).collect();
-    let cpu = timing.iter().map(|t| t.work_cpu_us).collect();
-    (late, work, cpu, warnings)
+/// `seconds`, with the stage probe or without.
+fn gateway_loop(e: &EmulatedSetup, seconds: f64, probe: bool) -> LoopRun {
+    let (timing, stages, warnings) = timed_loop(&e.setup, DirectBus::new(e.emulator_config()), seconds, probe);
+    let work_where =
+        |with: bool| timing.iter().filter(|t| t.work_cpu_us.is_some() == with).map(|t| t.work_us).collect();
+    LoopRun {
+        late: timing.iter().map(|t| t.wake_latency_us).collect(),
+        work: timing.iter().map(|t| t.work_us).collect(),
+        work_no_cpu_clock: work_where(false),
+        work_cpu_clock: work_where(true),
+        cpu: timing.iter().filter_map(|t| t.work_cpu_us).collect(),
+        stages,
+        warnings,
+    }
+}
+
+/// The median cost of one read of `clock`, ns: batches of 10,000 reads in a thread
+/// run with the control thread's settings, the median over 21 batches.
+fn clock_cost(rt: &RuntimeConfig, clock: fn() -> u64) -> f64 {
+    let rt = *rt;
+    std::thread::spawn(move || {
+        let _ = apply(&rt);
+        let mut per = Vec::new();
+        for _ in 0..21 {
+            let t = Instant::now();
+            let mut sink = 0u64;
+            for _ in 0..10_000 {
+                sink = sink.wrapping_add(std::hint::black_box(clock()));
+            }
+            std::hint::black_box(sink);
+            per.push(t.elapsed().as_nanos() as f64 / 10_000.0);
+        }
+        summary(per).0
+    })
+    .join()
+    .expect("clock cost")
+}
+
+/// The stage table: per stage, the median over the rounds of each round's median
+/// (running cycles that stepped and did not read the CPU clock), wall and of it in
+/// the bus, µs.
+fn stage_rows(rounds: &[Vec<StageTimes>], work_probe: &[f64], mono_ns: f64) {
+    println!(
+        "\ncycle work by stage, CLOCK_MONOTONIC, running cycles without the CPU clock (Session::with_stage_probe);\n  \
+         µs: median over the rounds of each round's median (min–max of the rounds)"
+    );
+    println!("  {:<28} {:>22} {:>22} {:>22}", "stage", "median", "p99", "of it in the bus, median");
+    let pick =
+        |r: &Vec<StageTimes>| -> Vec<StageTimes> { r.iter().filter(|s| s.stepped && !s.cpu_clock).copied().collect() };
+    let picked: Vec<Vec<StageTimes>> = rounds.iter().map(pick).collect();
+    let per_round = |f: &dyn Fn(&StageTimes) -> f64, q: fn(&Dist) -> f64| -> Vec<f64> {
+        picked.iter().map(|r| q(&dist(r.iter().map(f).collect()))).collect()
+    };
+    let mut sum_of_medians = 0.0;
+    for (k, stage) in Stage::ALL.iter().enumerate() {
+        let wall = per_round(&|s| s.ns[k] as f64 * 1e-3, |d| d.median);
+        let bus = per_round(&|s| s.bus_ns[k] as f64 * 1e-3, |d| d.median);
+        if *stage != Stage::LogTiming {
+            sum_of_medians += summary(wall.clone()).0;
+        }
+        println!(
+            "  {:<28} {:>22} {:>22} {:>22}",
+            stage.name(),
+            cell2(wall),
+            cell2(per_round(&|s| s.ns[k] as f64 * 1e-3, |d| d.p99)),
+            cell2(bus)
+        );
+    }
+    let work = |s: &StageTimes| s.ns[..STAGES - 1].iter().map(|&n| n as f64).sum::<f64>() * 1e-3;
+    let in_bus = |s: &StageTimes| s.bus_ns[..STAGES - 1].iter().map(|&n| n as f64).sum::<f64>() * 1e-3;
+    println!(
+        "  {:<28} {:>22} {:>22} {:>22}",
+        "work (stages to events)",
+        cell2(per_round(&work, |d| d.median)),
+        cell2(per_round(&work, |d| d.p99)),
+        cell2(per_round(&in_bus, |d| d.median))
+    );
+    println!("  (sum of the stage medians {sum_of_medians:.2} µs; in the bus = the in-process emulator: its drives and plant)");
+    let reads = summary(picked.iter().flat_map(|r| r.iter().map(|s| s.probe_reads as f64)).collect()).0;
+    println!(
+        "  the probe's own reads: {reads:.0} a cycle × {mono_ns:.0} ns = {:.2} µs (in the figures above); \
+         work with the probe on, wall: median {}",
+        reads * mono_ns * 1e-3,
+        cell2(work_probe.to_vec())
+    );
+}
+
+fn cell2(v: Vec<f64>) -> String {
+    let (m, lo, hi) = summary(v);
+    format!("{m:>7.2} ({lo:.2}–{hi:.2})")
 }
 
 /// The drives' end of the cable: their TPDOs (0x181..=0x1FF) go out `delay` after
@@ -283,16 +397,18 @@ fn reply_wait_loop(e: &EmulatedSetup, mode: ReplyWait, delay_us: u64, seconds: f
             Err(e) => panic!("drives' end of the socket pair: {e}"),
         }
     });
-    let (timing, _) = timed_loop(setup, gateway_end, seconds);
+    let (timing, _, _) = timed_loop(setup, gateway_end, seconds, false);
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     drives.join().expect("drives thread");
     // The running cycles: every drive answered (the enable sequence and the stop
     // have waits of their own).
     let run: Vec<&TimingRecord> = timing.iter().filter(|t| t.missing == 0 && t.reply_wait_us > 0.0).collect();
     let missed = timing.iter().filter(|t| t.missing != 0).count();
+    // The CPU figures: the cycles that read the CPU clock (one in CPU_CLOCK_CYCLES).
+    let sampled: Vec<&&TimingRecord> = run.iter().filter(|t| t.work_cpu_us.is_some()).collect();
     let samples = (
-        run.iter().map(|t| t.work_cpu_us).collect(),
-        run.iter().map(|t| t.reply_wait_cpu_us).collect(),
+        sampled.iter().filter_map(|t| t.work_cpu_us).collect(),
+        sampled.iter().filter_map(|t| t.reply_wait_cpu_us).collect(),
         run.iter().map(|t| t.reply_wait_us).collect(),
     );
     (samples, missed)
@@ -394,6 +510,7 @@ fn main() {
         let cycles = (seconds / setup.period) as usize;
         let (mut bare_all, mut ct_all, mut gw_late_all, mut gw_work_all) = (vec![], vec![], vec![], vec![]);
         let (mut bare_r, mut ct_r, mut gw_r, mut work_r, mut cpu_r) = (vec![], vec![], vec![], vec![], vec![]);
+        let (mut work_plain_r, mut work_clock_r, mut stages_r, mut work_probe_r) = (vec![], vec![], vec![], vec![]);
         let mut gw_cpu_all = vec![];
         let mut warnings = Vec::new();
         for round in 0..rounds {
@@ -405,15 +522,23 @@ fn main() {
                 ct_r.push(dist(c.clone()));
                 ct_all.extend(c);
             }
-            let (late, work, cpu, w) = gateway_loop(&emulated, seconds);
-            warnings = w;
-            gw_r.push(dist(late.clone()));
-            work_r.push(dist(work.clone()));
-            cpu_r.push(dist(cpu.clone()));
-            gw_cpu_all.extend(cpu);
-            gw_late_all.extend(late);
-            gw_work_all.extend(work);
+            let run = gateway_loop(&emulated, seconds, false);
+            warnings = run.warnings;
+            gw_r.push(dist(run.late.clone()));
+            work_r.push(dist(run.work.clone()));
+            cpu_r.push(dist(run.cpu.clone()));
+            work_plain_r.push(dist(run.work_no_cpu_clock));
+            work_clock_r.push(dist(run.work_cpu_clock));
+            gw_cpu_all.extend(run.cpu);
+            gw_late_all.extend(run.late);
+            gw_work_all.extend(run.work);
+            eprintln!("round {}/{rounds}: gateway loop with the stage probe, {seconds} s", round + 1);
+            let probed = gateway_loop(&emulated, seconds, true);
+            work_probe_r.push(dist(probed.work_no_cpu_clock).median);
+            stages_r.push(probed.stages);
         }
+        let mono_ns = clock_cost(&setup.runtime, gateway::rt::monotonic_ns);
+        let cpu_ns = clock_cost(&setup.runtime, gateway::rt::thread_cpu_ns);
         for w in &warnings {
             println!("note: {w}");
         }
@@ -446,8 +571,10 @@ fn main() {
             println!("  ratio gateway / cyclictest: p99 {:.2} (target ≤ 1.2)", p99(&gw_r) / p99(&ct_r));
         }
         println!("\ncycle work, SYNC to RPDOs out, in-process emulated drives included (their plant ≈ 2 µs), µs");
-        row("gateway CPU time per cycle", &cpu_r);
+        row("gateway CPU time per cycle (1 in 10)", &cpu_r);
         row("gateway wall time per cycle", &work_r);
+        row("  wall, cycles without the CPU clock", &work_plain_r);
+        row("  wall, cycles that read it", &work_clock_r);
         let share = |f: fn(&Dist) -> f64| summary(cpu_r.iter().map(f).collect()).0 / period_us * 100.0;
         println!(
             "  CPU share of the {period_us:.0} µs period: median {:.2} %, p99 {:.2} %, max {:.1} % (target < 2 %)",
@@ -456,6 +583,28 @@ fn main() {
             share(|d| d.max)
         );
         println!("  (wall time includes the host taking the CPU away mid-cycle; CPU time does not)");
+        println!(
+            "\ninstrumentation: one read of CLOCK_MONOTONIC {mono_ns:.0} ns (vDSO), of CLOCK_THREAD_CPUTIME_ID {cpu_ns:.0} ns \
+             (a system call), each the median of 21 × 10,000 reads on a thread run as the control thread"
+        );
+        let med = |r: &[Dist]| summary(r.iter().map(|d| d.median).collect()).0;
+        println!(
+            "  the CPU clock in the cycle: 4 reads in one cycle in {CPU_CLOCK_CYCLES} = {:.2} µs a cycle on average \
+             (4 every cycle before: {:.2} µs); measured: the cycles that read it take {:.2} µs more (wall median)",
+            4.0 * cpu_ns * 1e-3 / CPU_CLOCK_CYCLES as f64,
+            4.0 * cpu_ns * 1e-3,
+            med(&work_clock_r) - med(&work_plain_r)
+        );
+        println!(
+            "  CLOCK_MONOTONIC: about 10 reads a cycle (wake-up, reply wait, log times, work) = {:.2} µs",
+            10.0 * mono_ns * 1e-3
+        );
+        stage_rows(&stages_r, &work_probe_r, mono_ns);
+        println!(
+            "  probe cost, measured: work with the probe {:.2} µs against {:.2} µs without (wall medians, cycles without the CPU clock)",
+            summary(work_probe_r.clone()).0,
+            med(&work_plain_r)
+        );
         reply_wait_rows(&emulated, rounds, reply_seconds);
         println!();
         histogram("bare loop wake-up latency", &bare_all);

@@ -63,6 +63,20 @@
 //! the nearest sample may lie on the farther one), both are refined and the nearer
 //! taken; farther ones cannot be nearer once refined, a sample lying within half a
 //! chord of its part's foot.
+//!
+//! # From the previous foot
+//!
+//! In the loop the tip moves a fraction of a millimetre a period, so the sample
+//! nearest the previous cycle's foot ([`FootHint`]) is within a chord or two of
+//! this cycle's nearest. [`Traced::foot_from`] takes its distance δ as the bound:
+//! the nearest sample is no farther than δ, and a second minimum that counts no
+//! farther than δ + ½ chord, so every block whose bounding circle is farther than
+//! δ + one chord (half a chord of margin for the rounding of the bounds) is
+//! skipped, compared squared (no square root per block). That skips the full
+//! search's first pass over the blocks (the bound from their circles) and scans
+//! fewer blocks, and it finds the same two minima in the same order, hence
+//! refines the same samples to the same foot, bit for bit: a hint only narrows
+//! where to look, never what is found, and a wrong or stale one costs only time.
 
 use arm::range::{above, within};
 use arm::{Mat2, Vec2};
@@ -117,6 +131,18 @@ const MAX_STEPS: usize = 60;
 /// Samples per block of the coarse search: 16 makes a table of 2048 samples 128
 /// blocks, and the samples looked at about as many as the blocks.
 pub const BLOCK: usize = 16;
+
+/// Where the last foot search of a caller ended: the table sample nearest its
+/// foot, to bound the next one ([`Traced::foot_from`]). The default has none (the
+/// next search is the full one).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FootHint {
+    sample: Option<u32>,
+}
+
+/// The two smallest local minima of the sampled distance (squared distance,
+/// sample), in the order of the samples.
+type Minima = ((f64, usize), (f64, usize));
 
 /// A curve traced into a dense table of samples at construction.
 #[derive(Clone)]
@@ -210,22 +236,63 @@ impl<C: Curve> Traced<C> {
     }
 
     /// The foot of y on the contour; `None` when y is not finite or there is no curve.
+    /// The full search (see the module's doc).
     #[inline]
     pub fn foot(&self, y: &Vec2) -> Option<Foot> {
         if !(y.x.is_finite() && y.y.is_finite() && self.is_curve()) {
             return None;
         }
+        let (best, second) = self.full_minima(y);
+        self.foot_of(y, best, second)
+    }
+
+    /// The foot of y, as [`Traced::foot`] finds it to the bit, searched from where
+    /// `hint` says the last search ended (see the module's doc); `hint` is left at
+    /// this search's nearest sample. A hint from another position, however far,
+    /// or from another contour's table, gives the same foot, only later.
+    #[inline]
+    pub fn foot_from(&self, y: &Vec2, hint: &mut FootHint) -> Option<Foot> {
+        if !(y.x.is_finite() && y.y.is_finite() && self.is_curve()) {
+            return None;
+        }
         let n = self.p.len();
-        let dist = |k: usize| (self.p[k % n] - y).norm_squared();
+        let (best, second) = match hint.sample.map(|k| k as usize).filter(|&k| k < n) {
+            Some(k) => {
+                // The hint's sample is no nearer than the nearest: every sample that
+                // can count is within its distance and half a chord.
+                let bound = (self.p[k] - y).norm() + self.chord_max;
+                self.minima(y, |c, r| (y - c).norm_squared() > (bound + r) * (bound + r))
+            }
+            None => self.full_minima(y),
+        };
+        if best.1 != usize::MAX {
+            hint.sample = u32::try_from(best.1).ok();
+        }
+        self.foot_of(y, best, second)
+    }
+
+    /// The full search's minima: every block that may hold a sample within a
+    /// chord of the nearest one's distance bound (the blocks' own circles).
+    #[inline]
+    fn full_minima(&self, y: &Vec2) -> Minima {
         // No sample is farther than this from y in the block that holds the nearest,
         // so a block whose every sample is farther by a chord more cannot hold it, nor
         // a contender.
         let near = self.blocks.iter().map(|(c, r)| (y - c).norm() + r).fold(f64::INFINITY, f64::min);
         let reach = near + self.chord_max;
+        self.minima(y, |c, r| (y - c).norm() - r > reach)
+    }
+
+    /// The two smallest local minima of the sampled distance over the blocks
+    /// `skip` (centre, radius) does not rule out, in the order of the samples.
+    #[inline(always)]
+    fn minima(&self, y: &Vec2, skip: impl Fn(&Vec2, f64) -> bool) -> Minima {
+        let n = self.p.len();
+        let dist = |k: usize| (self.p[k % n] - y).norm_squared();
         // The two smallest local minima of the sampled distance (NaN is never one).
         let (mut best, mut second) = ((f64::INFINITY, usize::MAX), (f64::INFINITY, usize::MAX));
         for (b, (c, r)) in self.blocks.iter().enumerate() {
-            if (y - c).norm() - r > reach {
+            if skip(c, *r) {
                 continue;
             }
             let (start, end) = (b * BLOCK, ((b + 1) * BLOCK).min(n));
@@ -243,6 +310,13 @@ impl<C: Curve> Traced<C> {
                 (prev, cur) = (cur, next);
             }
         }
+        (best, second)
+    }
+
+    /// The foot from the two minima: the best refined, and the second too when it
+    /// may be the nearer once refined.
+    #[inline]
+    fn foot_of(&self, y: &Vec2, best: (f64, usize), second: (f64, usize)) -> Option<Foot> {
         if best.1 == usize::MAX {
             return None;
         }

@@ -15,6 +15,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 pub use circle::CircleField;
+pub use curve::FootHint;
 
 /// A closed desired contour with its velocity field.
 pub trait Contour {
@@ -35,6 +36,22 @@ pub trait Contour {
     #[inline]
     fn field_at(&self, y: &Vec2) -> FieldAt {
         FieldAt { v: self.velocity(y), dv: self.jacobian(y), e_c: self.contouring_error(y) }
+    }
+    /// [`Contour::field_at`], to the bit, for a caller that keeps `hint` from one
+    /// call to the next (a controller, from cycle to cycle): a contour that searches
+    /// for the nearest point (the curve contours) starts from where the last search
+    /// ended ([`curve::Traced::foot_from`]). Others ignore it.
+    #[inline]
+    fn field_from(&self, y: &Vec2, hint: &mut FootHint) -> FieldAt {
+        let _ = hint;
+        self.field_at(y)
+    }
+    /// [`Contour::contouring_error`], to the bit, with `hint` as in
+    /// [`Contour::field_from`].
+    #[inline]
+    fn contouring_error_from(&self, y: &Vec2, hint: &mut FootHint) -> f64 {
+        let _ = hint;
+        self.contouring_error(y)
     }
 }
 
@@ -117,6 +134,18 @@ macro_rules! contours {
             fn field_at(&self, y: &Vec2) -> FieldAt {
                 match self {
                     $(ContourConfig::$variant(c) => c.field_at(y),)*
+                }
+            }
+            #[inline]
+            fn field_from(&self, y: &Vec2, hint: &mut FootHint) -> FieldAt {
+                match self {
+                    $(ContourConfig::$variant(c) => c.field_from(y, hint),)*
+                }
+            }
+            #[inline]
+            fn contouring_error_from(&self, y: &Vec2, hint: &mut FootHint) -> f64 {
+                match self {
+                    $(ContourConfig::$variant(c) => c.contouring_error_from(y, hint),)*
                 }
             }
         }

@@ -4,7 +4,7 @@
 //! foot of the tip). Each kind (`ellipse`, `superellipse`, `spline`) is a
 //! [`CurveSpec`]: its curve, its field's parameters and its own checks.
 
-use super::curve::{Curve, DistanceField, Traced};
+use super::curve::{Curve, DistanceField, Foot, FootHint, Traced};
 use super::{Contour, FieldAt};
 use arm::{Mat2, Vec2};
 use schemars::JsonSchema;
@@ -50,6 +50,20 @@ impl<S: CurveSpec> TracedContour<S> {
     /// The traced curve (its foot queries, length, curvature).
     pub fn traced(&self) -> &Traced<S::Curve> {
         &self.traced
+    }
+}
+
+impl<S: CurveSpec> TracedContour<S> {
+    /// v, ∂v/∂y and e_c at a foot (zeros and −∞ without one).
+    #[inline]
+    fn field_of(&self, foot: Option<Foot>) -> FieldAt {
+        match foot {
+            Some(f) => {
+                let field = self.spec.field();
+                FieldAt { v: field.velocity(&f), dv: field.jacobian(&f), e_c: -f.d }
+            }
+            None => FieldAt { v: Vec2::zeros(), dv: Mat2::zeros(), e_c: f64::NEG_INFINITY },
+        }
     }
 }
 
@@ -107,13 +121,18 @@ impl<S: CurveSpec> Contour for TracedContour<S> {
 
     /// One foot search for all three (each alone searches again).
     fn field_at(&self, y: &Vec2) -> FieldAt {
-        match self.traced.foot(y) {
-            Some(f) => {
-                let field = self.spec.field();
-                FieldAt { v: field.velocity(&f), dv: field.jacobian(&f), e_c: -f.d }
-            }
-            None => FieldAt { v: Vec2::zeros(), dv: Mat2::zeros(), e_c: f64::NEG_INFINITY },
-        }
+        self.field_of(self.traced.foot(y))
+    }
+
+    /// One foot search, from where the caller's last ended.
+    #[inline]
+    fn field_from(&self, y: &Vec2, hint: &mut FootHint) -> FieldAt {
+        self.field_of(self.traced.foot_from(y, hint))
+    }
+
+    #[inline]
+    fn contouring_error_from(&self, y: &Vec2, hint: &mut FootHint) -> f64 {
+        self.traced.foot_from(y, hint).map_or(f64::NEG_INFINITY, |f| -f.d)
     }
 
     fn problems(&self) -> Vec<(&'static str, String)> {
