@@ -626,8 +626,8 @@ impl<B: Bus, C: Controller> Session<B, C> {
         self.mark(Stage::ReplyWait);
         self.drives.handle_timeout(at);
         self.events();
-        for j in 0..n.min(SNAPSHOT_JOINTS) {
-            self.fb[j] = self.drives.feedback(j);
+        for (j, fb) in self.fb.iter_mut().enumerate().take(n) {
+            *fb = self.drives.feedback(j);
         }
         self.mark(Stage::Timers);
         Ok(Read { at, wait, wait_cpu })
