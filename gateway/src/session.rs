@@ -571,7 +571,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
         let mut all_answering = true;
         for j in 0..n {
             let fb = self.drives.feedback(j);
-            if j < SNAPSHOT_JOINTS && self.last_missing & (1 << j) != 0 && fb.received != before[j] {
+            if self.last_missing & (1 << j) != 0 && before.get(j).is_some_and(|at| fb.received != *at) {
                 self.late_replies += 1;
             }
             all_answering &= fb.age == 0;
@@ -784,7 +784,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
             p.last = wake.at;
             p.bus = 0;
         }
-        let cpu_clock = self.cycles_begun % CPU_CLOCK_CYCLES == 0;
+        let cpu_clock = self.cycles_begun.is_multiple_of(CPU_CLOCK_CYCLES);
         self.cycles_begun += 1;
         let cpu0 = cpu_clock.then(thread_cpu_ns);
         self.tclock.begin_cycle(wake.at);
