@@ -83,7 +83,10 @@ pub fn now() -> Instant {
     Instant::from_nanos(monotonic_ns())
 }
 
-/// CPU time of the calling thread, ns (a system call, not the vDSO: ~0.2 µs).
+/// CPU time of the calling thread, ns. A system call, not the vDSO: 0.4 µs a read
+/// on this project's VM against 20 ns for [`monotonic_ns`], and the first after a
+/// sleep more (the kernel accounts the sleep); hence the session reads it only in
+/// one cycle in `session::CPU_CLOCK_CYCLES`.
 pub fn thread_cpu_ns() -> u64 {
     clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
 }
