@@ -5,7 +5,11 @@
 //! per wall second of trials; MCAP bytes and logger CPU per trial second; the
 //! control thread's CPU per cycle with the reply wait asleep and spinning, side by
 //! side, over the SocketCAN transport (a socket pair here) to drives that answer
-//! 300 µs after each SYNC.
+//! 300 µs after each SYNC. Beside the loop's figures, its cycle by stage
+//! (`Session::with_stage_probe`, on CLOCK_MONOTONIC, in a second loop per round so
+//! that the plain loop's figures carry none of its reads) and the clocks' own cost:
+//! a read of CLOCK_MONOTONIC and of the thread's CPU clock, and what the cycles that
+//! read the latter (one in `CPU_CLOCK_CYCLES`) take more than the others.
 //!
 //!     cargo run --release -p system-tests --bin bench_system -- [--seconds S] [--rounds R]
 //!         [--reply-seconds S] [--reply-wait-only] [--bus-load-only]
