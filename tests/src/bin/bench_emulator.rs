@@ -39,7 +39,7 @@ fn main() {
         rates.sort_by(f64::total_cmp);
         println!(
             "{name:<42} median {:>7.1} simulated s per wall s (min {:.1}, max {:.1})",
-            rates[rates.len() / 2],
+            gateway::metrics::quantile(&rates, 0.5),
             rates[0],
             rates[rates.len() - 1]
         );

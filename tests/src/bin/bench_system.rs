@@ -46,9 +46,11 @@ struct Dist {
     max: f64,
 }
 
+/// Nearest-rank percentiles ([`gateway::metrics::quantile`], the project's one
+/// definition).
 fn dist(mut v: Vec<f64>) -> Dist {
     v.sort_by(f64::total_cmp);
-    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    let at = |q: f64| gateway::metrics::quantile(&v, q);
     Dist { median: at(0.5), p99: at(0.99), p999: at(0.999), max: v[v.len() - 1] }
 }
 
@@ -93,7 +95,7 @@ fn bus_load_rows() {
 /// Median and spread of one figure over the rounds.
 fn summary(mut v: Vec<f64>) -> (f64, f64, f64) {
     v.sort_by(f64::total_cmp);
-    (v[v.len() / 2], v[0], v[v.len() - 1])
+    (gateway::metrics::quantile(&v, 0.5), v[0], v[v.len() - 1])
 }
 
 fn cell(v: Vec<f64>) -> String {
