@@ -33,6 +33,33 @@ pub struct RuntimeConfig {
     pub saturation_stop_cycles: u32,
     /// Slots in the ring between the control thread and the logger.
     pub ring_capacity: usize,
+    /// Periods the loop may miss in a row (one stall, or overruns back to back)
+    /// before the safe stop: every missed period, the drives hold the last torque.
+    #[serde(default = "default_stall_budget_periods")]
+    pub stall_budget_periods: u32,
+    /// What a full ring does to the trial: `mark` (the default: it goes on, and
+    /// is not complete) or `stop` (the safe stop at the first lost record).
+    #[serde(default)]
+    pub on_log_loss: LogLossPolicy,
+}
+
+/// `[runtime] stall_budget_periods` by default: 5 periods, within which a real
+/// drive's own RPDO or heartbeat watchdog has not reacted either.
+pub const STALL_BUDGET_PERIODS: u32 = 5;
+
+fn default_stall_budget_periods() -> u32 {
+    STALL_BUDGET_PERIODS
+}
+
+/// `[runtime] on_log_loss`: what the loop does when the logger falls behind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LogLossPolicy {
+    /// Keep the arm running and mark the trial: it ends "log incomplete".
+    #[default]
+    Mark,
+    /// Begin the safe stop at the first lost record.
+    Stop,
 }
 
 /// `[runtime] reply_wait`: how the control thread waits for the drives' replies

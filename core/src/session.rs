@@ -35,10 +35,10 @@
 use crate::bus_faults::BusFaultLog;
 use crate::config::Setup;
 use crate::control::{Controller, Measurement};
-use crate::log::{CanRecord, Event, EventRecord, GatewayEvent, LogItem, StopReason, TimingRecord};
+use crate::log::{CanRecord, Event, EventRecord, GatewayEvent, LogItem, LogLoss, StopReason, TimingRecord};
 use crate::protocols;
 use crate::record::ControlRecord;
-use crate::rt::{now, thread_cpu_ns, CycleClock, Pacing, ReplyWait, Wake};
+use crate::rt::{now, thread_cpu_ns, CycleClock, LogLossPolicy, Pacing, ReplyWait, Wake};
 use crate::safety::Supervisor;
 use crate::trial_clock::{unix_now_ns, TrialClock};
 use arm::Vec2;
@@ -58,6 +58,9 @@ const STALE_FRAMES_MAX: usize = 4096;
 const RECV_SLICE: Duration = Duration::from_millis(10);
 /// How often a lockstep session retries a full ring.
 const RING_BACKOFF: std::time::Duration = std::time::Duration::from_micros(100);
+
+/// How long the end of a trial waits for the ring to take its last event.
+const AFTER_LOOP_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 /// Wait per pass while booting and setting up (SDO replies come in milliseconds).
 const BRING_UP_POLL: Duration = Duration::from_millis(1);
 /// Items kept while the drives boot and are set up, before trial time 0 is known
@@ -198,10 +201,14 @@ pub struct Outcome {
     pub overruns: u64,
     /// Log items the ring could not take.
     pub ring_drops: u64,
+    /// The same, by channel.
+    pub log_loss: LogLoss,
     /// True when every drive reached no torque in the safe stop.
     pub stopped_cleanly: bool,
     /// The drive protocol's own error, when it failed.
     pub drive_error: Option<String>,
+    /// What the control path's panic said, when it panicked.
+    pub panic: Option<String>,
 }
 
 /// Everything one trial needs, owned, so the loop thread can take it.
@@ -212,7 +219,18 @@ pub struct Session<B: Bus, C: Controller> {
     sup: Supervisor,
     ring: rtrb::Producer<LogItem<C::Record>>,
     drops: u64,
+    loss: LogLoss,
+    on_log_loss: LogLossPolicy,
     clock: CycleClock,
+    /// Periods missed in a row so far (real-time pacing), against
+    /// `stall_budget`.
+    miss_streak: u64,
+    /// The pacer's overrun count at the previous wake.
+    last_overruns: u64,
+    stall_budget: u64,
+    /// Test hook: panic in this control cycle ([`Session::inject_panic_at`]).
+    panic_at: Option<u64>,
+    panic: Option<String>,
     control_cycles_target: u64,
     control_cycles: u64,
     tclock: TrialClock,
@@ -286,7 +304,14 @@ impl<B: Bus, C: Controller> Session<B, C> {
             ),
             ring,
             drops: 0,
+            loss: LogLoss::default(),
+            on_log_loss: setup.runtime.on_log_loss,
             clock: CycleClock::new(pacing, period, &setup.runtime),
+            miss_streak: 0,
+            last_overruns: 0,
+            stall_budget: u64::from(setup.runtime.stall_budget_periods.max(1)),
+            panic_at: None,
+            panic: None,
             control_cycles_target: (seconds / setup.period).round() as u64,
             control_cycles: 0,
             tclock: TrialClock::new(pacing, period, t0),
@@ -395,6 +420,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
                 self.before_start.push(item);
             } else {
                 self.drops += 1;
+                self.loss.count(&item);
             }
             return;
         }
@@ -407,8 +433,9 @@ impl<B: Bus, C: Controller> Session<B, C> {
                     item = back;
                     std::thread::sleep(RING_BACKOFF);
                 }
-                Err(_) => {
+                Err(rtrb::PushError::Full(back)) => {
                     self.drops += 1;
+                    self.loss.count(&back);
                     return;
                 }
             }
@@ -665,6 +692,9 @@ impl<B: Bus, C: Controller> Session<B, C> {
             return [0.0; 2];
         }
         self.mark(Stage::Supervise);
+        if self.panic_at == Some(self.control_cycles) {
+            panic!("injected panic in control cycle {} (Session::inject_panic_at)", self.control_cycles);
+        }
         let step = self.ctrl.step(&Measurement { q });
         self.mark(Stage::Step);
         match step {
@@ -791,6 +821,10 @@ impl<B: Bus, C: Controller> Session<B, C> {
         if stop.load(Ordering::Relaxed) {
             self.begin_stop(StopReason::Signal);
         }
+        self.supervise_deadlines(wake);
+        if self.on_log_loss == LogLossPolicy::Stop && self.loss.total() > 0 {
+            self.begin_stop(StopReason::LogLost);
+        }
         if self.stop_after.is_some_and(|last| self.drives.cycle() >= last) {
             // Drives that never confirm the stop: give up on the bus.
             return false;
@@ -812,34 +846,134 @@ impl<B: Bus, C: Controller> Session<B, C> {
         self.write(&torques, wake, read, cpu0) && self.drives.phase() != Phase::Stopped
     }
 
-    /// Run the whole trial: set-up, cycles paced as configured, safe stop.
-    /// `progress` receives the control cycle count as it goes.
-    pub fn run(mut self, stop: &AtomicBool, progress: &AtomicU64) -> (Outcome, Self) {
+    /// A deadline streak beyond the budget begins the safe stop (real-time
+    /// pacing; lockstep has no deadlines). Every missed period the drives applied
+    /// the last command; the stop's zero torque is this cycle's.
+    fn supervise_deadlines(&mut self, wake: Wake) {
+        let missed = wake.overruns.saturating_sub(self.last_overruns);
+        self.last_overruns = wake.overruns;
+        self.miss_streak = if missed > 0 { self.miss_streak + missed } else { 0 };
+        if self.miss_streak >= self.stall_budget {
+            self.begin_stop(StopReason::Stalled { periods: self.miss_streak });
+        }
+    }
+
+    /// Test hook: panic in control cycle `cycle`, as a bug in the control path
+    /// would, to show that the safe stop still runs and the log is finalised.
+    #[doc(hidden)]
+    pub fn inject_panic_at(mut self, cycle: u64) -> Self {
+        self.panic_at = Some(cycle);
+        self
+    }
+
+    /// The cycles, paced as configured, until the drives are stopped (or the stop
+    /// budget is spent).
+    fn cycles(&mut self, stop: &AtomicBool, progress: &AtomicU64) {
+        loop {
+            let stopping = self.stop_reason.is_some();
+            if stopping && self.stop_after.is_none() {
+                self.stop_after = Some(self.drives.cycle() + STOP_BUDGET_CYCLES);
+            }
+            let wake = self.clock.wait(stopping);
+            let more = self.cycle(wake, stop);
+            progress.store(self.control_cycles, Ordering::Relaxed);
+            if !more {
+                break;
+            }
+        }
+    }
+
+    /// Set-up, then the cycles; the early stop reason when the set-up failed.
+    fn bring_up_and_run(&mut self, stop: &AtomicBool, progress: &AtomicU64) -> Option<StopReason> {
         let early = self.bring_up(stop).err();
         if early.is_none() {
             self.clock.start();
-            loop {
-                let stopping = self.stop_reason.is_some();
-                if stopping && self.stop_after.is_none() {
-                    self.stop_after = Some(self.drives.cycle() + STOP_BUDGET_CYCLES);
+            self.cycles(stop, progress);
+        }
+        early
+    }
+
+    /// After a panic in the control path (the cycle it was in left half done):
+    /// the safe stop, on the same cycles as any other, so that the drives get zero
+    /// torque and confirm it where they can. A second panic in the stop gives up on
+    /// cycles: zero torque is sent once more, directly.
+    fn stop_after_panic(&mut self, payload: Box<dyn std::any::Any + Send>, stop: &AtomicBool, progress: &AtomicU64) {
+        let what = payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic without a message".into());
+        self.panic = Some(what);
+        self.start_trial_clock();
+        if self.stop_reason.is_some() {
+            // A stop already under way: the panic is logged beside its reason.
+            let t = self.t();
+            let event = Event::Gateway(GatewayEvent::SafeStop { reason: StopReason::Panic });
+            self.push(LogItem::Event(EventRecord { t, event }));
+        }
+        self.begin_stop(StopReason::Panic);
+        self.stop_after = None;
+        let again = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            self.clock.start();
+            self.cycles(stop, progress);
+        }));
+        if again.is_err() {
+            let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                self.drives.safe_stop(now());
+                let _ = self.flush();
+            }));
+        }
+    }
+
+    /// After the loop, not in real time: an item the ring must take (waits for the
+    /// logger, at most [`AFTER_LOOP_WAIT`]).
+    fn push_after_loop(&mut self, mut item: LogItem<C::Record>) {
+        let until = std::time::Instant::now() + AFTER_LOOP_WAIT;
+        loop {
+            match self.ring.push(item) {
+                Ok(()) => return,
+                Err(rtrb::PushError::Full(back)) if !self.ring.is_abandoned() && std::time::Instant::now() < until => {
+                    item = back;
+                    std::thread::sleep(RING_BACKOFF);
                 }
-                let wake = self.clock.wait(stopping);
-                let more = self.cycle(wake, stop);
-                progress.store(self.control_cycles, Ordering::Relaxed);
-                if !more {
-                    break;
-                }
+                Err(_) => return,
             }
         }
+    }
+
+    /// Run the whole trial: set-up, cycles paced as configured, safe stop.
+    /// `progress` receives the control cycle count as it goes. A panic in the
+    /// control path still ends in the safe stop (reason `panic`), and the log says
+    /// so; a log that lost records ends with how many, by channel.
+    pub fn run(mut self, stop: &AtomicBool, progress: &AtomicU64) -> (Outcome, Self) {
+        let early =
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.bring_up_and_run(stop, progress))) {
+                Ok(early) => early,
+                Err(payload) => {
+                    self.stop_after_panic(payload, stop, progress);
+                    None
+                }
+            };
+        if self.loss.total() > 0 {
+            let t = self.t();
+            let lost = self.loss;
+            self.push_after_loop(LogItem::Event(EventRecord {
+                t,
+                event: Event::Gateway(GatewayEvent::LogLost { lost }),
+            }));
+        }
         let d = &*self.drives;
+        let reason = if self.panic.is_some() { Some(StopReason::Panic) } else { self.stop_reason };
         let outcome = Outcome {
-            reason: self.stop_reason.or(early).unwrap_or(StopReason::Drives),
+            reason: reason.or(early).unwrap_or(StopReason::Drives),
             control_cycles: self.control_cycles,
             cycles: d.cycle(),
             overruns: self.clock.overruns(),
             ring_drops: self.drops,
+            log_loss: self.loss,
             stopped_cleanly: d.phase() == Phase::Stopped && (0..d.joints()).all(|j| d.torque_off(j)),
             drive_error: self.drive_error.take(),
+            panic: self.panic.take(),
         };
         (outcome, self)
     }

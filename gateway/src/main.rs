@@ -634,6 +634,12 @@ fn execute(p: Plan) -> Result<(), String> {
                 if r.outcome.stopped_cleanly { "at no torque" } else { "did not confirm the stop" }
             );
         }
+        if let Some(p) = &r.outcome.panic {
+            println!("  {} the control path panicked: {p}", inner.name());
+        }
+        for p in r.log_problems() {
+            println!("  {} log incomplete: {p}", inner.name());
+        }
         results.push((*inner, r));
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             break;
@@ -644,10 +650,19 @@ fn execute(p: Plan) -> Result<(), String> {
     print_table(&results, seconds, papers_arm);
     let failed: Vec<String> = results
         .iter()
-        .filter(|(_, r)| r.outcome.reason != gateway::log::StopReason::Completed)
+        .filter(|(_, r)| !r.complete())
         .map(|(i, r)| {
             let detail = r.outcome.drive_error.as_deref().map(|e| format!(" ({e})")).unwrap_or_default();
-            format!("{} trial: safe stop: {}{detail}; log {}", i.name(), r.outcome.reason, r.log_path.display())
+            let mut what = Vec::new();
+            if r.outcome.reason != gateway::log::StopReason::Completed {
+                what.push(format!("safe stop: {}{detail}", r.outcome.reason));
+            }
+            let log = r.log_problems();
+            if !log.is_empty() {
+                what.push(format!("log incomplete: {}", log.join("; ")));
+            }
+            what.push(format!("log {}", r.log_path.display()));
+            format!("{} trial: {}", i.name(), what.join("; "))
         })
         .collect();
     if failed.is_empty() {
@@ -681,7 +696,11 @@ fn print_table(results: &[(ControllerKind, TrialResult)], seconds: f64, papers_a
         let (peak, rms) = r.contouring.map_or(("-".into(), "-".into()), |c| {
             (format!("{:.3} mm", c.peak * 1e3), format!("{:.3} mm", c.rms * 1e3))
         });
-        let end = if r.outcome.reason == gateway::log::StopReason::Completed { "complete" } else { "stopped" };
+        let end = match (r.outcome.reason == gateway::log::StopReason::Completed, r.log_problems().is_empty()) {
+            (true, true) => "complete",
+            (true, false) => "log lost",
+            (false, _) => "stopped",
+        };
         println!(
             "  {:<16} {:>12} {:>10} {:>12}   {:<8} {:>8} {:>7.2} s  {} ({} kB)",
             inner.name(),

@@ -87,6 +87,31 @@ pub struct TrialResult {
     pub warnings: Vec<String>,
     /// The emulator's summary line, when there was one.
     pub emulator: Option<String>,
+    /// Whether the log file as read back is complete, truncated or damaged.
+    pub log_state: crate::log::LogState,
+}
+
+impl TrialResult {
+    /// Why the trial's log is not whole, if it is not: records the ring lost (by
+    /// channel), a sink that failed, a file that did not read back complete. A
+    /// trial with any of these is not "complete", whatever its stop reason.
+    pub fn log_problems(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let loss = self.outcome.log_loss;
+        if loss.total() > 0 {
+            out.push(format!("the log lost {} records ({loss})", loss.total()));
+        }
+        out.extend(self.log_stats.sink_errors.iter().map(|e| format!("a sink failed: {e}")));
+        if self.log_state != crate::log::LogState::Complete {
+            out.push(format!("the log file reads back {}", self.log_state.name()));
+        }
+        out
+    }
+
+    /// True for a trial that ran its length and logged all of it.
+    pub fn complete(&self) -> bool {
+        is_clean(self.outcome.reason) && self.log_problems().is_empty()
+    }
 }
 
 fn metadata(spec: &TrialSpec) -> BTreeMap<String, String> {
@@ -358,6 +383,7 @@ impl WithController for Trial<'_> {
             wall: started.elapsed().as_secs_f64(),
             warnings,
             emulator,
+            log_state: log.state,
         })
     }
 }

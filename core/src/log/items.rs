@@ -223,6 +223,19 @@ pub enum StopReason {
     /// The CAN controller went bus-off (ISO 11898-1 fault confinement): it sends
     /// nothing, commands included, until it is restarted.
     BusOff,
+    /// The loop missed its deadlines: this many periods in a row went by without a
+    /// cycle (a stall of the process, or overruns one after another), beyond
+    /// `runtime.stall_budget_periods`. The torque of the last cycle before it was
+    /// applied all that time; the next command is the stop's.
+    Stalled {
+        /// Periods missed in the streak.
+        periods: u64,
+    },
+    /// The control path panicked (a bug): the safe stop ran after it.
+    Panic,
+    /// The log lost records (its ring was full) and `runtime.on_log_loss` is
+    /// `stop`.
+    LogLost,
 }
 
 impl StopReason {
@@ -269,7 +282,49 @@ impl std::fmt::Display for StopReason {
             StopReason::Drives => write!(f, "drive set-up or enable failed"),
             StopReason::Bus => write!(f, "CAN bus failed"),
             StopReason::BusOff => write!(f, "CAN controller bus-off: no frame goes out until it restarts"),
+            StopReason::Stalled { periods } => {
+                write!(f, "the loop missed {periods} periods in a row (beyond runtime.stall_budget_periods)")
+            }
+            StopReason::Panic => write!(f, "the control path panicked"),
+            StopReason::LogLost => write!(f, "the log lost records (runtime.on_log_loss = \"stop\")"),
         }
+    }
+}
+
+/// Log items the ring could not take, by channel (the control thread never waits
+/// for the logger in real time: a full ring drops and counts).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct LogLoss {
+    /// `/control` records.
+    pub control: u64,
+    /// `/timing` records.
+    pub timing: u64,
+    /// `/can` frames.
+    pub can: u64,
+    /// `/events`.
+    pub events: u64,
+}
+
+impl LogLoss {
+    /// All items lost.
+    pub fn total(&self) -> u64 {
+        self.control + self.timing + self.can + self.events
+    }
+
+    /// Count one lost item.
+    pub fn count<R>(&mut self, item: &LogItem<R>) {
+        match item {
+            LogItem::Control(_) => self.control += 1,
+            LogItem::Timing(_) => self.timing += 1,
+            LogItem::Can(_) => self.can += 1,
+            LogItem::Event(_) | LogItem::Start(_) | LogItem::Truth(_) => self.events += 1,
+        }
+    }
+}
+
+impl std::fmt::Display for LogLoss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "/control {}, /timing {}, /can {}, /events {}", self.control, self.timing, self.can, self.events)
     }
 }
 
@@ -298,6 +353,12 @@ pub enum GatewayEvent {
         count: u64,
         /// Faults of this kind since the previous one logged, not logged.
         unlogged: u64,
+    },
+    /// The trial's log lost records: the last event of such a trial, written
+    /// after the loop (when the ring has room again).
+    LogLost {
+        /// Items lost, by channel.
+        lost: LogLoss,
     },
 }
 

@@ -13,6 +13,7 @@ pub mod schema;
 pub mod truth;
 
 pub use items::{
-    CanRecord, DisturbanceKind, Event, EventRecord, GatewayEvent, LogItem, PlantEvent, StopReason, TimingRecord,
+    CanRecord, DisturbanceKind, Event, EventRecord, GatewayEvent, LogItem, LogLoss, PlantEvent, StopReason,
+    TimingRecord,
 };
 pub use truth::{EmulatorTruth, TruthRecord};
