@@ -8,7 +8,16 @@
 //! timestamp is `{sec, nsec}`, an enum its integer value. The JSON schema a channel
 //! advertises is derived from these types ([`schema_of`]), so what a client
 //! validates against is what is sent.
+//!
+//! Two rules keep these acceptable to Foxglove's own tools. Every field the
+//! official schema (`@foxglove/schemas`, `jsonschema/`) requires is written, a
+//! list of a primitive kind the arm does not draw as an empty list: a validator
+//! of the official schema rejects an entity that leaves one out. And the schema
+//! a channel embeds is self-contained, with no `$ref` into `$defs`: the Foxglove
+//! app's JSON-schema parser reads a field's type where the field stands and does
+//! not follow references, so a referenced type makes it drop the channel.
 
+use schemars::generate::SchemaSettings;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -17,9 +26,34 @@ pub const FRAME_TRANSFORMS: &str = "foxglove.FrameTransforms";
 /// The schema name Foxglove knows [`SceneUpdate`] by.
 pub const SCENE_UPDATE: &str = "foxglove.SceneUpdate";
 
-/// The JSON schema of `T`, as a channel advertises it.
+/// The JSON schema of `T`, as a channel advertises it: every sub-schema inlined
+/// where it is used (no `$ref`, no `$defs`), as the gateway's record schemas are
+/// (`gateway_core::log::schema`), since the Foxglove app does not resolve
+/// references; and every property of every object required, as in Foxglove's
+/// official schemas, since every field is always written (a field that reads
+/// as empty when missing, for old logs, stays required of what is sent).
 pub fn schema_of<T: JsonSchema>() -> String {
-    serde_json::to_string(&schemars::schema_for!(T)).unwrap_or_else(|_| "{}".into())
+    let generator = SchemaSettings::draft07().with(|s| s.inline_subschemas = true).into_generator();
+    let mut schema = generator.into_root_schema_for::<T>().to_value();
+    require_every_property(&mut schema);
+    schema.to_string()
+}
+
+/// Mark every property of every object schema in `v` required.
+fn require_every_property(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(map) => {
+            if let Some(serde_json::Value::Object(props)) = map.get("properties") {
+                let names: Vec<serde_json::Value> = props.keys().cloned().map(serde_json::Value::String).collect();
+                map.insert("required".into(), serde_json::Value::Array(names));
+            }
+            for (_, child) in map.iter_mut() {
+                require_every_property(child);
+            }
+        }
+        serde_json::Value::Array(items) => items.iter_mut().for_each(require_every_property),
+        _ => {}
+    }
 }
 
 /// A point in time: seconds and nanoseconds.
@@ -254,10 +288,56 @@ pub struct KeyValuePair {
     pub value: String,
 }
 
+/// `foxglove.CubePrimitive`: a box.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct CubePrimitive {
+    /// Center.
+    pub pose: Pose,
+    /// Edge lengths along x, y, z, m.
+    pub size: Vector3,
+    /// Color.
+    pub color: Color,
+}
+
+/// `foxglove.TriangleListPrimitive`: triangles, three points each.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct TriangleListPrimitive {
+    /// Origin of the points.
+    pub pose: Pose,
+    /// The vertices.
+    pub points: Vec<Point3>,
+    /// One color for all of them.
+    pub color: Color,
+    /// Per-vertex colors (empty: `color`).
+    pub colors: Vec<Color>,
+    /// Indices into `points` (empty: in order).
+    pub indices: Vec<u32>,
+}
+
+/// `foxglove.ModelPrimitive`: a 3D model from a URL or embedded.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct ModelPrimitive {
+    /// Origin of the model.
+    pub pose: Pose,
+    /// Scale along each axis.
+    pub scale: Vector3,
+    /// Color, when `override_color`.
+    pub color: Color,
+    /// Draw in `color` rather than the model's own materials.
+    pub override_color: bool,
+    /// Where the model file is (or empty, with `data`).
+    pub url: String,
+    /// The media type of `data` (`model/gltf-binary`, …).
+    pub media_type: String,
+    /// The embedded model, base64 in the JSON encoding.
+    pub data: String,
+}
+
 /// `foxglove.SceneEntity`: one drawn thing, replaced by the next entity with its
-/// id. The kinds of primitive this project does not draw (cubes, triangles,
-/// models) are always empty and left out of the type; Foxglove reads a missing
-/// list as empty.
+/// id. Every kind of primitive is written, the ones this project does not draw
+/// (cubes, triangles, models) as empty lists: the official schema requires each.
+/// Those three read as empty when missing, so logs written before they were
+/// written still read.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 pub struct SceneEntity {
     /// When.
@@ -274,14 +354,23 @@ pub struct SceneEntity {
     pub metadata: Vec<KeyValuePair>,
     /// Arrows.
     pub arrows: Vec<ArrowPrimitive>,
+    /// Cubes (none drawn).
+    #[serde(default)]
+    pub cubes: Vec<CubePrimitive>,
     /// Spheres.
     pub spheres: Vec<SpherePrimitive>,
     /// Cylinders.
     pub cylinders: Vec<CylinderPrimitive>,
     /// Lines.
     pub lines: Vec<LinePrimitive>,
+    /// Triangles (none drawn).
+    #[serde(default)]
+    pub triangles: Vec<TriangleListPrimitive>,
     /// Texts.
     pub texts: Vec<TextPrimitive>,
+    /// Models (none drawn).
+    #[serde(default)]
+    pub models: Vec<ModelPrimitive>,
 }
 
 /// `foxglove.SceneEntityDeletion` types.
@@ -342,6 +431,87 @@ mod tests {
             let back = Quaternion::about_z(a).z_angle();
             assert!((back - a).abs() < 1e-15, "{a} → {back}");
         }
+    }
+
+    /// Every `$ref` and `$defs` in a schema, anywhere.
+    fn references(v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, c) in m {
+                    if k == "$ref" || k == "$defs" || k == "definitions" {
+                        out.push(k.clone());
+                    }
+                    references(c, out);
+                }
+            }
+            serde_json::Value::Array(a) => a.iter().for_each(|c| references(c, out)),
+            _ => {}
+        }
+    }
+
+    /// The advertised schemas read without following references: each nested
+    /// type stands inline where it is used, an array's item type included.
+    #[test]
+    fn the_advertised_schemas_are_self_contained() {
+        for text in [schema_of::<FrameTransforms>(), schema_of::<SceneUpdate>()] {
+            let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+            let mut found = Vec::new();
+            references(&v, &mut found);
+            assert!(found.is_empty(), "{found:?} in {text}");
+        }
+        let tf: serde_json::Value = serde_json::from_str(&schema_of::<FrameTransforms>()).unwrap();
+        let item = &tf["properties"]["transforms"]["items"];
+        assert_eq!(item["type"], "object");
+        assert_eq!(item["properties"]["rotation"]["properties"]["w"]["type"], "number");
+    }
+
+    /// An entity carries every list the official `foxglove.SceneEntity` requires
+    /// (`@foxglove/schemas` 2.1.0), empty where unused, and the schema requires them.
+    #[test]
+    fn a_scene_entity_writes_every_required_field() {
+        let official = [
+            "timestamp",
+            "frame_id",
+            "id",
+            "lifetime",
+            "frame_locked",
+            "metadata",
+            "arrows",
+            "cubes",
+            "spheres",
+            "cylinders",
+            "lines",
+            "triangles",
+            "texts",
+            "models",
+        ];
+        let v = serde_json::to_value(SceneEntity::default()).unwrap();
+        for k in official {
+            assert!(v.get(k).is_some(), "an entity lacks `{k}`: {v}");
+        }
+        assert_eq!(v["cubes"], serde_json::json!([]));
+        let schema: serde_json::Value = serde_json::from_str(&schema_of::<SceneUpdate>()).unwrap();
+        let required = &schema["properties"]["entities"]["items"]["required"];
+        for k in official {
+            assert!(
+                required.as_array().unwrap().iter().any(|r| r == k),
+                "the schema does not require `{k}`: {required}"
+            );
+        }
+        assert_eq!(schema["required"], serde_json::json!(["deletions", "entities"]));
+    }
+
+    /// A `/scene` message written before cubes, triangles and models were written
+    /// reads, those lists empty.
+    #[test]
+    fn an_entity_without_the_undrawn_lists_reads_as_empty() {
+        let old = r#"{"deletions":[],"entities":[{"timestamp":{"sec":1,"nsec":2},"frame_id":"base","id":"trail",
+            "lifetime":{"sec":0,"nsec":0},"frame_locked":false,"metadata":[],"arrows":[],"spheres":[],
+            "cylinders":[],"lines":[],"texts":[]}]}"#;
+        let u: SceneUpdate = serde_json::from_str(old).unwrap();
+        let e = &u.entities[0];
+        assert_eq!(e.id, "trail");
+        assert!(e.cubes.is_empty() && e.triangles.is_empty() && e.models.is_empty());
     }
 
     #[test]
