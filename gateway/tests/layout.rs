@@ -176,3 +176,75 @@ fn a_trial_log_carries_every_channel_it_names() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The keys the app's panels read from their saved config: the Plot panel's
+/// `PlotConfig` and `PlotPath`, and the Table panel's config, as in the open
+/// Foxglove app's source (Lichtblick, `packages/suite-base/src/panels/Plot/utils/config.ts`
+/// and `panels/Table`), plus the panel title key. A key outside these is
+/// ignored by the app (a Plot's `title` was), so the layout would open without
+/// what it says.
+const PLOT_KEYS: [&str; 17] = [
+    "paths",
+    "minXValue",
+    "maxXValue",
+    "minYValue",
+    "maxYValue",
+    "showLegend",
+    "legendDisplay",
+    "showPlotValuesInLegend",
+    "showXAxisLabels",
+    "showYAxisLabels",
+    "isSynced",
+    "xAxisVal",
+    "xAxisPath",
+    "followingViewWidth",
+    "sidebarDimension",
+    TITLE_KEYS[0],
+    TITLE_KEYS[1],
+];
+const PLOT_PATH_KEYS: [&str; 7] = ["value", "enabled", "color", "label", "timestampMethod", "showLine", "lineSize"];
+const TABLE_KEYS: [&str; 3] = ["topicPath", TITLE_KEYS[0], TITLE_KEYS[1]];
+/// The panel title: `foxglovePanelTitle` in Foxglove Studio's open releases and
+/// the Foxglove app, `lichtblickPanelTitle` in Lichtblick since it renamed the key
+/// (`PANEL_TITLE_CONFIG_KEY`, `packages/suite-base/src/util/layout.ts`). The
+/// layout carries both, so each app shows the title.
+const TITLE_KEYS: [&str; 2] = ["foxglovePanelTitle", "lichtblickPanelTitle"];
+
+#[test]
+fn the_panels_use_the_config_keys_the_app_reads() {
+    let l = layout();
+    let configs = l["configById"].as_object().unwrap();
+    let mut plots = 0;
+    for (id, config) in configs {
+        let keys: Vec<&str> = config.as_object().unwrap().keys().map(String::as_str).collect();
+        let allowed: &[&str] = match id.split_once('!').unwrap().0 {
+            "Plot" => &PLOT_KEYS,
+            "Table" => &TABLE_KEYS,
+            _ => continue,
+        };
+        for k in &keys {
+            assert!(allowed.contains(k), "`{id}`: `{k}` is no key the app's panel reads (it reads {allowed:?})");
+        }
+        if !id.starts_with("Plot!") {
+            continue;
+        }
+        plots += 1;
+        let title = config[TITLE_KEYS[0]].as_str().unwrap_or_else(|| panic!("`{id}` has no {}", TITLE_KEYS[0]));
+        assert!(!title.is_empty(), "`{id}`: an empty title");
+        assert_eq!(config[TITLE_KEYS[1]], config[TITLE_KEYS[0]], "`{id}`: the two title keys differ");
+        assert!(matches!(config["xAxisVal"].as_str(), Some("timestamp" | "index" | "custom" | "currentCustom")));
+        assert!(matches!(config["legendDisplay"].as_str(), Some("floating" | "top" | "left" | "none")));
+        for p in config["paths"].as_array().unwrap_or_else(|| panic!("`{id}`: no paths")) {
+            for k in p.as_object().unwrap().keys() {
+                assert!(PLOT_PATH_KEYS.contains(&k.as_str()), "`{id}`: a path's `{k}` is no key of PlotPath");
+            }
+            assert!(p["value"].is_string() && p["enabled"] == true, "`{id}`: a path's value and enabled: {p}");
+            assert!(
+                matches!(p["timestampMethod"].as_str(), Some("receiveTime" | "headerStamp")),
+                "`{id}`: timestampMethod {}",
+                p["timestampMethod"]
+            );
+        }
+    }
+    assert_eq!(plots, 3, "the layout's three plots");
+}
