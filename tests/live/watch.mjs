@@ -11,7 +11,9 @@
 //                      [--check NAME]... [--checks-after-data]
 //
 // Watching: subscribes to the topics, decodes each message (JSON.parse) and
-// validates it against the schema its channel advertised (ajv), until the
+// validates it against the schema its channel advertised (ajv) and, on a channel
+// whose schema name is one of Foxglove's (`foxglove.*`), against the official JSON
+// schema of that name (@foxglove/schemas), until the
 // server closes the connection (--until-close, the default) or S seconds. A
 // topic withdrawn and advertised anew on another channel (the next trial of one
 // command) is subscribed again, as a viewer does.
@@ -35,6 +37,8 @@ import Ajv from "ajv";
 import Ajv2019 from "ajv/dist/2019.js";
 import Ajv2020 from "ajv/dist/2020.js";
 import WebSocket from "ws";
+
+import { newAjv, officialSchema, refs, unreferencedParse } from "./foxglove-check.mjs";
 
 // The package is CommonJS: its classes come through the default export.
 const { FoxgloveClient } = wsProtocol;
@@ -156,6 +160,28 @@ function compileSchema(channel) {
     return { validate: ajv.compile(schema), dialect: dialect || "(none: draft-07)", warnings };
   } catch (e) {
     return { error: `schema does not compile: ${e.message}`, warnings };
+  }
+}
+
+/// For a channel: where its advertised schema has `$ref`s and what a parser that
+/// does not follow them refuses (the Foxglove app's, which drops such a channel),
+/// and, for a `foxglove.*` schema name, a validator of the official JSON schema.
+function compileOfficial(channel) {
+  let schema;
+  try {
+    schema = JSON.parse(channel.schema);
+  } catch {
+    return { refs: [], unreadable: [] };
+  }
+  const out = { refs: refs(schema), unreadable: unreferencedParse(schema) };
+  const name = channel.schemaName ?? "";
+  if (!name.startsWith("foxglove.")) return out;
+  const official = officialSchema(name);
+  if (!official) return { ...out, error: `no ${name} in @foxglove/schemas` };
+  try {
+    return { ...out, validate: newAjv(official).compile(official) };
+  } catch (e) {
+    return { ...out, error: `the official schema does not compile: ${e.message}` };
   }
 }
 
@@ -305,6 +331,7 @@ async function runWatch() {
   // channel is subscribed as a viewer would, and counted.
   const take = (st, ch) => {
     const v = compileSchema(ch);
+    const o = compileOfficial(ch);
     Object.assign(st, {
       advertised: true,
       schemaName: ch.schemaName,
@@ -314,6 +341,11 @@ async function runWatch() {
       schema_error: st.schema_error ?? v.error ?? null,
       schema_warnings: v.warnings ?? [],
       validate: v.validate,
+      official_schema: o.validate !== undefined,
+      official_schema_error: st.official_schema_error ?? o.error ?? null,
+      schema_refs: o.refs,
+      schema_unreadable: o.unreadable,
+      validateOfficial: o.validate,
     });
     st.channel_ids.push(ch.id);
     st.subscriptions.push({ channel_id: ch.id, at: now(), first_message_at: null, first_ts: null });
@@ -336,6 +368,12 @@ async function runWatch() {
       undecodable: 0,
       invalid: 0,
       first_invalid: null,
+      official_schema: false,
+      official_schema_error: null,
+      official_invalid: 0,
+      first_official_invalid: null,
+      schema_refs: [],
+      schema_unreadable: [],
       first: null,
       non_monotonic: 0,
       last_ts: null,
@@ -382,6 +420,13 @@ async function runWatch() {
         st.first_invalid = { error: e ? `${e.instancePath || "/"} ${e.message}` : "invalid", message: msg };
       }
     }
+    if (st.validateOfficial && !st.validateOfficial(msg)) {
+      st.official_invalid++;
+      if (st.first_official_invalid === null) {
+        const e = st.validateOfficial.errors?.[0];
+        st.first_official_invalid = { error: e ? `${e.instancePath || "/"} ${e.message}` : "invalid", message: msg };
+      }
+    }
     const ts = ns(m.timestamp);
     const topic = st.topic;
     if (topic === "/control") {
@@ -410,6 +455,7 @@ async function runWatch() {
   await until(c, () => c.closed, 2);
   for (const st of Object.values(watch.topics)) {
     delete st.validate;
+    delete st.validateOfficial;
     st.last_ts = st.last_ts === null ? null : ns(st.last_ts);
   }
   return { ...connectionSummary(c), closed_by_server: closedByServer, topics: watch.topics };

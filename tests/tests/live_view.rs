@@ -3,7 +3,8 @@
 //! (`@foxglove/ws-protocol`), so the server is judged by code written against the
 //! protocol, not against the server. What it received is compared with the
 //! trial's own MCAP log: the same cycles, angles and timestamps, decimated as
-//! asked; misbehaving clients are closed while the trial goes on.
+//! asked; `/tf` and `/scene` valid against Foxglove's official schemas; misbehaving
+//! clients are closed while the trial goes on.
 //!
 //! Needs Node and the client's packages (`npm ci --prefix tests/live`); without
 //! them these tests fail, saying so, rather than pass without a client.
@@ -53,7 +54,7 @@ fn require_client() {
         }
         _ => panic!("node not found: the live view tests need it; {HOW_TO_FIX}"),
     }
-    for pkg in ["@foxglove/ws-protocol", "ws", "ajv"] {
+    for pkg in ["@foxglove/ws-protocol", "ws", "ajv", "@foxglove/schemas"] {
         let p = client_dir().join("node_modules").join(pkg).join("package.json");
         assert!(p.exists(), "{} missing: the client's packages are not installed; {HOW_TO_FIX}", p.display());
     }
@@ -240,6 +241,26 @@ fn assert_valid(topic: &Value, name: &str) {
     }
 }
 
+/// A `foxglove.*` topic as Foxglove's own tools take it: every message valid
+/// against the official JSON schema of its name (`@foxglove/schemas`), and the
+/// advertised schema self-contained, so that the app's parser, which follows no
+/// `$ref`, reads it rather than dropping the channel.
+fn assert_official(topic: &Value, name: &str) {
+    assert_eq!(topic["official_schema"], true, "{name}: no official schema: {}", topic["official_schema_error"]);
+    assert_eq!(
+        topic["official_invalid"], 0,
+        "{name}: messages invalid against @foxglove/schemas: {}",
+        topic["first_official_invalid"]
+    );
+    assert_eq!(topic["schema_refs"], serde_json::json!([]), "{name}: the advertised schema has $refs");
+    assert_eq!(
+        topic["schema_unreadable"],
+        serde_json::json!([]),
+        "{name}: the advertised schema does not read without references"
+    );
+    println!("{name}: {} messages, all valid against @foxglove/schemas", topic["count"]);
+}
+
 /// What the client's `/control` received, checked against the log, record by
 /// record; returns (received, expected) within the received window.
 fn check_control(topic: &Value, log: &TrialLog, what: &str) -> (usize, usize) {
@@ -410,6 +431,8 @@ fn live_view_matches_the_log(subprotocol: &str) {
     let tf = &w["topics"]["/tf"];
     assert_valid(ctl, "/control");
     assert_valid(tf, "/tf");
+    assert_official(tf, "/tf");
+    assert_official(&w["topics"]["/scene"], "/scene");
     let first = ctl["first"].as_object().unwrap();
     for k in ["cycle", "t", "q", "qd", "y", "tau", "tau_cmd", "e_c", "saturated"] {
         assert!(first.contains_key(k), "/control lacks {k}: {first:?}");
