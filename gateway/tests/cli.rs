@@ -99,7 +99,9 @@ fn a_realtime_rehearsal_is_paced_on_the_wall_clock_and_follows_the_same_trajecto
         gateway::log::read_log(&out.join("dahl.mcap")).unwrap()
     };
     let lockstep = run("lockstep", &[]);
-    let realtime = run("realtime", &["--realtime"]);
+    // The host slack of every wall-clock test trial (`system_tests::REALTIME_SLACK`):
+    // this shared machine stalls beyond the shipped 5-period budget now and then.
+    let realtime = run("realtime", &["--realtime", "--set", "runtime.stall_budget_periods=50"]);
     // Paced: the SYNCs of 1.5 s of control span at least that much wall time
     // (a lower bound, whatever the machine's load), and the loop slept to each.
     let span = realtime.timing.last().unwrap().t - realtime.timing.first().unwrap().t;

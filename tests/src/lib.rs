@@ -78,7 +78,14 @@ pub const VM_CIA_SLACK: [&str; 8] = [
 /// were seen in one 10 s trial, with no other load), and five periods without a
 /// sample then end a trial a real bus would have carried. Tests of the stop itself
 /// use the shipped value.
-pub const HIL_SLACK: [&str; 2] = ["--set", "bus.missing_reply_cycles=15"];
+pub const HIL_SLACK: [&str; 4] = ["--set", "bus.missing_reply_cycles=15", "--set", REALTIME_SLACK[1]];
+
+/// Host slack for every trial on the wall clock (`--realtime`, `--hil`): the
+/// deadline supervision's `runtime.stall_budget_periods`, 5 in the shipped
+/// set-ups, raised to 50. The stalls of this shared machine (see [`HIL_SLACK`])
+/// would otherwise end a test's trial as a real stall must end a lab's; the stall
+/// stop itself is tested at its own budgets (`gateway/tests/time_faults.rs`).
+pub const REALTIME_SLACK: [&str; 2] = ["--set", "runtime.stall_budget_periods=50"];
 
 /// The repository's root folder.
 pub fn repo_root() -> std::path::PathBuf {

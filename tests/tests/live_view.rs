@@ -86,7 +86,9 @@ fn start_trial(name: &str, controller: Option<&str>, seconds: f64, rate: &str) -
     if let Some(c) = controller {
         cmd.args(["--controller", c]);
     }
+    println!("host slack: {}", system_tests::REALTIME_SLACK.join(" "));
     cmd.args(["--seconds", &seconds.to_string(), "--realtime", "--live", "127.0.0.1:0", "--live-rate", rate])
+        .args(system_tests::REALTIME_SLACK)
         .args(["--out", dir.to_str().unwrap()])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())

@@ -17,7 +17,11 @@ fn lockstep_and_real_time_logs_share_one_time_axis() {
     for (how, extra) in [("lockstep", None), ("realtime", Some("--realtime"))] {
         let d = tmpdir(how);
         let mut args = vec!["trial", "--controller", "dahl", "--seconds", "1", "--out", d.to_str().unwrap()];
-        args.extend(extra);
+        if let Some(x) = extra {
+            println!("host slack: {}", system_tests::REALTIME_SLACK.join(" "));
+            args.push(x);
+            args.extend(system_tests::REALTIME_SLACK);
+        }
         let o = gateway(&args);
         assert!(o.status.success(), "{how}: {}", text(&o));
         let axis = assert_one_axis(&d.join("dahl.mcap"), how);

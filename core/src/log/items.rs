@@ -26,7 +26,11 @@ pub struct TimingRecord {
     /// read in every cycle it was a large part of the work it measured. Includes
     /// the clock's own reads in that cycle (most of three). Logs from before
     /// have it in every cycle.
+    /// (Its schema is a plain number, not optional, the field simply absent where
+    /// unmeasured: the Foxglove app's schema parser has no type for "number or
+    /// null".)
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "f64")]
     pub work_cpu_us: Option<f64>,
     /// Time spent waiting for the drives' samples, µs.
     pub reply_wait_us: f64,
@@ -34,6 +38,7 @@ pub struct TimingRecord {
     /// near zero when it sleeps (`[runtime] reply_wait = "sleep"`), about
     /// `reply_wait_us` when it spins. In the same cycles as `work_cpu_us`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "f64")]
     pub reply_wait_cpu_us: Option<f64>,
     /// Drives whose sample did not come in time this cycle (bit i = drive i).
     #[serde(default)]
