@@ -354,7 +354,19 @@ impl WithController for Trial<'_> {
             std::thread::sleep(PROGRESS_EVERY);
         }
         on_progress(progress.load(Ordering::Relaxed));
-        let (outcome, rt_warnings) = handle.join().map_err(|_| "the control thread panicked".to_string())?;
+        let (outcome, rt_warnings) = match handle.join() {
+            Ok(r) => r,
+            Err(_) => {
+                // The session's own catch ran the safe stop for any panic in the
+                // control path; one outside it still leaves no emulator behind and
+                // the log finalised as far as the logger got.
+                if let Some(c) = child {
+                    stop_child(c);
+                }
+                let _ = logger.finish();
+                return Err("the control thread panicked outside the control path".into());
+            }
+        };
         warnings.extend(rt_warnings);
         let emulator = child.map(stop_child);
         if let Some(cfg) = sim_cfg {
