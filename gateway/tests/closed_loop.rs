@@ -23,7 +23,14 @@ const SECONDS: f64 = 10.0;
 
 /// Steady-state (second half) peak and RMS |e_c| of both inner loops against `plant`.
 fn both(setup: &Setup, plant: &PlantConfig, label: &str) -> (f64, f64) {
+    let f = figures(setup, plant, label);
+    (f[0].0, f[1].0)
+}
+
+/// (peak, RMS) of the steady state, m, viscous-only then Dahl.
+fn figures(setup: &Setup, plant: &PlantConfig, label: &str) -> [(f64, f64); 2] {
     let mut peaks = [0.0; 2];
+    let mut figs = [(0.0, 0.0); 2];
     for (i, inner) in ["viscous", "dahl"].into_iter().enumerate() {
         let out = run(setup, plant, inner, SECONDS);
         assert!(out.stopped.is_none(), "{label}/{inner}: stopped: {:?}", out.stopped);
@@ -31,18 +38,30 @@ fn both(setup: &Setup, plant: &PlantConfig, label: &str) -> (f64, f64) {
         let s = contouring(&out.records, SECONDS / 2.0).unwrap();
         println!("{label:>22} {:>8}: steady peak |e_c| = {:.3} mm, RMS = {:.3} mm", inner, s.peak * 1e3, s.rms * 1e3);
         peaks[i] = s.peak;
+        figs[i] = (s.peak, s.rms);
     }
     println!(
         "{label:>22} improvement: {:.1} % (paper: 2.4 mm → 0.86 mm, 64.16 %)",
         improvement_percent(peaks[0], peaks[1])
     );
-    (peaks[0], peaks[1])
+    figs
+}
+
+/// The README's table row ("The paper's experiment"): peak / RMS in mm to three
+/// decimals, viscous-only then Dahl, and the improvement in % to one. The
+/// simulation is deterministic, so the printed figures are what the code gives.
+fn assert_readme_row(f: [(f64, f64); 2], row: [&str; 5], label: &str) {
+    let mm = |x: f64| format!("{:.3}", x * 1e3);
+    let got = [mm(f[0].0), mm(f[0].1), mm(f[1].0), mm(f[1].1), format!("{:.1}", improvement_percent(f[0].0, f[1].0))];
+    assert_eq!(got, row.map(str::to_string), "{label}: the README's row");
 }
 
 #[test]
 fn paper_experiment_default_config() {
     let e = EmulatedSetup::embedded_default();
-    let (viscous, dahl) = both(&e.setup, &e.sim.plant, "default");
+    let f = figures(&e.setup, &e.sim.plant, "default");
+    assert_readme_row(f, ["3.100", "2.043", "0.369", "0.187", "88.1"], "default config");
+    let (viscous, dahl) = (f[0].0, f[1].0);
     // Viscous-only lands in the millimetres, as in Fig. 5.
     assert!(viscous > 0.5e-3 && viscous < 10e-3, "viscous peak {viscous}");
     // Both loops keep the tip on the circle (well inside the 85 mm radius).
@@ -60,8 +79,9 @@ fn friction_estimates_twenty_percent_off() {
         setup.control.friction.fc[i] *= 1.2;
         setup.control.friction.sigma0[i] *= 0.8;
     }
-    let (viscous, dahl) = both(&setup, &e.sim.plant, "estimates 20 % off");
-    assert!(dahl < viscous, "viscous {viscous}, dahl {dahl}");
+    let f = figures(&setup, &e.sim.plant, "estimates 20 % off");
+    assert_readme_row(f, ["3.433", "2.352", "1.256", "0.801", "63.4"], "friction estimates 20 % off");
+    assert!(f[1].0 < f[0].0, "viscous {}, dahl {}", f[0].0, f[1].0);
 }
 
 #[test]
@@ -78,8 +98,9 @@ fn lugre_plant_is_harder_but_dahl_still_wins() {
         sigma0: d.sigma0,
         sigma1: [0.5, 0.1],
     });
-    let (viscous, dahl) = both(setup, &plant, "LuGre plant");
-    assert!(dahl < viscous, "viscous {viscous}, dahl {dahl}");
+    let f = figures(setup, &plant, "LuGre plant");
+    assert_readme_row(f, ["3.201", "2.136", "0.517", "0.304", "83.9"], "LuGre plant");
+    assert!(f[1].0 < f[0].0, "viscous {}, dahl {}", f[0].0, f[1].0);
 }
 
 #[test]
