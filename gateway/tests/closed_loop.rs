@@ -21,12 +21,7 @@ fn run(setup: &Setup, plant: &PlantConfig, name: &str, seconds: f64) -> LoopOutc
 
 const SECONDS: f64 = 10.0;
 
-/// Steady-state (second half) peak and RMS |e_c| of both inner loops against `plant`.
-fn both(setup: &Setup, plant: &PlantConfig, label: &str) -> (f64, f64) {
-    let f = figures(setup, plant, label);
-    (f[0].0, f[1].0)
-}
-
+/// Steady-state (second half) peak and RMS |e_c| of both inner loops against `plant`:
 /// (peak, RMS) of the steady state, m, viscous-only then Dahl.
 fn figures(setup: &Setup, plant: &PlantConfig, label: &str) -> [(f64, f64); 2] {
     let mut peaks = [0.0; 2];
