@@ -18,7 +18,10 @@ use drivers::profile::{Profile, GENERIC_NAME};
 use drivers::units::{JointUnits, COUNTS_PER_REV};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use setup::Spans;
 use std::path::Path;
+
+pub use setup::{read_config, with_overrides, ConfigError, Location, Problem};
 
 /// The CiA 402 protocol's name in `[bus] protocol`.
 pub const CIA402: &str = "cia402";
@@ -95,33 +98,49 @@ pub struct DriveSpec {
     /// `cia402` (see [`Setup::read`]).
     #[serde(skip)]
     pub units: Option<JointUnits>,
+    /// The keys every drive has that did not read: (key, why).
+    #[serde(skip)]
+    pub unread: Vec<(&'static str, String)>,
 }
 
 impl<'de> Deserialize<'de> for DriveSpec {
-    /// A table with an integer `node`; the protocol reads the rest.
+    /// Any table; a `node` or `profile` of the wrong type is kept as the table's
+    /// problem ([`DriveSpec::unread`]), reported at the key rather than failing the
+    /// whole file at the table.
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<DriveSpec, D::Error> {
-        use serde::de::Error;
         let mut table = toml::Table::deserialize(d)?;
+        let mut unread = Vec::new();
         let profile = match table.remove("profile") {
             None => None,
             Some(toml::Value::String(p)) => Some(p),
-            Some(v) => return Err(D::Error::custom(format!("profile: expected a string, found {}", v.type_str()))),
+            Some(v) => {
+                unread.push(("profile", format!("expected a string, found {}", v.type_str())));
+                None
+            }
         };
         let node = match table.get("node") {
-            None => return Err(D::Error::custom("missing field `node`")),
-            Some(toml::Value::Integer(n)) => {
-                u8::try_from(*n).map_err(|_| D::Error::custom(format!("node: {n} is not a bus id (0..=255)")))?
+            None => {
+                unread.push(("node", "missing: every drive has its id on the bus".into()));
+                0
             }
-            Some(v) => return Err(D::Error::custom(format!("node: expected an integer, found {}", v.type_str()))),
+            Some(toml::Value::Integer(n)) => u8::try_from(*n).unwrap_or_else(|_| {
+                unread.push(("node", format!("{n} is not a bus id (0..=255)")));
+                0
+            }),
+            Some(v) => {
+                unread.push(("node", format!("expected an integer, found {}", v.type_str())));
+                0
+            }
         };
-        Ok(DriveSpec { node, table, profile, units: None })
+        Ok(DriveSpec { node, table, profile, units: None, unread })
     }
 }
 
 impl DriveSpec {
-    /// The table as this protocol's drive type `T` (unknown keys refused by `T`).
-    pub fn read<T: DeserializeOwned>(&self) -> Result<T, String> {
-        toml::Value::Table(self.table.clone()).try_into().map_err(|e: toml::de::Error| e.message().trim().to_string())
+    /// The table as this protocol's drive type `T` (unknown keys refused by `T`),
+    /// or the key that did not read.
+    pub fn read<T: DeserializeOwned>(&self) -> Result<T, setup::Unread> {
+        setup::read_as(&toml::Value::Table(self.table.clone()))
     }
 }
 
@@ -194,42 +213,6 @@ pub struct TrialSection {
     pub seconds: f64,
 }
 
-/// One thing wrong with a config: where, and why.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Problem {
-    /// Dotted field path, e.g. `control.gains.kv[1]`.
-    pub field: String,
-    /// Line in the file, when the field is written there.
-    pub line: Option<usize>,
-    /// What is wrong and what would work.
-    pub message: String,
-}
-
-/// A config that cannot be used: all its problems, with the file they are in.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ConfigError {
-    /// The file (or `<embedded>`).
-    pub origin: String,
-    /// Every problem found.
-    pub problems: Vec<Problem>,
-}
-
-impl std::fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let n = self.problems.len();
-        writeln!(f, "{}: {} problem{}", self.origin, n, if n == 1 { "" } else { "s" })?;
-        for p in &self.problems {
-            match p.line {
-                Some(l) => writeln!(f, "  {}:{}: {}: {}", self.origin, l, p.field, p.message)?,
-                None => writeln!(f, "  {}: {}: {}", self.origin, p.field, p.message)?,
-            }
-        }
-        Ok(())
-    }
-}
-
-impl std::error::Error for ConfigError {}
-
 /// The default set-up, embedded so that `gateway trial` runs anywhere.
 pub const DEFAULT_TOML: &str = include_str!("../../config/cicese-arm.toml");
 
@@ -270,8 +253,8 @@ impl Setup {
     /// Parse and validate TOML text; `origin` names it in errors, and a relative
     /// profile path is taken from its directory.
     pub fn parse(text: &str, origin: &str) -> Result<Setup, ConfigError> {
-        let setup = Setup::read(text, origin)?;
-        located(text, origin, setup.problems())?;
+        let (setup, spans) = Setup::read_spanned(text, origin)?;
+        spans.refuse(origin, setup.problems())?;
         Ok(setup)
     }
 
@@ -279,13 +262,19 @@ impl Setup {
     /// CiA 402 drives' tables are read as [`JointUnits`] here (the other protocols
     /// read theirs in their `problems` and `build`).
     pub fn read(text: &str, origin: &str) -> Result<Setup, ConfigError> {
-        let mut setup: Setup = parse_toml(text, origin)?;
+        Setup::read_spanned(text, origin).map(|(s, _)| s)
+    }
+
+    /// [`Setup::read`], with the parsed document's spans, where the problems
+    /// found later are reported.
+    pub fn read_spanned(text: &str, origin: &str) -> Result<(Setup, Spans), ConfigError> {
+        let (mut setup, spans) = Spans::read::<Setup>(text, origin)?;
         let mut problems = setup.read_drive_units();
         if problems.is_empty() {
             problems = setup.load_profiles(origin);
         }
-        located(text, origin, problems)?;
-        Ok(setup)
+        spans.refuse(origin, problems)?;
+        Ok((setup, spans))
     }
 
     /// CiA 402: each `[[drives]]` table as [`JointUnits`]; any other protocol's
@@ -294,14 +283,20 @@ impl Setup {
         let mut out = Vec::new();
         let cia = self.bus.protocol == CIA402;
         for (i, d) in self.drives.iter_mut().enumerate() {
+            for (key, message) in &d.unread {
+                out.push(Problem::new(format!("drives[{i}].{key}"), message.clone()));
+            }
+            if !d.unread.is_empty() {
+                continue;
+            }
             if cia {
                 match d.read::<JointUnits>() {
                     Ok(u) => d.units = Some(u),
-                    Err(message) => out.push(Problem { field: format!("drives[{i}]"), line: None, message }),
+                    Err(e) => out.push(Problem::new(e.field(&format!("drives[{i}]")), e.message)),
                 }
             } else if d.profile.is_some() {
                 let message = format!("only CiA 402 drives have a profile, not {} ones", self.bus.protocol);
-                out.push(Problem { field: format!("drives[{i}].profile"), line: None, message });
+                out.push(Problem { field: format!("drives[{i}].profile"), at: None, message });
             }
         }
         out
@@ -321,7 +316,7 @@ impl Setup {
                 None | Some(GENERIC_NAME) => Profile::generic(),
                 Some(p) => Profile::load(&base.join(p)).unwrap_or_else(|e| {
                     let message = format!("{p}: {e}");
-                    out.push(Problem { field: format!("drives[{i}].profile"), line: None, message });
+                    out.push(Problem { field: format!("drives[{i}].profile"), at: None, message });
                     Profile::generic()
                 }),
             })
@@ -333,26 +328,20 @@ impl Setup {
     /// absolute, for a copy of the file read from another directory (the
     /// emulator's, beside the log).
     pub fn with_absolute_profiles(&self, text: &str) -> String {
-        let mut out = String::with_capacity(text.len());
-        for line in text.split_inclusive('\n') {
-            let key = line.trim_start();
-            let is_profile = key.starts_with("profile") && key["profile".len()..].trim_start().starts_with('=');
-            let rel = self
-                .drives
-                .iter()
-                .filter_map(|d| d.profile.as_deref())
-                .find(|p| *p != GENERIC_NAME && Path::new(p).is_relative() && line.contains(&format!("\"{p}\"")));
-            match (is_profile, rel) {
-                (true, Some(p)) => {
-                    let abs = self.base_dir.join(p);
-                    let abs = std::fs::canonicalize(&abs).unwrap_or(abs);
-                    let quoted = toml::Value::String(abs.display().to_string()).to_string();
-                    out.push_str(&line.replacen(&format!("\"{p}\""), &quoted, 1));
-                }
-                _ => out.push_str(line),
-            }
-        }
-        out
+        let edits: Vec<(String, String)> = self
+            .drives
+            .iter()
+            .enumerate()
+            .filter_map(|(i, d)| Some((i, d.profile.as_deref()?)))
+            .filter(|(_, p)| *p != GENERIC_NAME && Path::new(p).is_relative())
+            .map(|(i, p)| {
+                let abs = self.base_dir.join(p);
+                let abs = std::fs::canonicalize(&abs).unwrap_or(abs);
+                (format!("drives[{i}].profile"), abs.display().to_string())
+            })
+            .collect();
+        // The text is this set-up's, which parsed; were it not, it goes as it is.
+        setup::with_strings(text, &edits).unwrap_or_else(|_| text.to_string())
     }
 
     /// Drive `i`'s profile (the generic one for a set-up built in code).
@@ -406,7 +395,7 @@ impl Setup {
     pub fn value_problems(&self) -> Vec<Problem> {
         let mut out = Vec::new();
         let mut bad = |field: String, message: String| {
-            out.push(Problem { field, line: None, message });
+            out.push(Problem { field, at: None, message });
         };
         let period = period_problem(self.period);
         // The period-scaled ranges below use the shortest plausible period when the
@@ -727,7 +716,7 @@ impl Setup {
     /// the load its frame set puts on the bus.
     pub fn canopen_problems(&self) -> Vec<Problem> {
         let mut out = Vec::new();
-        self.canopen_value_problems(&mut |field, message| out.push(Problem { field, line: None, message }));
+        self.canopen_value_problems(&mut |field, message| out.push(Problem { field, at: None, message }));
         if out.is_empty() && self.value_problems().is_empty() {
             self.profile_problems(&mut out);
             self.bus_time_problems(&mut out);
@@ -745,7 +734,7 @@ impl Setup {
         let plans = drivers::master::setup_plans(&self.bus, &units, &profiles, period);
         for (i, plan) in plans.iter().enumerate() {
             if let Err(e) = plan {
-                out.push(Problem { field: format!("drives[{i}].profile"), line: None, message: e.to_string() });
+                out.push(Problem { field: format!("drives[{i}].profile"), at: None, message: e.to_string() });
             }
             let (u, p) = (&units[i], &profiles[i]);
             let (Some((lo, hi)), Some(max)) = (p.range(0x6071, 0, u.node), self.limits.torque_max.get(i)) else {
@@ -756,7 +745,7 @@ impl Setup {
             if *max > bound + 1e-9 {
                 out.push(Problem {
                     field: format!("limits.torque_max[{i}]"),
-                    line: None,
+                    at: None,
                     message: format!(
                         "{max} N·m is beyond what the drive takes: its 0x6071 range is {lo}..{hi} ‰ of {} N·m, \
                          ±{} N·m (profile {}); at most {} N·m",
@@ -811,7 +800,7 @@ impl Setup {
         if let Some(p) = bad.first() {
             out.push(Problem {
                 field: "contour".into(),
-                line: None,
+                at: None,
                 message: format!(
                     "the {} contour leaves the arm's reach ({:.3}..{:.3} m from the base) at {} of its points, \
                      e.g. ({:.3}, {:.3}) m",
@@ -843,7 +832,7 @@ impl Setup {
         if let Some((p, field)) = bad.first() {
             out.push(Problem {
                 field: format!("limits.{field}"),
-                line: None,
+                at: None,
                 message: format!(
                     "the {} contour runs outside the workspace box {:?}..{:?} m at {} of its {} points, e.g. \
                      ({:.3}, {:.3}) m: the supervisor would stop the trial there",
@@ -883,7 +872,7 @@ impl Setup {
         } else {
             out.push(Problem {
                 field: "contour".into(),
-                line: None,
+                at: None,
                 message: format!("neither elbow can follow the contour: {}", reasons.join("; ")),
             });
         }
@@ -1051,7 +1040,7 @@ impl Setup {
         if worst > max {
             out.push(Problem {
                 field: "contour".into(),
-                line: None,
+                at: None,
                 message: format!(
                     "the field pulls the tip back onto the contour at {} 1/s near ({:.3}, {:.3}) m (−nᵀ ∂v/∂y n), \
                      faster than a loop sampled at T = {} ms follows: expected at most 1/(10T) = {} 1/s (the circle's \
@@ -1094,7 +1083,7 @@ impl Setup {
         if cycle_us > period_us {
             out.push(Problem {
                 field: "period".into(),
-                line: None,
+                at: None,
                 message: format!(
                     "one cycle's frames take {} µs on a {} kbit/s bus (SYNC, {} TPDOs and RPDOs, heartbeats, worst-case \
                      stuffing), more than the {} µs period: lengthen the period or raise bus.bitrate",
@@ -1107,7 +1096,7 @@ impl Setup {
         } else if deadline < replies_us || deadline + commands_us > period_us {
             out.push(Problem {
                 field: "runtime.reply_deadline_us".into(),
-                line: None,
+                at: None,
                 message: format!(
                     "{} µs: expected {}–{} (the SYNC and TPDOs take {} µs on the bus before it, the RPDOs {} µs after \
                      it before the next SYNC)",
@@ -1137,7 +1126,7 @@ impl Setup {
             let i = if kv_over_m[1] > kv_over_m[0] { 1 } else { 0 };
             out.push(Problem {
                 field: format!("control.gains.kv[{i}]"),
-                line: None,
+                at: None,
                 message: format!(
                     "the joint-velocity loop is unstable in discrete time at T = {} ms: \
                      Kv{n}·T/M{n}{n} ≈ {:.2} and T·(λmax(M⁻¹Kv) + Λ) = {:.2}; with the one-period \
@@ -1204,7 +1193,7 @@ impl Setup {
                     Some(_) => format!("control.baseline.kd[{i}]"),
                     None => "control.gains.k".into(),
                 },
-                line: None,
+                at: None,
                 message: format!(
                     "the trajectory baseline's joint loop{} is unstable in discrete time at T = {} ms: \
                      T·(λmax(M⁻¹K_D) + Λ) = {:.2}; with the one-period PDO delay and differenced velocity the loop \
@@ -1376,7 +1365,7 @@ impl TorqueNeed {
     fn problem(&self, s: &Setup) -> Problem {
         Problem {
             field: format!("limits.torque_max[{}]", self.joint),
-            line: None,
+            at: None,
             message: format!(
                 "following the {} contour at the field's {:.2} m/s needs about {:.1} N·m at joint {} near \
                  ({:.3}, {:.3}) m, where its curvature is {} 1/m (tip acceleration {} m/s²; inertia {:.1}, gravity \
@@ -1402,79 +1391,13 @@ impl TorqueNeed {
     }
 }
 
-/// The text of a config file, and its name for messages.
-pub fn read_config(path: &Path) -> Result<(String, String), ConfigError> {
-    let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-        origin: origin.clone(),
-        problems: vec![Problem { field: "<file>".into(), line: None, message: e.to_string() }],
-    })?;
-    Ok((text, origin))
-}
-
-/// `text` with each `KEY=VALUE` of `sets` applied: KEY a dotted path into the
-/// tables (`protocol.mit.wire`), VALUE a TOML value (`"exact"`, `[1.0, 2.0]`, `5`;
-/// a bare word is taken as a string). Every table on the path must exist; the
-/// last key may be new. The result is the whole document re-written (comments
-/// dropped), which is what the trial then logs.
-pub fn with_overrides(text: &str, sets: &[String]) -> Result<String, String> {
-    if sets.is_empty() {
-        return Ok(text.to_string());
-    }
-    let mut doc: toml::Table = toml::from_str(text).map_err(|e| format!("the config: {}", e.message().trim()))?;
-    for set in sets {
-        let (key, value) = set.split_once('=').ok_or_else(|| format!("--set {set}: expected KEY=VALUE"))?;
-        let (key, value) = (key.trim(), value.trim());
-        let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-            Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(value.into())),
-            Err(_) => toml::Value::String(value.into()),
-        };
-        let mut path: Vec<&str> = key.split('.').collect();
-        let last = path.pop().filter(|k| !k.is_empty()).ok_or_else(|| format!("--set {set}: no key"))?;
-        let mut table = &mut doc;
-        for (depth, k) in path.iter().enumerate() {
-            table = match table.get_mut(*k) {
-                Some(toml::Value::Table(t)) => t,
-                Some(_) => return Err(format!("--set {set}: `{}` is not a table", path[..=depth].join("."))),
-                None => return Err(format!("--set {set}: the config has no table `{}`", path[..=depth].join("."))),
-            };
-        }
-        if matches!(table.get(last), Some(toml::Value::Table(_))) {
-            return Err(format!("--set {set}: `{key}` is a table, not a value"));
-        }
-        table.insert(last.to_string(), value);
-    }
-    let body = toml::to_string(&doc).map_err(|e| format!("--set: {e}"))?;
-    Ok(format!("# edited by --set {}\n{body}", sets.join(" --set ")))
+/// Parse TOML text into `T`; a syntax or type error is at the parser's span.
+pub fn parse_toml<T: DeserializeOwned>(text: &str, origin: &str) -> Result<T, ConfigError> {
+    Spans::parse_as(text, origin)
 }
 
 /// How the embedded default names itself in messages.
 pub const EMBEDDED_ORIGIN: &str = "<embedded cicese-arm.toml>";
-
-/// Parse TOML text into `T`; a syntax or type error names the line.
-pub fn parse_toml<T: DeserializeOwned>(text: &str, origin: &str) -> Result<T, ConfigError> {
-    toml::from_str(text).map_err(|e| {
-        let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-        ConfigError {
-            origin: origin.to_string(),
-            problems: vec![Problem { field: "<syntax>".into(), line, message: e.message().trim().to_string() }],
-        }
-    })
-}
-
-/// `Ok` when there are no problems; otherwise all of them, each with the line where
-/// its field is written in `text`.
-pub fn located(text: &str, origin: &str, mut problems: Vec<Problem>) -> Result<(), ConfigError> {
-    if problems.is_empty() {
-        return Ok(());
-    }
-    for p in &mut problems {
-        if p.line.is_none() {
-            p.line = locate(text, &p.field);
-        }
-    }
-    Err(ConfigError { origin: origin.to_string(), problems })
-}
 
 /// Largest root modulus of z³ − z² + (a/2) z + a/2 (see `stability_problems`).
 pub fn delayed_loop_spectral_radius(a: f64) -> f64 {
@@ -1496,47 +1419,6 @@ pub fn critical_gain_ratio() -> f64 {
     lo
 }
 
-/// The line where a dotted field path is written, if it is (`a.b.c[1]` → key `c`
-/// under the `[a.b]` table).
-pub fn locate(text: &str, field: &str) -> Option<usize> {
-    let path = field.split('[').next().unwrap_or(field);
-    let (table, key) = match path.rsplit_once('.') {
-        Some((t, k)) => (t, k),
-        None => ("", path),
-    };
-    let mut current = String::new();
-    let mut table_line = None;
-    // Open brackets of a value that goes on over lines (`points = [` then one
-    // `[x, y],` a line): those lines are the value's, not table headers.
-    let mut depth = 0i32;
-    for (n, raw) in text.lines().enumerate() {
-        let line = raw.split('#').next().unwrap_or("").trim();
-        let brackets = line.matches('[').count() as i32 - line.matches(']').count() as i32;
-        if depth > 0 {
-            depth = (depth + brackets).max(0);
-            continue;
-        }
-        if let Some((_, value)) = line.split_once('=').filter(|_| !line.starts_with('[')) {
-            depth = (value.matches('[').count() as i32 - value.matches(']').count() as i32).max(0);
-        }
-        if line.starts_with('[') {
-            current = line.trim_matches(|c| c == '[' || c == ']').trim().to_string();
-            if current == path {
-                table_line = Some(n + 1);
-            }
-            continue;
-        }
-        if current == table {
-            if let Some((k, _)) = line.split_once('=') {
-                if k.trim() == key {
-                    return Some(n + 1);
-                }
-            }
-        }
-    }
-    table_line
-}
-
 #[cfg(test)]
 mod tests {
 
@@ -1547,6 +1429,10 @@ mod tests {
         let s = Setup::parse(&text, "t.toml").unwrap();
         assert_eq!((s.control.gains.kv, s.trial.seconds), ([10.0, 30.0], 2.0));
         assert!(text.starts_with("# edited by --set control.gains.kv=[10.0, 30.0] --set trial.seconds=2"));
+        // The rest of the file as written: every comment line survives.
+        for comment in DEFAULT_TOML.lines().filter(|l| l.trim_start().starts_with('#')) {
+            assert!(text.contains(comment), "lost: {comment}");
+        }
         // A bare word is a string; a new key in an existing table is allowed.
         let t: toml::Table =
             toml::from_str(&with_overrides(DEFAULT_TOML, &sets(&["bus.iface=vcan7"])).unwrap()).unwrap();
@@ -1567,20 +1453,28 @@ mod tests {
     use super::*;
 
     #[test]
+    fn profile_paths_made_absolute_in_place() {
+        let written = "profile = \"drives/epos4-like.eds\"  # the shoulder's data sheet";
+        let text = DEFAULT_TOML.replacen("profile = \"generic\"", written, 1);
+        let origin = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/cicese-arm.toml");
+        let s = Setup::read(&text, origin).unwrap();
+        let out = s.with_absolute_profiles(&text);
+        let abs =
+            std::fs::canonicalize(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/drives/epos4-like.eds")).unwrap();
+        let want = format!("profile = \"{}\"  # the shoulder's data sheet", abs.display());
+        // Only the value changed: its comment, the other drive's profile and the
+        // comments naming the same file stay as written.
+        assert_eq!(out, text.replacen(written, &want, 1));
+        let again = Setup::read(&out, "/elsewhere/copy.toml").unwrap();
+        assert_eq!(again.drives[0].profile.as_deref(), Some(abs.to_str().unwrap()));
+    }
+
+    #[test]
     fn delayed_loop_boundary() {
         assert!(delayed_loop_spectral_radius(0.1) < 1.0);
         assert!(delayed_loop_spectral_radius(3.15) > 1.0);
         let c = critical_gain_ratio();
         assert!(c > 0.3 && c < 1.0, "critical a = {c}");
         assert!((delayed_loop_spectral_radius(c) - 1.0).abs() < 1e-6);
-    }
-
-    #[test]
-    fn locate_finds_keys_and_tables() {
-        let text = "period = 0.001\n[control.gains]\nk = [1, 2]\nkv = [3, 4]\n[field]\nradius = 1\n";
-        assert_eq!(locate(text, "period"), Some(1));
-        assert_eq!(locate(text, "control.gains.kv[1]"), Some(4));
-        assert_eq!(locate(text, "field.radius"), Some(6));
-        assert_eq!(locate(text, "field.center"), None);
     }
 }

@@ -4,7 +4,7 @@
 //! Behind the `emulator` feature (on by default): a gateway for real drives builds
 //! without `sim_drive` (`--no-default-features`).
 
-use crate::config::{located, parse_toml, read_config, ConfigError, Problem, Setup, DEFAULT_TOML, EMBEDDED_ORIGIN};
+use crate::config::{read_config, ConfigError, Problem, Setup, DEFAULT_TOML, EMBEDDED_ORIGIN};
 use crate::control::{Controller, Measurement};
 use crate::protocols;
 use crate::record::ControlRecord;
@@ -43,8 +43,8 @@ impl EmulatedSetup {
 
     /// Parse and validate both parts of `text`.
     pub fn parse(text: &str, origin: &str) -> Result<EmulatedSetup, ConfigError> {
-        let setup = Setup::read(text, origin)?;
-        let sim: SimSections = parse_toml(text, origin)?;
+        let (setup, spans) = Setup::read_spanned(text, origin)?;
+        let sim: SimSections = setup::Spans::parse_as(text, origin)?;
         let mut problems = setup.problems();
         let mut sim_problems = sim.problems(setup.period, &setup.units(), setup.bus.heartbeat_timeout_ms);
         let nodes: Vec<u8> = setup.drives.iter().map(|d| d.node).collect();
@@ -55,23 +55,15 @@ impl EmulatedSetup {
             sim_problems.extend(sim.arm_problems(&setup.arm, setup.period));
         }
         let sim_sane = sim_problems.is_empty();
-        problems.extend(sim_problems.into_iter().map(|(field, message)| {
-            let line = array_table_line(text, &field);
-            Problem { field, line, message }
-        }));
+        problems.extend(sim_problems.into_iter().map(|(field, message)| Problem::new(field, message)));
         let e = EmulatedSetup { setup, sim };
         // The start and the plant against the gateway's limits: meaningful when the
         // values are each sane, whatever the combined checks found (those are
         // reported beside these, as every problem is).
         if sim_sane && e.setup.value_problems().is_empty() {
-            problems.extend(e.cross_problems().into_iter().map(|mut p| {
-                if p.field.starts_with("disturbances[") {
-                    p.line = array_table_line(text, &p.field);
-                }
-                p
-            }));
+            problems.extend(e.cross_problems());
         }
-        located(text, origin, problems)?;
+        spans.refuse(origin, problems)?;
         Ok(e)
     }
 
@@ -84,7 +76,7 @@ impl EmulatedSetup {
             .into_iter()
             .map(|(joint, message)| Problem {
                 field: joint.map_or("plant.q0_deg".into(), |i| format!("plant.q0_deg[{i}]")),
-                line: None,
+                at: None,
                 message,
             })
             .collect();
@@ -122,7 +114,7 @@ impl EmulatedSetup {
         };
         Some(Problem {
             field: "plant.q0_deg[1]".into(),
-            line: None,
+            at: None,
             message: format!(
                 "the start's elbow (q2 = {:.1}°) cannot follow the contour, and the arm cannot change elbows on the \
                  way: {why}",
@@ -140,7 +132,7 @@ impl EmulatedSetup {
             .filter(|&i| max[i] > peak[i])
             .map(|i| Problem {
                 field: format!("limits.torque_max[{i}]"),
-                line: None,
+                at: None,
                 message: format!(
                     "{} N·m is above the motor's peak plant.torque_limit[{i}] = {} N·m: the drive would clip unseen \
                      by the saturation stop",
@@ -173,7 +165,7 @@ impl EmulatedSetup {
                      never acts",
                     sig(seconds)
                 );
-                Problem { field, line: None, message: arm::range::outside(value, 0.0, hi, "s", &why) }
+                Problem { field, at: None, message: arm::range::outside(value, 0.0, hi, "s", &why) }
             })
             .collect()
     }
@@ -205,7 +197,7 @@ impl EmulatedSetup {
         let noticed = s.runtime.lockstep_reply_timeout_ms as f64 + misses * s.period * 1e3;
         (timeout > 0.0 && noticed >= timeout).then(|| Problem {
             field: "runtime.lockstep_reply_timeout_ms".into(),
-            line: None,
+            at: None,
             message: format!(
                 "{} ms: expected 1–{} (with {} more missing cycles the gateway notices a silent drive after {} ms, \
                  but {what} = {} ms stops the healthy drive first)",
@@ -281,7 +273,7 @@ impl EmulatedSetup {
         let emulated = self.sim.sim.mit_can_timeout_ms;
         (settings.drive_can_timeout_ms != emulated).then(|| Problem {
             field: "protocol.mit.drive_can_timeout_ms".into(),
-            line: None,
+            at: None,
             message: format!(
                 "{} ms, but the emulated motors' firmware has sim.mit_can_timeout_ms = {emulated} ms: declare what the \
                  motors have",
@@ -289,42 +281,6 @@ impl EmulatedSetup {
             ),
         })
     }
-}
-
-/// The line of `field` when it lies in an array of tables: `disturbances[1].at_s`
-/// is the `at_s` key of the file's second `[[disturbances]]` table (its header when
-/// the key is not written, as for a missing one). `None` for any other field (and
-/// the set-up's own locator finds it), which would name the last table of the
-/// array for every entry.
-fn array_table_line(text: &str, field: &str) -> Option<usize> {
-    let (name, rest) = field.split_once('[')?;
-    let (index, rest) = rest.split_once(']')?;
-    let index: usize = index.parse().ok()?;
-    let key = rest.strip_prefix('.').and_then(|k| k.split(['.', '[']).next());
-    let header = format!("[[{name}]]");
-    let (mut seen, mut inside, mut header_line) = (0, false, None);
-    for (n, raw) in text.lines().enumerate() {
-        let line = raw.split('#').next().unwrap_or("").trim();
-        if line.starts_with('[') {
-            if inside {
-                break;
-            }
-            if line.replace(' ', "") == header {
-                inside = seen == index;
-                if inside {
-                    header_line = Some(n + 1);
-                }
-                seen += 1;
-            }
-            continue;
-        }
-        if let (true, Some(key), Some((k, _))) = (inside, key, line.split_once('=')) {
-            if k.trim() == key {
-                return Some(n + 1);
-            }
-        }
-    }
-    header_line
 }
 
 /// What an in-process closed loop produced.
@@ -407,22 +363,5 @@ pub fn plant_event(e: &sim_drive::disturbances::DisturbanceEvent) -> crate::log:
         D::Ended { index, t, kind: k, peak_force_n, peak_deflection_m, tip } => {
             PlantEvent::DisturbanceEnded { index, kind: kind(k), plant_t: t, tip, peak_force_n, peak_deflection_m }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::array_table_line;
-
-    #[test]
-    fn a_field_of_an_array_of_tables_is_found_in_its_own_table() {
-        let text = "[sim]\nseed = 1\n\n[[disturbances]]\nkind = \"hold_tip\"\nat_s = 1.0\n\n[[ disturbances ]]  # the second\n\
-                    kind = \"tip_force\"\nat_s = 2.0\nforce_random = { magnitude = 3.0 }\n\n[runtime]\nat_s = 9\n";
-        assert_eq!(array_table_line(text, "disturbances[0].at_s"), Some(6));
-        assert_eq!(array_table_line(text, "disturbances[1].at_s"), Some(10));
-        assert_eq!(array_table_line(text, "disturbances[1].force_random.magnitude"), Some(11));
-        assert_eq!(array_table_line(text, "disturbances[1].duration_s"), Some(8), "not written: its table");
-        assert_eq!(array_table_line(text, "disturbances[2].at_s"), None);
-        assert_eq!(array_table_line(text, "plant.q0_deg[0]"), None);
     }
 }

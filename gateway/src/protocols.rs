@@ -116,18 +116,14 @@ pub fn period(setup: &Setup) -> Duration {
 }
 
 fn problem(field: impl Into<String>, message: impl Into<String>) -> Problem {
-    Problem { field: field.into(), line: None, message: message.into() }
+    Problem { field: field.into(), at: None, message: message.into() }
 }
 
 /// `[protocol.<name>]` as `T`; `None` when the set-up has no such table.
 fn settings<T: DeserializeOwned>(s: &Setup, name: &str) -> Result<Option<T>, Problem> {
     s.protocol_settings
         .get(name)
-        .map(|v| {
-            v.clone()
-                .try_into()
-                .map_err(|e: toml::de::Error| problem(format!("protocol.{name}"), e.message().trim().to_string()))
-        })
+        .map(|v| setup::read_as(v).map_err(|e| problem(e.field(&format!("protocol.{name}")), e.message)))
         .transpose()
 }
 
@@ -145,7 +141,7 @@ fn drives<T: DeserializeOwned>(
                 bad.extend(check(&t).into_iter().map(|(f, why)| problem(format!("drives[{i}].{f}"), why)));
                 out.push(t);
             }
-            Err(why) => bad.push(problem(format!("drives[{i}]"), why)),
+            Err(e) => bad.push(problem(e.field(&format!("drives[{i}]")), e.message)),
         }
     }
     if bad.is_empty() {

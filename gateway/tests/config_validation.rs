@@ -81,8 +81,9 @@ fn every_problem_is_listed_with_its_field() {
     for needle in ["arm.m1", "control.gains.k[1]", "plant.substeps", "3 problems"] {
         assert!(msg.contains(needle), "missing {needle}: {msg}");
     }
-    let m1_line = DEFAULT_TOML.lines().position(|l| l.starts_with("m1 =")).unwrap() + 1;
-    assert!(msg.contains(&format!("test.toml:{m1_line}: arm.m1")), "{msg}");
+    // At the value: `m1 = -1.0` has it from column 6.
+    let m1_line = text.lines().position(|l| l.starts_with("m1 =")).unwrap() + 1;
+    assert!(msg.contains(&format!("test.toml:{m1_line}:6: arm.m1")), "{msg}");
 }
 
 #[test]
@@ -102,9 +103,9 @@ fn start_outside_the_limits_or_workspace_is_refused() {
 #[test]
 fn unreachable_circle_is_refused() {
     let msg = errors(&with("center = [0.26, 0.0]", "center = [0.86, 0.0]"));
-    // The problem is the contour's, with its line: `test.toml:<line>: contour: …`.
+    // The problem is the contour's, at its header: `test.toml:<line>:1: contour: …`.
     let line = DEFAULT_TOML.lines().position(|l| l.starts_with("[contour]")).unwrap() + 1;
-    assert!(msg.contains(&format!("test.toml:{line}: contour: ")) && msg.contains("reach"), "{msg}");
+    assert!(msg.contains(&format!("test.toml:{line}:1: contour: ")) && msg.contains("reach"), "{msg}");
 }
 
 /// The paper's gains on the Pelican arm at 1 ms: Kv2·T/M22 ≈ 40·0.001/0.0127 > 2.
@@ -139,12 +140,16 @@ fn missing_file_names_it() {
 }
 
 /// The line of `msg` that reports `field` with `want` in its message, located in the
-/// file: `test.toml:<line>: <field>: …<want>…`.
+/// file: `test.toml:<line>:<column>: <field>: …<want>…`.
 fn reported<'a>(msg: &'a str, field: &str, want: &str) -> Option<&'a str> {
     msg.lines().map(str::trim).find(|l| {
         let Some(rest) = l.strip_prefix("test.toml:") else { return false };
-        let (line, rest) = rest.split_once(": ").unwrap_or(("", ""));
-        line.parse::<usize>().is_ok() && rest.starts_with(&format!("{field}: ")) && rest.contains(want)
+        let (at, rest) = rest.split_once(": ").unwrap_or(("", ""));
+        let (line, column) = at.split_once(':').unwrap_or(("", ""));
+        line.parse::<usize>().is_ok()
+            && column.parse::<usize>().is_ok()
+            && rest.starts_with(&format!("{field}: "))
+            && rest.contains(want)
     })
 }
 

@@ -545,7 +545,7 @@ fn absurd_contour_parameters_are_refused() {
         let e = refused(&with(path, from, to));
         let m = message(&e, field).unwrap_or_else(|| panic!("`{to}`: no problem for {field} in {e}"));
         assert!(m.starts_with(want), "`{to}`: {m}");
-        let line = e.problems.iter().find(|p| p.field == field).unwrap().line;
+        let line = e.problems.iter().find(|p| p.field == field).unwrap().line();
         assert!(line.is_some(), "`{to}`: {field} not located");
     }
     // An unknown key is refused, not ignored.
@@ -720,7 +720,7 @@ fn a_problem_after_a_multi_line_array_names_its_own_line() {
     assert!(moved.lines().nth(line - 4).is_some_and(|l| l.trim_start().starts_with('[')), "eps follows the points");
     let e = refused(&moved);
     let p = e.problems.iter().find(|p| p.field == "contour.eps").unwrap_or_else(|| panic!("{e}"));
-    assert_eq!(p.line, Some(line), "{e}");
+    assert_eq!(p.line(), Some(line), "{e}");
 }
 
 /// `field_at` (what the control step calls, one foot search) gives exactly what
