@@ -53,6 +53,10 @@ pub struct Setup {
     /// The directory relative profile paths are taken from.
     #[serde(skip)]
     pub base_dir: std::path::PathBuf,
+    /// The keys written in the file's `[bus]`, for the protocol to refuse the ones
+    /// it does not read (a default fills [`BusConfig`] for every key not written).
+    #[serde(skip)]
+    pub bus_keys: Vec<String>,
     /// How the control thread runs.
     pub runtime: RuntimeConfig,
     /// Defaults for a trial.
@@ -269,6 +273,7 @@ impl Setup {
     /// found later are reported.
     pub fn read_spanned(text: &str, origin: &str) -> Result<(Setup, Spans), ConfigError> {
         let (mut setup, spans) = Spans::read::<Setup>(text, origin)?;
+        setup.bus_keys = spans.keys("bus");
         let mut problems = setup.read_drive_units();
         if problems.is_empty() {
             problems = setup.load_profiles(origin);
@@ -629,7 +634,20 @@ impl Setup {
             sig(t * 1e3)
         );
         check(bad, "bus.missing_reply_cycles", within(b.missing_reply_cycles as f64, 1.0, hi, "cycles", &why));
-        if protocols::find(&b.protocol).is_none() {
+        if let Some(p) = protocols::find(&b.protocol) {
+            for key in self.bus_keys.iter().filter(|k| !p.reads_bus_key(k)) {
+                let owners: Vec<&str> =
+                    protocols::PROTOCOLS.iter().filter(|o| o.reads_bus_key(key)).map(|o| o.name).collect();
+                bad(
+                    format!("bus.{key}"),
+                    format!(
+                        "a setting of {} drives only: `{}` drives do not read it; take it out",
+                        owners.join(", "),
+                        b.protocol
+                    ),
+                );
+            }
+        } else {
             bad(
                 "bus.protocol".into(),
                 format!("unknown protocol `{}`; known: {}", b.protocol, protocols::names().join(", ")),

@@ -25,6 +25,9 @@ pub type Build = fn(setup: &Setup, now: Instant) -> Result<Box<dyn DriveSet + Se
 pub struct Protocol {
     /// Its name in `[bus] protocol`.
     pub name: &'static str,
+    /// The keys of `[bus]` it reads beyond every protocol's [`COMMON_BUS_KEYS`]; a
+    /// set-up of another protocol that writes one is refused at that key.
+    pub bus_keys: &'static [&'static str],
     /// The drives of a set-up.
     pub build: Build,
     /// What it refuses in a set-up whose values are each sane (its own timing, the
@@ -69,6 +72,7 @@ pub const PROTOCOLS: &[Protocol] = &[
     // CiA 402 drives in cyclic synchronous torque mode behind a CANopen master.
     Protocol {
         name: "cia402",
+        bus_keys: CANOPEN_BUS_KEYS,
         build: |s, now| {
             Ok(Box::new(Master::with_profiles(s.bus.clone(), &s.units(), &s.drive_profiles(), period(s), now)))
         },
@@ -79,6 +83,7 @@ pub const PROTOCOLS: &[Protocol] = &[
     // ODrive axes over CANSimple (firmware 0.6).
     Protocol {
         name: "odrive",
+        bus_keys: &[],
         build: |s, now| {
             let (settings, axes) = odrive_parts(s).map_err(|p| format!("{}: {}", p[0].field, p[0].message))?;
             Ok(Box::new(Odrive::new(&settings, &axes, period(s), s.bus.missing_reply_cycles, now)))
@@ -90,6 +95,7 @@ pub const PROTOCOLS: &[Protocol] = &[
     // MIT-mode motors (mini-cheetah firmware, CubeMars AK series).
     Protocol {
         name: "mit",
+        bus_keys: &[],
         build: |s, now| {
             let (settings, drives) = mit_parts(s).map_err(|p| format!("{}: {}", p[0].field, p[0].message))?;
             Ok(Box::new(Mit::new(&settings, &drives, period(s), s.bus.missing_reply_cycles, now)?))
@@ -99,6 +105,34 @@ pub const PROTOCOLS: &[Protocol] = &[
         describe: mit_describe,
     },
 ];
+
+/// The keys of `[bus]` every protocol reads.
+pub const COMMON_BUS_KEYS: &[&str] = &["protocol", "iface", "bitrate", "missing_reply_cycles"];
+
+/// The CANopen master's own keys of `[bus]` ([`drivers::master::BusConfig`]
+/// beyond the common ones): its SDO and boot timeouts, heartbeats, node id and
+/// the drives' reaction to a lost connection.
+pub const CANOPEN_BUS_KEYS: &[&str] = &[
+    "sdo_timeout_ms",
+    "boot_timeout_ms",
+    "enable_step_timeout_ms",
+    "heartbeat_ms",
+    "heartbeat_timeout_ms",
+    "vendor_id",
+    "node_id",
+    "gateway_heartbeat_ms",
+    "gateway_heartbeat_timeout_ms",
+    "abort_connection",
+    "comm_error_behaviour",
+    "rpdo_event_timer_ms",
+];
+
+impl Protocol {
+    /// Whether it reads `key` of `[bus]`.
+    pub fn reads_bus_key(&self, key: &str) -> bool {
+        COMMON_BUS_KEYS.contains(&key) || self.bus_keys.contains(&key)
+    }
+}
 
 /// The protocol a set-up names, if it is one of [`PROTOCOLS`].
 pub fn find(name: &str) -> Option<&'static Protocol> {
@@ -448,6 +482,49 @@ mod tests {
     fn shipped(name: &str) -> Setup {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config").join(name);
         Setup::load(&path).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// The CANopen master's keys are what `BusConfig` has beyond the common ones
+    /// (a key added to the master and not here would be refused in its own set-up).
+    #[test]
+    fn the_canopen_bus_keys_are_the_masters() {
+        let mut bus = shipped("cicese-arm.toml").bus;
+        bus.vendor_id = Some(1); // written only when set
+        let toml::Value::Table(t) = toml::Value::try_from(bus).unwrap() else { panic!("a table") };
+        let mut keys: Vec<&str> = t.keys().map(String::as_str).collect();
+        let mut ours: Vec<&str> = COMMON_BUS_KEYS.iter().chain(CANOPEN_BUS_KEYS).copied().collect();
+        keys.sort();
+        ours.sort();
+        assert_eq!(keys, ours);
+    }
+
+    /// An ODrive or MIT set-up that writes a CANopen key of `[bus]` is refused at
+    /// that key; a CiA 402 one is not.
+    #[test]
+    fn a_canopen_bus_key_is_refused_where_another_protocol_is_used() {
+        for name in ["odrive-arm.toml", "mit-ak80-arm.toml", "cicese-arm.toml"] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config").join(name);
+            let text = std::fs::read_to_string(path).unwrap();
+            for key in CANOPEN_BUS_KEYS {
+                let value = if *key == "vendor_id" { "7" } else { "100" };
+                let header = text.lines().find(|l| l.starts_with("[bus]")).unwrap();
+                let edited = text.replacen(header, &format!("{header}\n{key} = {value}"), 1);
+                let line = edited.lines().position(|l| l.starts_with(&format!("{key} = "))).unwrap() + 1;
+                let column = key.chars().count() + 4;
+                let problems = match Setup::parse(&edited, "t.toml") {
+                    Ok(_) => Vec::new(),
+                    Err(e) => e.problems,
+                };
+                let named = problems.iter().find(|p| p.field == format!("bus.{key}"));
+                if name == "cicese-arm.toml" {
+                    assert!(named.is_none_or(|p| !p.message.contains("drives only")), "{name}: {key}: {problems:?}");
+                } else {
+                    let p = named.unwrap_or_else(|| panic!("{name}: {key} accepted"));
+                    assert!(p.message.contains("cia402 drives only"), "{name}: {p:?}");
+                    assert_eq!(p.at, Some(crate::config::Location { line, column }), "{name}: {key}");
+                }
+            }
+        }
     }
 
     /// Worst-case bits by hand from 55 + 10·N (11-bit id, N bytes; `frame.rs`),

@@ -103,6 +103,29 @@ impl Spans {
         found
     }
 
+    /// The keys written in the table at `field` (`bus`), in the file's order;
+    /// empty when it is no table of the file.
+    pub fn keys(&self, field: &str) -> Vec<String> {
+        let mut node = &self.root;
+        for step in steps(field).unwrap_or_default() {
+            let next = match (step, node) {
+                (Step::Key(k), Node::Table(t)) => t.iter().find(|(key, _, _)| key == k).map(|(_, _, v)| v.get_ref()),
+                (Step::Index(i), Node::Array(a)) => a.get(i).map(|v| v.get_ref()),
+                _ => None,
+            };
+            match next {
+                Some(n) => node = n,
+                None => return Vec::new(),
+            }
+        }
+        let mut keys: Vec<(usize, String)> = match node {
+            Node::Table(t) => t.iter().map(|(k, span, _)| (span.start, k.clone())).collect(),
+            _ => Vec::new(),
+        };
+        keys.sort();
+        keys.into_iter().map(|(_, k)| k).collect()
+    }
+
     /// Where `field` is written ([`Spans::span`]), as line and column.
     pub fn locate(&self, field: &str) -> Option<Location> {
         self.span(field).map(|s| location(&self.text, s.start))
@@ -186,6 +209,10 @@ mod tests {
         assert_eq!(at(text, "control.gains.k").map(|a| a.0), Some(3));
         assert_eq!(at(text, "nosuch.key"), None);
         assert_eq!(at(text, "<syntax>"), None);
+        let spans = Spans::parse(text).unwrap();
+        assert_eq!(spans.keys("control"), ["gains", "quoted", "inline"]);
+        assert_eq!(spans.keys("drives[1]"), ["node", "counts"]);
+        assert!(spans.keys("period").is_empty() && spans.keys("nosuch").is_empty());
     }
 
     #[test]
