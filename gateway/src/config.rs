@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use setup::Spans;
 use std::path::Path;
 
-pub use setup::{read_config, with_overrides, ConfigError, Location, Problem};
+pub use setup::{read_config, with_overrides, ConfigError, DriveSpec, Location, Problem};
 
 /// The CiA 402 protocol's name in `[bus] protocol`.
 pub const CIA402: &str = "cia402";
@@ -53,6 +53,10 @@ pub struct Setup {
     /// The directory relative profile paths are taken from.
     #[serde(skip)]
     pub base_dir: std::path::PathBuf,
+    /// The joints' CiA 402 units, read from the drives' tables when the protocol
+    /// is `cia402` (see [`Setup::read`]); empty otherwise.
+    #[serde(skip)]
+    pub joint_units: Vec<JointUnits>,
     /// The keys written in the file's `[bus]`, for the protocol to refuse the ones
     /// it does not read (a default fills [`BusConfig`] for every key not written).
     #[serde(skip)]
@@ -80,72 +84,6 @@ pub struct Setup {
     /// `[[disturbances]]`: the emulator's (forces and holds on the plant); not read here.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub disturbances: Option<toml::Value>,
-}
-
-/// One `[[drives]]` table: the drive's id on the bus (`node`, which every
-/// protocol has) and the rest of the table as written, which the set-up's protocol
-/// reads as its own drive type: CiA 402 [`JointUnits`] plus `profile` (`"generic"`,
-/// the default built-in CST dictionary, or an EDS/DCF file), an ODrive axis
-/// ([`drivers::odrive::OdriveAxis`]), an MIT-mode motor ([`drivers::mit::MitDrive`]).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct DriveSpec {
-    /// The drive's id on the bus (CANopen node id, ODrive node id, MIT motor id).
-    #[serde(skip)]
-    pub node: u8,
-    /// The table, `profile` taken out.
-    #[serde(flatten)]
-    pub table: toml::Table,
-    /// The CiA 402 profile as written.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub profile: Option<String>,
-    /// The joint's CiA 402 units, read from the table when the protocol is
-    /// `cia402` (see [`Setup::read`]).
-    #[serde(skip)]
-    pub units: Option<JointUnits>,
-    /// The keys every drive has that did not read: (key, why).
-    #[serde(skip)]
-    pub unread: Vec<(&'static str, String)>,
-}
-
-impl<'de> Deserialize<'de> for DriveSpec {
-    /// Any table; a `node` or `profile` of the wrong type is kept as the table's
-    /// problem ([`DriveSpec::unread`]), reported at the key rather than failing the
-    /// whole file at the table.
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<DriveSpec, D::Error> {
-        let mut table = toml::Table::deserialize(d)?;
-        let mut unread = Vec::new();
-        let profile = match table.remove("profile") {
-            None => None,
-            Some(toml::Value::String(p)) => Some(p),
-            Some(v) => {
-                unread.push(("profile", format!("expected a string, found {}", v.type_str())));
-                None
-            }
-        };
-        let node = match table.get("node") {
-            None => {
-                unread.push(("node", "missing: every drive has its id on the bus".into()));
-                0
-            }
-            Some(toml::Value::Integer(n)) => u8::try_from(*n).unwrap_or_else(|_| {
-                unread.push(("node", format!("{n} is not a bus id (0..=255)")));
-                0
-            }),
-            Some(v) => {
-                unread.push(("node", format!("expected an integer, found {}", v.type_str())));
-                0
-            }
-        };
-        Ok(DriveSpec { node, table, profile, units: None, unread })
-    }
-}
-
-impl DriveSpec {
-    /// The table as this protocol's drive type `T` (unknown keys refused by `T`),
-    /// or the key that did not read.
-    pub fn read<T: DeserializeOwned>(&self) -> Result<T, setup::Unread> {
-        setup::read_as(&toml::Value::Table(self.table.clone()))
-    }
 }
 
 /// `[control]`: what the controller uses.
@@ -272,36 +210,40 @@ impl Setup {
     /// [`Setup::read`], with the parsed document's spans, where the problems
     /// found later are reported.
     pub fn read_spanned(text: &str, origin: &str) -> Result<(Setup, Spans), ConfigError> {
-        let (mut setup, spans) = Spans::read::<Setup>(text, origin)?;
-        setup.bus_keys = spans.keys("bus");
-        let mut problems = setup.read_drive_units();
+        let (setup, spans) = Spans::read::<Setup>(text, origin)?;
+        Ok((setup.completed(&spans, origin)?, spans))
+    }
+
+    /// A set-up as deserialised from the file (`spans`), its drives' tables and
+    /// profiles then read: for a reader that parsed the file for more than this.
+    pub fn completed(mut self, spans: &Spans, origin: &str) -> Result<Setup, ConfigError> {
+        self.bus_keys = spans.keys("bus");
+        let mut problems = self.read_drive_units();
         if problems.is_empty() {
-            problems = setup.load_profiles(origin);
+            problems = self.load_profiles(origin);
         }
         spans.refuse(origin, problems)?;
-        Ok((setup, spans))
+        Ok(self)
     }
 
     /// CiA 402: each `[[drives]]` table as [`JointUnits`]; any other protocol's
     /// drives have no `profile`.
     fn read_drive_units(&mut self) -> Vec<Problem> {
-        let mut out = Vec::new();
+        let mut out = setup::unread_problems(&self.drives);
+        if !out.is_empty() {
+            return out;
+        }
         let cia = self.bus.protocol == CIA402;
-        for (i, d) in self.drives.iter_mut().enumerate() {
-            for (key, message) in &d.unread {
-                out.push(Problem::new(format!("drives[{i}].{key}"), message.clone()));
-            }
-            if !d.unread.is_empty() {
-                continue;
-            }
+        self.joint_units.clear();
+        for (i, d) in self.drives.iter().enumerate() {
             if cia {
-                match d.read::<JointUnits>() {
-                    Ok(u) => d.units = Some(u),
-                    Err(e) => out.push(Problem::new(e.field(&format!("drives[{i}]")), e.message)),
+                match d.read_as::<JointUnits>(i) {
+                    Ok(u) => self.joint_units.push(u),
+                    Err(p) => out.push(p),
                 }
             } else if d.profile.is_some() {
                 let message = format!("only CiA 402 drives have a profile, not {} ones", self.bus.protocol);
-                out.push(Problem { field: format!("drives[{i}].profile"), at: None, message });
+                out.push(Problem::new(format!("drives[{i}].profile"), message));
             }
         }
         out
@@ -362,7 +304,7 @@ impl Setup {
     /// The joints' CiA 402 units, joint order (empty unless the protocol is
     /// `cia402`).
     pub fn units(&self) -> Vec<JointUnits> {
-        self.drives.iter().filter_map(|d| d.units).collect()
+        self.joint_units.clone()
     }
 
     /// The velocity-field controllers' configuration of this set-up.
@@ -545,21 +487,15 @@ impl Setup {
 
     /// The drives: two, with distinct ids.
     fn drive_problems(&self, bad: &mut impl FnMut(String, String)) {
-        if self.drives.len() != 2 {
-            bad("drives".into(), format!("the arm has two joints: list two [[drives]], found {}", self.drives.len()));
-        }
-        for (i, d) in self.drives.iter().enumerate() {
-            if self.drives[..i].iter().any(|e| e.node == d.node) {
-                bad(format!("drives[{i}].node"), format!("node id {} is used twice", d.node));
-            }
+        for p in setup::drive_problems(&self.drives) {
+            bad(p.field, p.message);
         }
     }
 
     /// CiA 402 drives' units: each field, encoder and torque units in range, and
     /// `limits.torque_max` within what 0x6071 can carry.
     fn cia_drive_problems(&self, bad: &mut impl FnMut(String, String)) {
-        for (i, d) in self.drives.iter().enumerate() {
-            let Some(d) = d.units else { continue };
+        for (i, d) in self.joint_units.iter().enumerate() {
             for (field, why) in d.problems() {
                 bad(format!("drives[{i}].{field}"), why);
             }

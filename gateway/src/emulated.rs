@@ -43,8 +43,9 @@ impl EmulatedSetup {
 
     /// Parse and validate both parts of `text`.
     pub fn parse(text: &str, origin: &str) -> Result<EmulatedSetup, ConfigError> {
-        let (setup, spans) = Setup::read_spanned(text, origin)?;
-        let sim: SimSections = setup::Spans::parse_as(text, origin)?;
+        // One parse of the file for both owners' sections.
+        let (setup, sim, spans) = setup::Spans::read_pair::<Setup, SimSections>(text, origin)?;
+        let setup = setup.completed(&spans, origin)?;
         let mut problems = setup.problems();
         let mut sim_problems = sim.problems(setup.period, &setup.units(), setup.bus.heartbeat_timeout_ms);
         let nodes: Vec<u8> = setup.drives.iter().map(|d| d.node).collect();

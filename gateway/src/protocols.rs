@@ -155,10 +155,7 @@ fn problem(field: impl Into<String>, message: impl Into<String>) -> Problem {
 
 /// `[protocol.<name>]` as `T`; `None` when the set-up has no such table.
 fn settings<T: DeserializeOwned>(s: &Setup, name: &str) -> Result<Option<T>, Problem> {
-    s.protocol_settings
-        .get(name)
-        .map(|v| setup::read_as(v).map_err(|e| problem(e.field(&format!("protocol.{name}")), e.message)))
-        .transpose()
+    setup::common::protocol_table(&s.protocol_settings, name)
 }
 
 /// Each `[[drives]]` table as this protocol's drive type, with every problem
@@ -170,12 +167,12 @@ fn drives<T: DeserializeOwned>(
     let mut out = Vec::new();
     let mut bad = Vec::new();
     for (i, d) in s.drives.iter().enumerate() {
-        match d.read::<T>() {
+        match d.read_as::<T>(i) {
             Ok(t) => {
                 bad.extend(check(&t).into_iter().map(|(f, why)| problem(format!("drives[{i}].{f}"), why)));
                 out.push(t);
             }
-            Err(e) => bad.push(problem(e.field(&format!("drives[{i}]")), e.message)),
+            Err(p) => bad.push(p),
         }
     }
     if bad.is_empty() {

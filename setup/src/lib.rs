@@ -7,11 +7,13 @@
 //! read through here, and edit through here (`--set`, profile paths) with
 //! `toml_edit`, which keeps the file's comments and layout.
 
+pub mod common;
 pub mod edit;
 pub mod problem;
 pub mod spans;
 pub mod value;
 
+pub use common::{drive_problems, unread_problems, Common, DriveSpec};
 pub use edit::{with_overrides, with_strings};
 pub use problem::{read_config, ConfigError, Location, Problem};
 pub use spans::{location, Spans};

@@ -59,6 +59,20 @@ impl ConfigError {
     }
 }
 
+impl ConfigError {
+    /// The first problem as one line, `file:line:column: field: message`, for a
+    /// reader that stops at the first (the emulator's command line).
+    pub fn first_line(&self) -> String {
+        match self.problems.first() {
+            Some(p) => match p.at {
+                Some(at) => format!("{}:{at}: {}: {}", self.origin, p.field, p.message),
+                None => format!("{}: {}: {}", self.origin, p.field, p.message),
+            },
+            None => format!("{}: no problem", self.origin),
+        }
+    }
+}
+
 impl std::fmt::Display for ConfigError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let n = self.problems.len();

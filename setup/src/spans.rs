@@ -155,6 +155,20 @@ impl Spans {
         Ok((value, spans))
     }
 
+    /// The text parsed once and read by two owners: as `A` (say, the gateway's
+    /// sections) and as `B` (the emulator's), each error at the parser's span.
+    pub fn read_pair<A: DeserializeOwned, B: DeserializeOwned>(
+        text: &str,
+        origin: &str,
+    ) -> Result<(A, B, Spans), ConfigError> {
+        let root = DeTable::parse(text).map_err(|e| syntax_error(text, origin, &e))?;
+        let spans = Spans { text: text.to_string(), root: Node::table(root.get_ref()) };
+        let a =
+            A::deserialize(toml::de::Deserializer::from(root.clone())).map_err(|e| syntax_error(text, origin, &e))?;
+        let b = B::deserialize(toml::de::Deserializer::from(root)).map_err(|e| syntax_error(text, origin, &e))?;
+        Ok((a, b, spans))
+    }
+
     /// The text as `T`; a syntax or type error (an unknown or missing key, a value
     /// of the wrong type) is one problem at the parser's span.
     pub fn parse_as<T: DeserializeOwned>(text: &str, origin: &str) -> Result<T, ConfigError> {

@@ -21,6 +21,7 @@ use drivers::mit::{MitDrive, MitSettings};
 use drivers::odrive::{OdriveAxis, OdriveSettings};
 use drivers::units::JointUnits;
 use serde::{Deserialize, Serialize};
+use setup::{Common, Problem, Spans};
 use std::path::{Path, PathBuf};
 
 /// `[sim]`: how the emulator behaves beyond the physics. By default its drives
@@ -412,19 +413,6 @@ impl ProfileSource {
     }
 }
 
-/// What `sim_drive` reads of a set-up file, `[[drives]]` still as tables.
-#[derive(Deserialize)]
-struct RawSetup {
-    period: f64,
-    arm: ArmParams,
-    drives: Vec<toml::Spanned<toml::Table>>,
-    bus: BusTimes,
-    #[serde(default, rename = "protocol")]
-    protocol_settings: std::collections::BTreeMap<String, toml::Value>,
-    #[serde(flatten)]
-    sections: SimSections,
-}
-
 /// What `sim_drive` needs from a set-up file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimSetup {
@@ -446,33 +434,6 @@ pub struct SimSetup {
     pub sections: SimSections,
 }
 
-/// One `[[drives]]` table: its `profile` taken out, the rest read as the
-/// gateway reads it ([`JointUnits`]). Errors name the table's line and field.
-fn drive_of(
-    table: &toml::Spanned<toml::Table>,
-    i: usize,
-    text: &str,
-    origin: &str,
-    dir: &Path,
-) -> Result<(JointUnits, ProfileSource), String> {
-    let line = text[..table.span().start.min(text.len())].matches('\n').count() + 1;
-    let mut t = table.get_ref().clone();
-    let source = match t.remove("profile") {
-        None => ProfileSource::Generic,
-        Some(toml::Value::String(v)) => ProfileSource::of(&v, dir),
-        Some(other) => {
-            return Err(format!(
-                "{origin}:{line}: drives[{i}].profile: {other}: expected \"{}\" or the path of an EDS/DCF file",
-                profile::GENERIC
-            ))
-        }
-    };
-    let units: JointUnits = toml::Value::Table(t)
-        .try_into()
-        .map_err(|e: toml::de::Error| format!("{origin}:{line}: drives[{i}]: {}", e.message().trim()))?;
-    Ok((units, source))
-}
-
 impl SimSetup {
     /// Read and parse `path`; errors name the file and line. Profiles are read
     /// relative to the file's directory.
@@ -482,90 +443,91 @@ impl SimSetup {
     }
 
     /// Parse TOML text; `origin` names it in errors, and its directory is where
-    /// profile paths start.
+    /// profile paths start. The file's common parts (period, arm, bus, drives) are
+    /// read as the gateway reads them ([`setup::Common`]), this crate's sections
+    /// beside them, from one parse; the first problem comes back as
+    /// `file:line:column: field: message`.
     pub fn parse(text: &str, origin: &str) -> Result<SimSetup, String> {
-        let raw: RawSetup = toml::from_str(text).map_err(|e| {
-            let line = e.span().map(|r| text[..r.start.min(text.len())].matches('\n').count() + 1);
-            format!("{origin}:{}: {}", line.unwrap_or(0), e.message().trim())
-        })?;
-        if raw.drives.len() != 2 {
-            return Err(format!("{origin}: drives: the emulator has two drives, the file lists {}", raw.drives.len()));
+        let (common, sections, spans) =
+            Spans::read_pair::<Common, SimSections>(text, origin).map_err(|e| e.first_line())?;
+        let refuse = |problems: Vec<Problem>| spans.refuse(origin, problems).map_err(|e| e.first_line());
+        // The message of problems known to be there.
+        let refused = |problems: Vec<Problem>| refuse(problems).err().unwrap_or_default();
+        refuse(setup::unread_problems(&common.drives))?;
+        if common.drives.len() != 2 {
+            let why = format!("the emulator has two drives, the file lists {}", common.drives.len());
+            refuse(vec![Problem::new("drives", why)])?;
         }
         let why = "classic CAN, 10 kbit/s to 1 Mbit/s: the rate of the emulator's modelled wire";
-        if let Some(p) = within(raw.bus.bitrate as f64, BITRATE.0 as f64, BITRATE.1 as f64, "bit/s", why) {
-            return Err(format!("{origin}: bus.bitrate: {p}"));
+        if let Some(p) = within(common.bus.bitrate as f64, BITRATE.0 as f64, BITRATE.1 as f64, "bit/s", why) {
+            refuse(vec![Problem::new("bus.bitrate", p)])?;
         }
+        let bus = BusTimes {
+            protocol: common.bus.protocol.clone(),
+            heartbeat_timeout_ms: common.bus.heartbeat_timeout_ms,
+            bitrate: common.bus.bitrate,
+        };
         let dir = Path::new(origin).parent().unwrap_or(Path::new("."));
-        let (models, drives, profiles) = match raw.bus.protocol.as_str() {
+        let listed = |problems: Vec<(String, String)>| problems.into_iter().map(|(f, m)| Problem::new(f, m)).collect();
+        let (models, drives, profiles) = match bus.protocol.as_str() {
             "cia402" => {
-                let (drives, profiles) = cia_drives(&raw, text, origin, dir)?;
+                let (drives, profiles) = cia_drives(&common, &sections, dir).map_err(refused)?;
                 let models = DriveModels::Cia402(CiaDrives {
                     units: [drives[0], drives[1]],
                     profiles: [profiles[0].clone(), profiles[1].clone()],
-                    vendor_rpdo_watchdog_syncs: raw.sections.sim.vendor_rpdo_watchdog_syncs,
-                    vendor_rpdo_watchdog_ms: raw.sections.sim.vendor_rpdo_watchdog_ms,
-                    sdo_reply_delay_ms: raw.sections.sim.sdo_reply_delay_ms,
+                    vendor_rpdo_watchdog_syncs: sections.sim.vendor_rpdo_watchdog_syncs,
+                    vendor_rpdo_watchdog_ms: sections.sim.vendor_rpdo_watchdog_ms,
+                    sdo_reply_delay_ms: sections.sim.sdo_reply_delay_ms,
                 });
                 (models, drives, profiles)
             }
             "odrive" => {
-                let settings: OdriveSettings = protocol_table(&raw, "odrive", origin)?.ok_or_else(|| {
-                    format!(
-                        "{origin}: protocol.odrive: missing (its endpoints table names the firmware's endpoint ids)"
-                    )
-                })?;
-                let axes = [0, 1].map(|i| table_as::<OdriveAxis>(&raw.drives[i], i, text, origin));
-                let [a0, a1] = axes;
-                let axes = [a0?, a1?];
-                for (i, a) in axes.iter().enumerate() {
-                    if let Some((field, why)) = a.problems().into_iter().next() {
-                        return Err(format!("{origin}: drives[{i}].{field}: {why}"));
+                let settings: OdriveSettings = match common.protocol_table("odrive") {
+                    Ok(Some(t)) => t,
+                    Ok(None) => {
+                        let why = "missing (its endpoints table names the firmware's endpoint ids)";
+                        return Err(refused(vec![Problem::new("protocol.odrive", why)]));
                     }
+                    Err(p) => return Err(refused(vec![p])),
+                };
+                let axes = [0, 1].map(|i| common.drives[i].read_as::<OdriveAxis>(i));
+                let [a0, a1] = axes;
+                let axes = [a0.map_err(|p| refused(vec![p]))?, a1.map_err(|p| refused(vec![p]))?];
+                for (i, a) in axes.iter().enumerate() {
+                    refuse(listed(
+                        a.problems().into_iter().map(|(f, why)| (format!("drives[{i}].{f}"), why)).collect(),
+                    ))?;
                 }
                 (DriveModels::Odrive(OdriveDrives { settings, axes }), Vec::new(), Vec::new())
             }
             "mit" => {
-                let settings: MitSettings = protocol_table(&raw, "mit", origin)?.unwrap_or_default();
-                let drives = [0, 1].map(|i| table_as::<MitDrive>(&raw.drives[i], i, text, origin));
+                let settings: MitSettings =
+                    common.protocol_table("mit").map_err(|p| refused(vec![p]))?.unwrap_or_default();
+                let drives = [0, 1].map(|i| common.drives[i].read_as::<MitDrive>(i));
                 let [d0, d1] = drives;
-                let drives = [d0?, d1?];
+                let drives = [d0.map_err(|p| refused(vec![p]))?, d1.map_err(|p| refused(vec![p]))?];
                 for (i, d) in drives.iter().enumerate() {
-                    if let Some((field, why)) = d.problems(&settings).into_iter().next() {
-                        return Err(format!("{origin}: drives[{i}].{field}: {why}"));
-                    }
+                    let problems = d.problems(&settings).into_iter().map(|(f, why)| (format!("drives[{i}].{f}"), why));
+                    refuse(listed(problems.collect()))?;
                 }
-                let can_timeout_ms = raw.sections.sim.mit_can_timeout_ms;
+                let can_timeout_ms = sections.sim.mit_can_timeout_ms;
                 (DriveModels::Mit(MitDrives { settings, drives, can_timeout_ms }), Vec::new(), Vec::new())
             }
-            other => return Err(format!("{origin}: bus.protocol: the emulator has no `{other}` drives")),
-        };
-        if raw.bus.protocol != "cia402" {
-            if let Some((field, why)) =
-                raw.sections.problems(raw.period, &[], raw.bus.heartbeat_timeout_ms).into_iter().next()
-            {
-                return Err(format!("{origin}: {field}: {why}"));
+            other => {
+                let why = format!("the emulator has no `{other}` drives");
+                return Err(refused(vec![Problem::new("bus.protocol", why)]));
             }
+        };
+        if bus.protocol != "cia402" {
+            refuse(listed(sections.problems(common.period, &[], bus.heartbeat_timeout_ms)))?;
         }
-        if let Some((field, why)) = raw.sections.arm_problems(&raw.arm, raw.period).into_iter().next() {
-            return Err(format!("{origin}: {field}: {why}"));
-        }
+        refuse(listed(sections.arm_problems(&common.arm, common.period)))?;
         let nodes = models.nodes();
         if nodes[0] == nodes[1] {
-            return Err(format!("{origin}: drives: both drives have id {}", nodes[0]));
+            refuse(vec![Problem::new("drives[1].node", format!("both drives have id {}", nodes[0]))])?;
         }
-        if let Some((field, why)) = fault_problems(&raw.sections.faults, &nodes, &raw.bus.protocol).into_iter().next() {
-            return Err(format!("{origin}: {field}: {why}"));
-        }
-        Ok(SimSetup {
-            period: raw.period,
-            arm: raw.arm,
-            drives,
-            profiles,
-            nodes,
-            models,
-            bus: raw.bus,
-            sections: raw.sections,
-        })
+        refuse(listed(fault_problems(&sections.faults, &nodes, &bus.protocol)))?;
+        Ok(SimSetup { period: common.period, arm: common.arm, drives, profiles, nodes, models, bus, sections })
     }
 }
 
@@ -585,58 +547,32 @@ pub fn fault_problems(faults: &[FaultSpec], nodes: &[u8], protocol: &str) -> Vec
     out
 }
 
-/// `[protocol.<name>]` as `T`, if the file has it.
-fn protocol_table<T: serde::de::DeserializeOwned>(
-    raw: &RawSetup,
-    name: &str,
-    origin: &str,
-) -> Result<Option<T>, String> {
-    raw.protocol_settings
-        .get(name)
-        .map(|v| {
-            v.clone()
-                .try_into()
-                .map_err(|e: toml::de::Error| format!("{origin}: protocol.{name}: {}", e.message().trim()))
-        })
-        .transpose()
-}
-
-/// A `[[drives]]` table as a protocol's drive type `T`; errors name the line.
-fn table_as<T: serde::de::DeserializeOwned>(
-    table: &toml::Spanned<toml::Table>,
-    i: usize,
-    text: &str,
-    origin: &str,
-) -> Result<T, String> {
-    let line = text[..table.span().start.min(text.len())].matches('\n').count() + 1;
-    toml::Value::Table(table.get_ref().clone())
-        .try_into()
-        .map_err(|e: toml::de::Error| format!("{origin}:{line}: drives[{i}]: {}", e.message().trim()))
-}
-
 /// CiA 402 drives: each table's units and profile, checked.
-fn cia_drives(raw: &RawSetup, text: &str, origin: &str, dir: &Path) -> Result<(Vec<JointUnits>, Vec<Eds>), String> {
+fn cia_drives(
+    common: &Common,
+    sections: &SimSections,
+    dir: &Path,
+) -> Result<(Vec<JointUnits>, Vec<Eds>), Vec<Problem>> {
     let mut drives = Vec::new();
-    let mut sources = Vec::new();
-    for (i, table) in raw.drives.iter().enumerate() {
-        let (d, source) = drive_of(table, i, text, origin, dir)?;
-        if let Some((field, why)) = d.problems().into_iter().next() {
-            return Err(format!("{origin}: drives[{i}].{field}: {why}"));
+    for (i, d) in common.drives.iter().enumerate() {
+        let units: JointUnits = d.read_as(i).map_err(|p| vec![p])?;
+        if let Some((field, why)) = units.problems().into_iter().next() {
+            return Err(vec![Problem::new(format!("drives[{i}].{field}"), why)]);
         }
-        drives.push(d);
-        sources.push(source);
+        drives.push(units);
     }
     if drives[0].node == drives[1].node {
-        return Err(format!("{origin}: drives: both drives have node id {}", drives[0].node));
+        return Err(vec![Problem::new("drives[1].node", format!("both drives have node id {}", drives[0].node))]);
     }
-    if let Some((field, why)) =
-        raw.sections.problems(raw.period, &drives, raw.bus.heartbeat_timeout_ms).into_iter().next()
-    {
-        return Err(format!("{origin}: {field}: {why}"));
+    let problems = sections.problems(common.period, &drives, common.bus.heartbeat_timeout_ms);
+    if let Some((field, why)) = problems.into_iter().next() {
+        return Err(vec![Problem::new(field, why)]);
     }
     let mut profiles = Vec::new();
-    for (i, (source, d)) in sources.iter().zip(&drives).enumerate() {
-        profiles.push(source.load(d.node).map_err(|e| format!("{origin}: drives[{i}].profile: {e}"))?);
+    for (i, (spec, d)) in common.drives.iter().zip(&drives).enumerate() {
+        let source = spec.profile.as_deref().map_or(ProfileSource::Generic, |p| ProfileSource::of(p, dir));
+        profiles
+            .push(source.load(d.node).map_err(|e| vec![Problem::new(format!("drives[{i}].profile"), e.to_string())])?);
     }
     Ok((drives, profiles))
 }
@@ -750,17 +686,9 @@ mod tests {
         let text = with("sigma0 = [72.0, 17.0]          # N·m/rad, bristle", "sigma0 = [717000.0, 17.0] #");
         let e = SimSetup::parse(&text, "t.toml").unwrap_err();
         assert!(e.contains("plant.friction.sigma0[0]") && e.contains("RK4") && e.contains("plant.substeps to"), "{e}");
-        let s: RawSetup = toml::from_str(&text).unwrap();
-        let drives: Vec<JointUnits> = s
-            .drives
-            .iter()
-            .map(|t| {
-                let mut t = t.get_ref().clone();
-                t.remove("profile");
-                toml::Value::Table(t).try_into().unwrap()
-            })
-            .collect();
-        assert!(s.sections.problems(s.period, &drives, 350).iter().all(|(f, _)| f != "plant.friction.sigma0[1]"));
+        let (common, sections, _) = Spans::read_pair::<Common, SimSections>(&text, "t.toml").unwrap();
+        let drives: Vec<JointUnits> = common.drives.iter().map(|d| d.read().unwrap()).collect();
+        assert!(sections.problems(common.period, &drives, 350).iter().all(|(f, _)| f != "plant.friction.sigma0[1]"));
     }
 
     /// The shipped config with drive `i`'s `profile` line set to `value`.
@@ -818,7 +746,9 @@ mod tests {
         let dir = temp_dir("bad");
         let path = dir.join("set-up.toml").display().to_string();
         let e = SimSetup::parse(&with_profile(1, "drives/none.eds"), &path).unwrap_err();
-        assert!(e.starts_with(&format!("{path}: drives[1].profile: ")) && e.contains("none.eds"), "{e}");
+        // At the value: the second `profile = "…"` line, column 11.
+        let line = CICESE.lines().enumerate().filter(|(_, l)| l.starts_with("profile = ")).nth(1).unwrap().0 + 1;
+        assert!(e.starts_with(&format!("{path}:{line}:11: drives[1].profile: ")) && e.contains("none.eds"), "{e}");
         // A sheet that reads but lacks what a CST drive needs.
         let no_cw = profile::GENERIC_EDS.replace("[6040]", "[2040]");
         std::fs::write(dir.join("drives/no-cw.eds"), no_cw).unwrap();
@@ -831,10 +761,11 @@ mod tests {
         assert!(e.contains("drives[0].profile: ") && e.contains("broken.eds:") && e.contains("sometimes"), "{e}");
         let e = SimSetup::parse(&CICESE.replacen("profile = \"generic\"", "profile = 7", 1), &path).unwrap_err();
         assert!(e.contains("drives[0].profile: 7: expected \"generic\""), "{e}");
-        // Unknown keys of a drive are still refused, with the table's line.
-        let e = SimSetup::parse(&with("node = 1 ", "nod = 1\nnode = 1 "), "t.toml").unwrap_err();
-        let line = CICESE.lines().position(|l| l.starts_with("[[drives]]")).unwrap() + 1;
-        assert!(e.starts_with(&format!("t.toml:{line}: drives[0]: ")) && e.contains("nod"), "{e}");
+        // Unknown keys of a drive are still refused, at the key's value.
+        let text = with("node = 1 ", "nod = 1\nnode = 1 ");
+        let line = text.lines().position(|l| l.starts_with("nod = 1")).unwrap() + 1;
+        let e = SimSetup::parse(&text, "t.toml").unwrap_err();
+        assert!(e.starts_with(&format!("t.toml:{line}:7: drives[0].nod: ")) && e.contains("nod"), "{e}");
         let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -1,0 +1,151 @@
+//! The parts of a set-up every reader shares: the control period, the arm, the
+//! bus and the drives (and each protocol's `[protocol.<name>]` table, kept for
+//! the protocol to read). The gateway and the emulator read them with these
+//! types and judge them with these checks, so the two never disagree on what a
+//! file says; each reads its own sections beside them.
+
+use crate::problem::{ConfigError, Problem};
+use crate::spans::Spans;
+use crate::value::{read_as, Unread};
+use arm::ArmParams;
+use drivers::master::BusConfig;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// One `[[drives]]` table: the drive's id on the bus (`node`, which every
+/// protocol has), its `profile` (a CiA 402 drive's dictionary, `"generic"` or an
+/// EDS/DCF file) and the rest of the table as written, which the set-up's
+/// protocol reads as its own drive type ([`DriveSpec::read`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DriveSpec {
+    /// The drive's id on the bus (CANopen node id, ODrive node id, MIT motor id).
+    #[serde(skip)]
+    pub node: u8,
+    /// The table, `profile` taken out.
+    #[serde(flatten)]
+    pub table: toml::Table,
+    /// The CiA 402 profile as written.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub profile: Option<String>,
+    /// The keys every drive has that did not read: (key, why), reported by
+    /// [`unread_problems`] at the key rather than failing the whole file.
+    #[serde(skip)]
+    pub unread: Vec<(&'static str, String)>,
+}
+
+impl<'de> Deserialize<'de> for DriveSpec {
+    /// Any table; a `node` or `profile` of the wrong type is kept as the table's
+    /// problem ([`DriveSpec::unread`]).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<DriveSpec, D::Error> {
+        let mut table = toml::Table::deserialize(d)?;
+        let mut unread = Vec::new();
+        let profile = match table.remove("profile") {
+            None => None,
+            Some(toml::Value::String(p)) => Some(p),
+            Some(v) => {
+                unread.push(("profile", format!("{v}: expected \"generic\" or the path of an EDS/DCF file")));
+                None
+            }
+        };
+        let node = match table.get("node") {
+            None => {
+                unread.push(("node", "missing: every drive has its id on the bus".into()));
+                0
+            }
+            Some(toml::Value::Integer(n)) => u8::try_from(*n).unwrap_or_else(|_| {
+                unread.push(("node", format!("{n} is not a bus id (0..=255)")));
+                0
+            }),
+            Some(v) => {
+                unread.push(("node", format!("expected an integer, found {}", v.type_str())));
+                0
+            }
+        };
+        Ok(DriveSpec { node, table, profile, unread })
+    }
+}
+
+impl DriveSpec {
+    /// The table as this protocol's drive type `T` (unknown keys refused by `T`),
+    /// or the key that did not read.
+    pub fn read<T: DeserializeOwned>(&self) -> Result<T, Unread> {
+        read_as(&toml::Value::Table(self.table.clone()))
+    }
+
+    /// Drive `i`'s table as `T`, or the problem at the key that did not read.
+    pub fn read_as<T: DeserializeOwned>(&self, i: usize) -> Result<T, Problem> {
+        self.read().map_err(|e| Problem::new(e.field(&format!("drives[{i}]")), e.message))
+    }
+}
+
+/// What every reader of a set-up reads alike. Not strict: the other sections are
+/// their owners' (the gateway's own type lists these same fields beside its
+/// sections and refuses unknown ones).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Common {
+    /// Control period T, s (the SYNC period on the bus).
+    pub period: f64,
+    /// The arm (the controller's model, and the emulator's plant).
+    pub arm: ArmParams,
+    /// `[bus]`: the protocol, the interface, the bit rate, supervision, and the
+    /// CANopen master's settings for CiA 402 drives.
+    pub bus: BusConfig,
+    /// The drives, in joint order.
+    pub drives: Vec<DriveSpec>,
+    /// `[protocol.<name>]`: a drive protocol's own settings beyond `[bus]`.
+    #[serde(default, rename = "protocol")]
+    pub protocol_settings: BTreeMap<String, toml::Value>,
+}
+
+impl Common {
+    /// The common parts of `text`, and the document's spans.
+    pub fn read(text: &str, origin: &str) -> Result<(Common, Spans), ConfigError> {
+        Spans::read(text, origin)
+    }
+
+    /// `[protocol.<name>]` as `T`; `None` when the file has no such table.
+    pub fn protocol_table<T: DeserializeOwned>(&self, name: &str) -> Result<Option<T>, Problem> {
+        protocol_table(&self.protocol_settings, name)
+    }
+}
+
+/// `[protocol.<name>]` of `settings` as `T`; `None` when there is no such table.
+pub fn protocol_table<T: DeserializeOwned>(
+    settings: &BTreeMap<String, toml::Value>,
+    name: &str,
+) -> Result<Option<T>, Problem> {
+    settings
+        .get(name)
+        .map(|v| read_as(v).map_err(|e| Problem::new(e.field(&format!("protocol.{name}")), e.message)))
+        .transpose()
+}
+
+/// The keys every drive has (`node`, `profile`) that did not read, each at its key.
+pub fn unread_problems(drives: &[DriveSpec]) -> Vec<Problem> {
+    let mut out = Vec::new();
+    for (i, d) in drives.iter().enumerate() {
+        for (key, message) in &d.unread {
+            out.push(Problem::new(format!("drives[{i}].{key}"), message.clone()));
+        }
+    }
+    out
+}
+
+/// The drives as every reader needs them: two (the arm has two joints), with
+/// distinct ids.
+pub fn drive_problems(drives: &[DriveSpec]) -> Vec<Problem> {
+    let mut out = Vec::new();
+    if drives.len() != 2 {
+        out.push(Problem::new(
+            "drives",
+            format!("the arm has two joints: list two [[drives]], found {}", drives.len()),
+        ));
+    }
+    for (i, d) in drives.iter().enumerate() {
+        if drives[..i].iter().any(|e| e.node == d.node) {
+            out.push(Problem::new(format!("drives[{i}].node"), format!("node id {} is used twice", d.node)));
+        }
+    }
+    out
+}
