@@ -370,11 +370,14 @@ impl Setup {
         self.drive_problems(&mut bad);
         self.bus_problems(t, &mut bad);
         self.runtime_problems(t, valid_t, &mut bad);
-        for name in self.sinks.keys().filter(|n| !crate::sinks::NAMES.contains(&n.as_str())) {
-            bad(
-                format!("sinks.{name}"),
-                format!("no sink is called `{name}`; known: {}", crate::sinks::NAMES.join(", ")),
-            );
+        for (name, value) in &self.sinks {
+            match crate::sinks::settings_problems(name, value, t) {
+                Some(problems) => problems.into_iter().for_each(|(field, why)| bad(field, why)),
+                None => bad(
+                    format!("sinks.{name}"),
+                    format!("no sink is called `{name}`; known: {}", crate::sinks::NAMES.join(", ")),
+                ),
+            }
         }
         let why = "positive, and at most an hour: the log takes about 0.5 MB per second";
         check(&mut bad, "trial.seconds", above(self.trial.seconds, 0.0, TRIAL_SECONDS_MAX, "s", why));

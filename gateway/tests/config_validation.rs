@@ -385,3 +385,27 @@ fn a_vendor_watchdog_must_not_beat_the_missing_reply_check() {
     let off = with("lockstep_reply_timeout_ms = 250", "lockstep_reply_timeout_ms = 600");
     EmulatedSetup::parse(&off, "test.toml").unwrap_or_else(|e| panic!("watchdog off: {e}"));
 }
+
+/// Each sink judges its own `[sinks.<name>]` table for `check-config`, and the
+/// problem is at the key.
+#[test]
+fn a_sinks_settings_are_checked_by_the_sink() {
+    for (table, field, says) in [
+        ("[sinks.live]\nrate_hz = 5000.0\n", "sinks.live.rate_hz", "at most the control rate"),
+        ("[sinks.live]\naddr = \"no port\"\n", "sinks.live.addr", ""),
+        ("[sinks.live]\nrate = 5\n", "sinks.live.rate", "unknown field"),
+        ("[sinks.mcap]\nlevel = 3\n", "sinks.mcap", "no settings"),
+        ("[sinks.nosuch]\n", "sinks.nosuch", "no sink is called"),
+    ] {
+        let text = format!("{DEFAULT_TOML}\n{table}");
+        let e = EmulatedSetup::parse(&text, "test.toml").expect_err(table);
+        let p = e.problems.iter().find(|p| p.field == field).unwrap_or_else(|| panic!("{table}: {e}"));
+        assert!(p.message.contains(says), "{table}: {e}");
+        // At the key's line, or the header's for the table as a whole.
+        let header = text.lines().position(|l| Some(l) == table.lines().next()).unwrap() + 1;
+        let want = if field.matches('.').count() == 2 { header + 1 } else { header };
+        assert_eq!(p.line(), Some(want), "{table}: {e}");
+    }
+    let ok = format!("{DEFAULT_TOML}\n[sinks.live]\nrate_hz = 50.0\naddr = \"127.0.0.1:0\"\n");
+    EmulatedSetup::parse(&ok, "test.toml").unwrap_or_else(|e| panic!("{e}"));
+}

@@ -184,6 +184,26 @@ pub struct LiveSink<R> {
     record: PhantomData<fn(R)>,
 }
 
+impl<R> super::SinkSettings for LiveSink<R> {
+    /// The table as [`LiveSettings`], its rate against the control rate, its
+    /// address one the server can listen on.
+    fn settings_problems(value: &toml::Value, period: f64) -> Vec<(String, String)> {
+        let s: LiveSettings = match setup::read_as(value) {
+            Ok(s) => s,
+            Err(e) => return vec![(e.key, e.message)],
+        };
+        let mut out = Vec::new();
+        let strip = |m: String, key: &str| m.strip_prefix(&format!("sinks.live.{key}: ")).map(str::to_string).unwrap_or(m);
+        if let Err(m) = s.rate_hz.every(period) {
+            out.push(("rate_hz".to_string(), strip(m, "rate_hz")));
+        }
+        if let Err(m) = s.socket_addr() {
+            out.push(("addr".to_string(), strip(m, "addr")));
+        }
+        out
+    }
+}
+
 impl<R: Serialize + JsonSchema + Send + 'static> TrialSink<R> for LiveSink<R> {
     /// Only when the set-up has `[sinks.live]`.
     fn for_trial(t: &TrialInfo<'_>) -> Result<Option<Self>, String> {

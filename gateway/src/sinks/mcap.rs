@@ -130,6 +130,9 @@ impl<R: Serialize + JsonSchema> McapSink<R> {
     }
 }
 
+/// No settings: the log file is the trial's.
+impl<R> super::SinkSettings for McapSink<R> {}
+
 impl<R: Serialize + JsonSchema + Send + 'static> TrialSink<R> for McapSink<R> {
     /// Every trial writes its log.
     fn for_trial(t: &TrialInfo<'_>) -> Result<Option<Self>, String> {

@@ -67,8 +67,22 @@ pub trait TrialSink<R>: Sink<R> + Sized + 'static {
     fn for_trial(t: &TrialInfo<'_>) -> Result<Option<Self>, String>;
 }
 
-/// Declares each sink's module and [`for_trial`], which starts every sink a trial
-/// asks for.
+/// A sink's own `[sinks.<name>]` table, judged by the sink for `check-config`
+/// before any trial starts it.
+pub trait SinkSettings {
+    /// Every problem of the table, as (key below the table, or empty for the
+    /// table itself; why), at control period `period` s. By default a sink has no
+    /// settings, and a table for it would go unread.
+    fn settings_problems(value: &toml::Value, _period: f64) -> Vec<(String, String)> {
+        match value.as_table() {
+            Some(t) if t.is_empty() => Vec::new(),
+            _ => vec![(String::new(), "this sink has no settings: the table would go unread".into())],
+        }
+    }
+}
+
+/// Declares each sink's module, [`for_trial`], which starts every sink a trial
+/// asks for, and [`settings_problems`], which asks each its table's problems.
 macro_rules! sinks {
     ($($(#[$doc:meta])* $module:ident::$ty:ident,)*) => {
         $($(#[$doc])* pub mod $module;)*
@@ -87,6 +101,19 @@ macro_rules! sinks {
                 }
             )*
             Ok(out)
+        }
+
+        /// The problems of `[sinks.<name>]` (`value`), by field path, as the sink
+        /// called `name` judges them; `None` when no sink is called so.
+        pub fn settings_problems(name: &str, value: &toml::Value, period: f64) -> Option<Vec<(String, String)>> {
+            $(
+                if name == stringify!($module) {
+                    let problems = <$module::$ty<()> as SinkSettings>::settings_problems(value, period);
+                    let field = |k: String| if k.is_empty() { format!("sinks.{name}") } else { format!("sinks.{name}.{k}") };
+                    return Some(problems.into_iter().map(|(k, why)| (field(k), why)).collect());
+                }
+            )*
+            None
         }
     };
 }
