@@ -17,6 +17,8 @@ use drivers::odrive::{Odrive, OdriveAxis, OdriveSettings};
 use drivers::time::{Duration, Instant};
 use serde::de::DeserializeOwned;
 
+pub mod cia402;
+
 /// Builds the drives of a checked set-up, clocks starting at `now`.
 pub type Build = fn(setup: &Setup, now: Instant) -> Result<Box<dyn DriveSet + Send>, String>;
 
@@ -76,7 +78,7 @@ pub const PROTOCOLS: &[Protocol] = &[
         build: |s, now| {
             Ok(Box::new(Master::with_profiles(s.bus.clone(), &s.units(), &s.drive_profiles(), period(s), now)))
         },
-        problems: Setup::canopen_problems,
+        problems: cia402_problems,
         cycle_frames: cia402_frames,
         describe: cia402_describe,
     },
@@ -105,6 +107,20 @@ pub const PROTOCOLS: &[Protocol] = &[
         describe: mit_describe,
     },
 ];
+
+/// CiA 402: its checks on the set-up's master settings, units and profiles,
+/// with the rest of the set-up as their context.
+fn cia402_problems(s: &Setup) -> Vec<Problem> {
+    let cx = cia402::Context {
+        period: s.period,
+        nodes: s.drives.iter().map(|d| d.node).collect(),
+        torque_max: s.limits.torque_max,
+        reply_deadline_us: s.runtime.reply_deadline_us,
+        values_sane: s.value_problems().is_empty(),
+    };
+    let (units, profiles) = (s.units(), s.drive_profiles());
+    cia402::Checks { bus: &s.bus, units: &units, profiles: &profiles, cx: &cx }.problems()
+}
 
 /// The keys of `[bus]` every protocol reads.
 pub const COMMON_BUS_KEYS: &[&str] = &["protocol", "iface", "bitrate", "missing_reply_cycles"];
