@@ -2,7 +2,7 @@
 //! `gateway trial` read it.
 //!
 //! Must hold: no panic; a refused file names at least one problem, each with a
-//! field and a message, and a line inside the file when it names one; an accepted
+//! field and a message, and a line and column inside the file when it names them; an accepted
 //! set-up has no problems of its own and gives the controller a first step.
 
 use gateway::config::{ConfigError, Setup, DEFAULT_TOML};
@@ -22,8 +22,10 @@ fn check_refusal(text: &str, e: &ConfigError) {
     let lines = text.lines().count() + 1;
     for p in &e.problems {
         assert!(!p.field.is_empty() && !p.message.is_empty(), "a problem without field or message: {p:?}");
-        if let Some(l) = p.line {
-            assert!((1..=lines).contains(&l), "line {l} outside the file ({lines} lines): {p:?}");
+        if let Some(at) = p.at {
+            assert!((1..=lines).contains(&at.line), "line {} outside the file ({lines} lines): {p:?}", at.line);
+            let width = text.lines().nth(at.line - 1).map_or(0, |l| l.chars().count());
+            assert!((1..=width + 1).contains(&at.column), "column {} outside its line: {p:?}", at.column);
         }
     }
     assert!(e.to_string().contains("fuzz.toml"), "the message names the file: {e}");
