@@ -19,6 +19,7 @@ pub mod baseline;
 pub mod contour;
 pub mod delay;
 pub mod field_loop;
+pub mod stability;
 pub mod trajectory;
 
 use crate::config::Setup;
