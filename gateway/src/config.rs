@@ -527,8 +527,9 @@ impl Setup {
                 format!("`{}`: must name a CAN interface in 1–15 bytes (Linux IFNAMSIZ is 16 with the NUL)", b.iface),
             );
         }
-        let why = "classic CAN (ISO 11898) runs from 10 kbit/s to 1 Mbit/s";
-        check(bad, "bus.bitrate", within(b.bitrate as f64, BITRATE.0, BITRATE.1, "bit/s", why));
+        if let Some(p) = setup::common::bitrate_problem(b.bitrate) {
+            bad(p.field, p.message);
+        }
         let hi = (STALE_FEEDBACK_MAX / t).floor().max(1.0);
         let why = format!(
             "at least 1; the loop rides through on positions this many cycles old, and the stability check assumes \
@@ -894,9 +895,6 @@ pub const TORQUE_MAX: f64 = 5000.0;
 
 /// Longest interface name, bytes (Linux IFNAMSIZ = 16 with the terminating NUL).
 const IFACE_NAME_MAX: usize = 15;
-
-/// Classic CAN bit rates, bit/s (ISO 11898: 10 kbit/s to 1 Mbit/s).
-const BITRATE: (f64, f64) = (10e3, 1e6);
 
 /// Longest time the loop may ride through on stale positions, s (`missing_reply_cycles`
 /// cycles of it): the stability check assumes one period of delay, and at the paper's

@@ -121,6 +121,17 @@ pub fn protocol_table<T: DeserializeOwned>(
         .transpose()
 }
 
+/// Classic CAN's bit rates, bit/s (ISO 11898: 10 kbit/s to 1 Mbit/s): the
+/// gateway's bus and the emulator's modelled wire alike.
+pub const BITRATE: (u32, u32) = (10_000, 1_000_000);
+
+/// `[bus] bitrate` against [`BITRATE`], as every reader judges it.
+pub fn bitrate_problem(bitrate: u32) -> Option<Problem> {
+    let why = "classic CAN (ISO 11898) runs from 10 kbit/s to 1 Mbit/s";
+    arm::range::within(bitrate as f64, BITRATE.0 as f64, BITRATE.1 as f64, "bit/s", why)
+        .map(|m| Problem::new("bus.bitrate", m))
+}
+
 /// The keys every drive has (`node`, `profile`) that did not read, each at its key.
 pub fn unread_problems(drives: &[DriveSpec]) -> Vec<Problem> {
     let mut out = Vec::new();
@@ -148,4 +159,30 @@ pub fn drive_problems(drives: &[DriveSpec]) -> Vec<Problem> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CICESE: &str = include_str!("../../config/cicese-arm.toml");
+
+    #[test]
+    fn the_common_parts_read_alike_and_are_judged_alike() {
+        let (c, _) = Common::read(CICESE, "c.toml").unwrap();
+        assert_eq!((c.period, c.drives.len(), c.bus.protocol.as_str()), (0.001, 2, "cia402"));
+        assert!(drive_problems(&c.drives).is_empty() && unread_problems(&c.drives).is_empty());
+        assert!(bitrate_problem(c.bus.bitrate).is_none() && bitrate_problem(5_000_000).is_some());
+        // The same id twice is the second drive's problem.
+        let twice = CICESE.replacen("node = 2", "node = 1", 1);
+        let (c, _) = Common::read(&twice, "c.toml").unwrap();
+        let fields: Vec<String> = drive_problems(&c.drives).into_iter().map(|p| p.field).collect();
+        assert_eq!(fields, ["drives[1].node"]);
+        // A node that does not read is reported at its value, not as the file's.
+        let text = CICESE.replacen("node = 2", "node = \"two\"", 1);
+        let (c, spans) = Common::read(&text, "c.toml").unwrap();
+        let e = spans.refuse("c.toml", unread_problems(&c.drives)).unwrap_err();
+        let line = text.lines().position(|l| l.starts_with("node = \"two\"")).unwrap() + 1;
+        assert_eq!((e.problems[0].field.as_str(), e.problems[0].line()), ("drives[1].node", Some(line)));
+    }
 }

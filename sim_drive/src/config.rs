@@ -369,8 +369,8 @@ fn bitrate() -> u32 {
     1_000_000
 }
 
-/// Classic CAN's bit rates, bit/s: 10 kbit/s to 1 Mbit/s (ISO 11898).
-pub const BITRATE: (u32, u32) = (10_000, 1_000_000);
+/// Classic CAN's bit rates, bit/s (the gateway's reading: [`setup::common::BITRATE`]).
+pub use setup::common::BITRATE;
 
 fn cia402() -> String {
     "cia402".into()
@@ -453,15 +453,11 @@ impl SimSetup {
         let refuse = |problems: Vec<Problem>| spans.refuse(origin, problems).map_err(|e| e.first_line());
         // The message of problems known to be there.
         let refused = |problems: Vec<Problem>| refuse(problems).err().unwrap_or_default();
+        // The drives and the bus as the gateway judges them: two drives, distinct
+        // ids, a classic CAN bit rate (the modelled wire's).
         refuse(setup::unread_problems(&common.drives))?;
-        if common.drives.len() != 2 {
-            let why = format!("the emulator has two drives, the file lists {}", common.drives.len());
-            refuse(vec![Problem::new("drives", why)])?;
-        }
-        let why = "classic CAN, 10 kbit/s to 1 Mbit/s: the rate of the emulator's modelled wire";
-        if let Some(p) = within(common.bus.bitrate as f64, BITRATE.0 as f64, BITRATE.1 as f64, "bit/s", why) {
-            refuse(vec![Problem::new("bus.bitrate", p)])?;
-        }
+        refuse(setup::drive_problems(&common.drives))?;
+        refuse(setup::common::bitrate_problem(common.bus.bitrate).into_iter().collect())?;
         let bus = BusTimes {
             protocol: common.bus.protocol.clone(),
             heartbeat_timeout_ms: common.bus.heartbeat_timeout_ms,
@@ -523,9 +519,6 @@ impl SimSetup {
         }
         refuse(listed(sections.arm_problems(&common.arm, common.period)))?;
         let nodes = models.nodes();
-        if nodes[0] == nodes[1] {
-            refuse(vec![Problem::new("drives[1].node", format!("both drives have id {}", nodes[0]))])?;
-        }
         refuse(listed(fault_problems(&sections.faults, &nodes, &bus.protocol)))?;
         Ok(SimSetup { period: common.period, arm: common.arm, drives, profiles, nodes, models, bus, sections })
     }
@@ -560,9 +553,6 @@ fn cia_drives(
             return Err(vec![Problem::new(format!("drives[{i}].{field}"), why)]);
         }
         drives.push(units);
-    }
-    if drives[0].node == drives[1].node {
-        return Err(vec![Problem::new("drives[1].node", format!("both drives have node id {}", drives[0].node))]);
     }
     let problems = sections.problems(common.period, &drives, common.bus.heartbeat_timeout_ms);
     if let Some((field, why)) = problems.into_iter().next() {
