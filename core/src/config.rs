@@ -6,19 +6,26 @@
 //! they are the emulator's to parse and validate (`sim_drive::config`), so the
 //! gateway keeps them unread, and a set-up for real drives needs none of them.
 
-use crate::control::contour::{unreachable_points, Contour, ContourConfig};
+use crate::control::contour::{Contour, ContourConfig};
+use crate::control::stability::LoopContext;
+pub use crate::control::stability::{critical_gain_ratio, delayed_loop_spectral_radius};
 use crate::control::{BaselineGains, FieldLoop, Gains, OuterLoopSample};
 use crate::protocols;
 use crate::rt::RuntimeConfig;
 use arm::range::{above, sig, within};
-use arm::{ArmParams, DahlParams, Mat2, Vec2};
-use drivers::master::plan::{RPDO1_MAP, TPDO1_MAP};
+use arm::{ArmParams, DahlParams, Vec2};
 use drivers::master::BusConfig;
 use drivers::profile::{Profile, GENERIC_NAME};
-use drivers::units::{JointUnits, COUNTS_PER_REV};
+use drivers::units::JointUnits;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use setup::Spans;
+
+mod feasibility;
+pub use feasibility::{TorqueNeed, FEED_FORWARD_SHARE};
 use std::path::Path;
+
+pub use setup::{read_config, with_overrides, ConfigError, DriveSpec, Location, Problem};
 
 /// The CiA 402 protocol's name in `[bus] protocol`.
 pub const CIA402: &str = "cia402";
@@ -50,6 +57,14 @@ pub struct Setup {
     /// The directory relative profile paths are taken from.
     #[serde(skip)]
     pub base_dir: std::path::PathBuf,
+    /// The joints' CiA 402 units, read from the drives' tables when the protocol
+    /// is `cia402` (see [`Setup::read`]); empty otherwise.
+    #[serde(skip)]
+    pub joint_units: Vec<JointUnits>,
+    /// The keys written in the file's `[bus]`, for the protocol to refuse the ones
+    /// it does not read (a default fills [`BusConfig`] for every key not written).
+    #[serde(skip)]
+    pub bus_keys: Vec<String>,
     /// How the control thread runs.
     pub runtime: RuntimeConfig,
     /// Defaults for a trial.
@@ -73,56 +88,6 @@ pub struct Setup {
     /// `[[disturbances]]`: the emulator's (forces and holds on the plant); not read here.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub disturbances: Option<toml::Value>,
-}
-
-/// One `[[drives]]` table: the drive's id on the bus (`node`, which every
-/// protocol has) and the rest of the table as written, which the set-up's protocol
-/// reads as its own drive type: CiA 402 [`JointUnits`] plus `profile` (`"generic"`,
-/// the default built-in CST dictionary, or an EDS/DCF file), an ODrive axis
-/// ([`drivers::odrive::OdriveAxis`]), an MIT-mode motor ([`drivers::mit::MitDrive`]).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct DriveSpec {
-    /// The drive's id on the bus (CANopen node id, ODrive node id, MIT motor id).
-    #[serde(skip)]
-    pub node: u8,
-    /// The table, `profile` taken out.
-    #[serde(flatten)]
-    pub table: toml::Table,
-    /// The CiA 402 profile as written.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub profile: Option<String>,
-    /// The joint's CiA 402 units, read from the table when the protocol is
-    /// `cia402` (see [`Setup::read`]).
-    #[serde(skip)]
-    pub units: Option<JointUnits>,
-}
-
-impl<'de> Deserialize<'de> for DriveSpec {
-    /// A table with an integer `node`; the protocol reads the rest.
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<DriveSpec, D::Error> {
-        use serde::de::Error;
-        let mut table = toml::Table::deserialize(d)?;
-        let profile = match table.remove("profile") {
-            None => None,
-            Some(toml::Value::String(p)) => Some(p),
-            Some(v) => return Err(D::Error::custom(format!("profile: expected a string, found {}", v.type_str()))),
-        };
-        let node = match table.get("node") {
-            None => return Err(D::Error::custom("missing field `node`")),
-            Some(toml::Value::Integer(n)) => {
-                u8::try_from(*n).map_err(|_| D::Error::custom(format!("node: {n} is not a bus id (0..=255)")))?
-            }
-            Some(v) => return Err(D::Error::custom(format!("node: expected an integer, found {}", v.type_str()))),
-        };
-        Ok(DriveSpec { node, table, profile, units: None })
-    }
-}
-
-impl DriveSpec {
-    /// The table as this protocol's drive type `T` (unknown keys refused by `T`).
-    pub fn read<T: DeserializeOwned>(&self) -> Result<T, String> {
-        toml::Value::Table(self.table.clone()).try_into().map_err(|e: toml::de::Error| e.message().trim().to_string())
-    }
 }
 
 /// `[control]`: what the controller uses.
@@ -194,42 +159,6 @@ pub struct TrialSection {
     pub seconds: f64,
 }
 
-/// One thing wrong with a config: where, and why.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Problem {
-    /// Dotted field path, e.g. `control.gains.kv[1]`.
-    pub field: String,
-    /// Line in the file, when the field is written there.
-    pub line: Option<usize>,
-    /// What is wrong and what would work.
-    pub message: String,
-}
-
-/// A config that cannot be used: all its problems, with the file they are in.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ConfigError {
-    /// The file (or `<embedded>`).
-    pub origin: String,
-    /// Every problem found.
-    pub problems: Vec<Problem>,
-}
-
-impl std::fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let n = self.problems.len();
-        writeln!(f, "{}: {} problem{}", self.origin, n, if n == 1 { "" } else { "s" })?;
-        for p in &self.problems {
-            match p.line {
-                Some(l) => writeln!(f, "  {}:{}: {}: {}", self.origin, l, p.field, p.message)?,
-                None => writeln!(f, "  {}: {}: {}", self.origin, p.field, p.message)?,
-            }
-        }
-        Ok(())
-    }
-}
-
-impl std::error::Error for ConfigError {}
-
 /// The default set-up, embedded so that `gateway trial` runs anywhere.
 pub const DEFAULT_TOML: &str = include_str!("../../config/cicese-arm.toml");
 
@@ -270,8 +199,8 @@ impl Setup {
     /// Parse and validate TOML text; `origin` names it in errors, and a relative
     /// profile path is taken from its directory.
     pub fn parse(text: &str, origin: &str) -> Result<Setup, ConfigError> {
-        let setup = Setup::read(text, origin)?;
-        located(text, origin, setup.problems())?;
+        let (setup, spans) = Setup::read_spanned(text, origin)?;
+        spans.refuse(origin, setup.problems())?;
         Ok(setup)
     }
 
@@ -279,29 +208,46 @@ impl Setup {
     /// CiA 402 drives' tables are read as [`JointUnits`] here (the other protocols
     /// read theirs in their `problems` and `build`).
     pub fn read(text: &str, origin: &str) -> Result<Setup, ConfigError> {
-        let mut setup: Setup = parse_toml(text, origin)?;
-        let mut problems = setup.read_drive_units();
+        Setup::read_spanned(text, origin).map(|(s, _)| s)
+    }
+
+    /// [`Setup::read`], with the parsed document's spans, where the problems
+    /// found later are reported.
+    pub fn read_spanned(text: &str, origin: &str) -> Result<(Setup, Spans), ConfigError> {
+        let (setup, spans) = Spans::read::<Setup>(text, origin)?;
+        Ok((setup.completed(&spans, origin)?, spans))
+    }
+
+    /// A set-up as deserialised from the file (`spans`), its drives' tables and
+    /// profiles then read: for a reader that parsed the file for more than this.
+    pub fn completed(mut self, spans: &Spans, origin: &str) -> Result<Setup, ConfigError> {
+        self.bus_keys = spans.keys("bus");
+        let mut problems = self.read_drive_units();
         if problems.is_empty() {
-            problems = setup.load_profiles(origin);
+            problems = self.load_profiles(origin);
         }
-        located(text, origin, problems)?;
-        Ok(setup)
+        spans.refuse(origin, problems)?;
+        Ok(self)
     }
 
     /// CiA 402: each `[[drives]]` table as [`JointUnits`]; any other protocol's
     /// drives have no `profile`.
     fn read_drive_units(&mut self) -> Vec<Problem> {
-        let mut out = Vec::new();
+        let mut out = setup::unread_problems(&self.drives);
+        if !out.is_empty() {
+            return out;
+        }
         let cia = self.bus.protocol == CIA402;
-        for (i, d) in self.drives.iter_mut().enumerate() {
+        self.joint_units.clear();
+        for (i, d) in self.drives.iter().enumerate() {
             if cia {
-                match d.read::<JointUnits>() {
-                    Ok(u) => d.units = Some(u),
-                    Err(message) => out.push(Problem { field: format!("drives[{i}]"), line: None, message }),
+                match d.read_as::<JointUnits>(i) {
+                    Ok(u) => self.joint_units.push(u),
+                    Err(p) => out.push(p),
                 }
             } else if d.profile.is_some() {
                 let message = format!("only CiA 402 drives have a profile, not {} ones", self.bus.protocol);
-                out.push(Problem { field: format!("drives[{i}].profile"), line: None, message });
+                out.push(Problem::new(format!("drives[{i}].profile"), message));
             }
         }
         out
@@ -321,7 +267,7 @@ impl Setup {
                 None | Some(GENERIC_NAME) => Profile::generic(),
                 Some(p) => Profile::load(&base.join(p)).unwrap_or_else(|e| {
                     let message = format!("{p}: {e}");
-                    out.push(Problem { field: format!("drives[{i}].profile"), line: None, message });
+                    out.push(Problem { field: format!("drives[{i}].profile"), at: None, message });
                     Profile::generic()
                 }),
             })
@@ -333,26 +279,20 @@ impl Setup {
     /// absolute, for a copy of the file read from another directory (the
     /// emulator's, beside the log).
     pub fn with_absolute_profiles(&self, text: &str) -> String {
-        let mut out = String::with_capacity(text.len());
-        for line in text.split_inclusive('\n') {
-            let key = line.trim_start();
-            let is_profile = key.starts_with("profile") && key["profile".len()..].trim_start().starts_with('=');
-            let rel = self
-                .drives
-                .iter()
-                .filter_map(|d| d.profile.as_deref())
-                .find(|p| *p != GENERIC_NAME && Path::new(p).is_relative() && line.contains(&format!("\"{p}\"")));
-            match (is_profile, rel) {
-                (true, Some(p)) => {
-                    let abs = self.base_dir.join(p);
-                    let abs = std::fs::canonicalize(&abs).unwrap_or(abs);
-                    let quoted = toml::Value::String(abs.display().to_string()).to_string();
-                    out.push_str(&line.replacen(&format!("\"{p}\""), &quoted, 1));
-                }
-                _ => out.push_str(line),
-            }
-        }
-        out
+        let edits: Vec<(String, String)> = self
+            .drives
+            .iter()
+            .enumerate()
+            .filter_map(|(i, d)| Some((i, d.profile.as_deref()?)))
+            .filter(|(_, p)| *p != GENERIC_NAME && Path::new(p).is_relative())
+            .map(|(i, p)| {
+                let abs = self.base_dir.join(p);
+                let abs = std::fs::canonicalize(&abs).unwrap_or(abs);
+                (format!("drives[{i}].profile"), abs.display().to_string())
+            })
+            .collect();
+        // The text is this set-up's, which parsed; were it not, it goes as it is.
+        setup::with_strings(text, &edits).unwrap_or_else(|_| text.to_string())
     }
 
     /// Drive `i`'s profile (the generic one for a set-up built in code).
@@ -368,7 +308,7 @@ impl Setup {
     /// The joints' CiA 402 units, joint order (empty unless the protocol is
     /// `cia402`).
     pub fn units(&self) -> Vec<JointUnits> {
-        self.drives.iter().filter_map(|d| d.units).collect()
+        self.joint_units.clone()
     }
 
     /// The velocity-field controllers' configuration of this set-up.
@@ -406,7 +346,7 @@ impl Setup {
     pub fn value_problems(&self) -> Vec<Problem> {
         let mut out = Vec::new();
         let mut bad = |field: String, message: String| {
-            out.push(Problem { field, line: None, message });
+            out.push(Problem { field, at: None, message });
         };
         let period = period_problem(self.period);
         // The period-scaled ranges below use the shortest plausible period when the
@@ -434,15 +374,40 @@ impl Setup {
         self.drive_problems(&mut bad);
         self.bus_problems(t, &mut bad);
         self.runtime_problems(t, valid_t, &mut bad);
-        for name in self.sinks.keys().filter(|n| !crate::sinks::NAMES.contains(&n.as_str())) {
-            bad(
-                format!("sinks.{name}"),
-                format!("no sink is called `{name}`; known: {}", crate::sinks::NAMES.join(", ")),
-            );
+        for (name, value) in &self.sinks {
+            match crate::sinks::settings_problems(name, value, t) {
+                Some(problems) => problems.into_iter().for_each(|(field, why)| bad(field, why)),
+                None => bad(
+                    format!("sinks.{name}"),
+                    format!("no sink is called `{name}`; known: {}", crate::sinks::NAMES.join(", ")),
+                ),
+            }
         }
         let why = "positive, and at most an hour: the log takes about 0.5 MB per second";
         check(&mut bad, "trial.seconds", above(self.trial.seconds, 0.0, TRIAL_SECONDS_MAX, "s", why));
         out
+    }
+
+    /// The loops' gains at this arm and period ([`crate::control::stability`]).
+    fn stability_problems(&self, out: &mut Vec<Problem>) {
+        out.extend(self.loop_context().problems(&self.control.gains, self.control.baseline.as_ref()));
+    }
+
+    /// What the loops' stability depends on beyond their gains.
+    pub fn loop_context(&self) -> LoopContext {
+        LoopContext { arm: self.arm, period: self.period }
+    }
+
+    /// (a, critical a): the inner loop's per-period decay ratio and where the
+    /// delayed discrete loop loses stability, for `check-config`.
+    pub fn stability_margin(&self) -> (f64, f64) {
+        (self.velocity_loop_ratio().0, critical_gain_ratio())
+    }
+
+    /// The inner loop's per-period decay a = T·(λmax(M⁻¹Kv) + Λmax), worst over the
+    /// elbow angle, and the worst Kvᵢ·(M⁻¹)ᵢᵢ per joint.
+    pub fn velocity_loop_ratio(&self) -> (f64, [f64; 2]) {
+        self.loop_context().velocity_loop_ratio(&self.control.gains)
     }
 
     /// The values against each other; meaningful only when each is sane.
@@ -455,7 +420,6 @@ impl Setup {
         }
         self.field_rate_problems(out);
         self.stability_problems(out);
-        self.baseline_stability_problems(out);
     }
 
     /// Is `q` (rad) a posture the gateway may start from: inside the joint limits
@@ -551,71 +515,8 @@ impl Setup {
 
     /// The drives: two, with distinct ids.
     fn drive_problems(&self, bad: &mut impl FnMut(String, String)) {
-        if self.drives.len() != 2 {
-            bad("drives".into(), format!("the arm has two joints: list two [[drives]], found {}", self.drives.len()));
-        }
-        for (i, d) in self.drives.iter().enumerate() {
-            if self.drives[..i].iter().any(|e| e.node == d.node) {
-                bad(format!("drives[{i}].node"), format!("node id {} is used twice", d.node));
-            }
-        }
-    }
-
-    /// CiA 402 drives' units: each field, encoder and torque units in range, and
-    /// `limits.torque_max` within what 0x6071 can carry.
-    fn cia_drive_problems(&self, bad: &mut impl FnMut(String, String)) {
-        for (i, d) in self.drives.iter().enumerate() {
-            let Some(d) = d.units else { continue };
-            for (field, why) in d.problems() {
-                bad(format!("drives[{i}].{field}"), why);
-            }
-            let (lo, hi) = COUNTS_PER_REV;
-            let why = "a count per degree at least; 0x6064 is 32-bit, so a turn and an offset must fit";
-            check(
-                bad,
-                format!("drives[{i}].counts_per_rev"),
-                within(d.counts_per_rev as f64, lo as f64, hi as f64, "counts/rev", why),
-            );
-            if d.rated_torque_mnm > 0 {
-                let why = "0x6076 of a motor up to the 5 kN·m of the largest direct-drive motors";
-                check(
-                    bad,
-                    format!("drives[{i}].rated_torque_mnm"),
-                    within(d.rated_torque_mnm as f64, 1.0, RATED_TORQUE_MNM_MAX, "mN·m", why),
-                );
-            }
-            let room = i32::MAX as f64 - d.counts_per_rev as f64;
-            let why = "0x6064 is 32-bit: the offset plus a turn either way must fit";
-            check(
-                bad,
-                format!("drives[{i}].zero_offset_counts"),
-                within(d.zero_offset_counts as f64, -room, room, "counts", why),
-            );
-            if let Some(max) = self.limits.torque_max.get(i) {
-                let step = d.rated_torque_mnm as f64 * 1e-6;
-                if d.rated_torque_mnm > 0 && *max / step < TORQUE_STEPS_MIN {
-                    bad(
-                        format!("drives[{i}].rated_torque_mnm"),
-                        format!(
-                            "{} mN·m makes one ‰ of 0x6071 {} N·m, so limits.torque_max[{i}] = {max} N·m is only {} steps: \
-                             expected at least {TORQUE_STEPS_MIN} (the torque quantised to 1 % of its range)",
-                            d.rated_torque_mnm,
-                            sig(step),
-                            sig((*max / step).floor())
-                        ),
-                    );
-                }
-                let top = step * i16::MAX as f64;
-                if *max > top {
-                    bad(
-                        format!("limits.torque_max[{i}]"),
-                        format!(
-                            "{max} N·m cannot be commanded: 0x6071 tops out at 32767 ‰ of {} N·m = {top:.1} N·m",
-                            d.rated_torque_mnm as f64 * 1e-3
-                        ),
-                    );
-                }
-            }
+        for p in setup::drive_problems(&self.drives) {
+            bad(p.field, p.message);
         }
     }
 
@@ -629,8 +530,9 @@ impl Setup {
                 format!("`{}`: must name a CAN interface in 1–15 bytes (Linux IFNAMSIZ is 16 with the NUL)", b.iface),
             );
         }
-        let why = "classic CAN (ISO 11898) runs from 10 kbit/s to 1 Mbit/s";
-        check(bad, "bus.bitrate", within(b.bitrate as f64, BITRATE.0, BITRATE.1, "bit/s", why));
+        if let Some(p) = setup::common::bitrate_problem(b.bitrate) {
+            bad(p.field, p.message);
+        }
         let hi = (STALE_FEEDBACK_MAX / t).floor().max(1.0);
         let why = format!(
             "at least 1; the loop rides through on positions this many cycles old, and the stability check assumes \
@@ -640,7 +542,20 @@ impl Setup {
             sig(t * 1e3)
         );
         check(bad, "bus.missing_reply_cycles", within(b.missing_reply_cycles as f64, 1.0, hi, "cycles", &why));
-        if protocols::find(&b.protocol).is_none() {
+        if let Some(p) = protocols::find(&b.protocol) {
+            for key in self.bus_keys.iter().filter(|k| !p.reads_bus_key(k)) {
+                let owners: Vec<&str> =
+                    protocols::PROTOCOLS.iter().filter(|o| o.reads_bus_key(key)).map(|o| o.name).collect();
+                bad(
+                    format!("bus.{key}"),
+                    format!(
+                        "a setting of {} drives only: `{}` drives do not read it; take it out",
+                        owners.join(", "),
+                        b.protocol
+                    ),
+                );
+            }
+        } else {
             bad(
                 "bus.protocol".into(),
                 format!("unknown protocol `{}`; known: {}", b.protocol, protocols::names().join(", ")),
@@ -657,115 +572,6 @@ impl Setup {
                     format!("protocol.{name}"),
                     format!("the set-up's drives speak `{}` (bus.protocol): this table would go unread", b.protocol),
                 );
-            }
-        }
-    }
-
-    /// The CANopen master's own settings, each against its range.
-    fn canopen_value_problems(&self, bad: &mut impl FnMut(String, String)) {
-        self.cia_drive_problems(bad);
-        let b = &self.bus;
-        for (name, v, hi, why) in [
-            (
-                "sdo_timeout_ms",
-                b.sdo_timeout_ms,
-                10_000.0,
-                "a drive answers an SDO within milliseconds; 10 s stalls the set-up",
-            ),
-            ("boot_timeout_ms", b.boot_timeout_ms, 60_000.0, "a drive's boot-up takes a tenth of a second to seconds"),
-            ("enable_step_timeout_ms", b.enable_step_timeout_ms, 10_000.0, "a CiA 402 state change takes milliseconds"),
-        ] {
-            let lo = if name == "boot_timeout_ms" { BOOT_TIMEOUT_MIN_MS } else { 1.0 };
-            check(bad, format!("bus.{name}"), within(v as f64, lo, hi, "ms", why));
-        }
-        let why = "0 for none; a drive's death must show within a second, and the arm moves meanwhile";
-        check(bad, "bus.heartbeat_ms", within(b.heartbeat_ms as f64, 0.0, HEARTBEAT_MAX_MS, "ms", why));
-        let why = format!(
-            "it must exceed the producer time bus.heartbeat_ms = {} ms, and a dead drive must be noticed within 3 s",
-            b.heartbeat_ms
-        );
-        // Against the producer time only when that is itself in range.
-        let hb = b.heartbeat_ms as f64;
-        let lo = if hb > 0.0 && hb <= HEARTBEAT_MAX_MS { hb + 1.0 } else { 1.0 };
-        check(
-            bad,
-            "bus.heartbeat_timeout_ms",
-            within(b.heartbeat_timeout_ms as f64, lo, HEARTBEAT_TIMEOUT_MAX_MS, "ms", &why),
-        );
-        let why = "a CANopen node id is 1..127, and not one of the drives'";
-        let taken = self.drives.iter().any(|d| d.node == b.node_id);
-        check(
-            bad,
-            "bus.node_id",
-            (b.node_id == 0 || b.node_id > 127 || taken).then(|| format!("{}: {why}", b.node_id)),
-        );
-        let why = "0 for none; the drives notice a dead gateway only through it, so within a second";
-        check(bad, "bus.gateway_heartbeat_ms", within(b.gateway_heartbeat_ms as f64, 0.0, HEARTBEAT_MAX_MS, "ms", why));
-        if b.gateway_heartbeat_ms > 0 {
-            let g = b.gateway_heartbeat_ms as f64;
-            let why = format!(
-                "the drives' consumer time (0x1016) must exceed the producer time bus.gateway_heartbeat_ms = {g} ms \
-                 (twice it rides through one late heartbeat), and a dead gateway must stop the arm within a second"
-            );
-            let lo = if g <= HEARTBEAT_MAX_MS { g + 1.0 } else { 1.0 };
-            check(
-                bad,
-                "bus.gateway_heartbeat_timeout_ms",
-                within(b.gateway_heartbeat_timeout_ms as f64, lo, HEARTBEAT_MAX_MS, "ms", &why),
-            );
-        }
-        let why = "CiA 402 0x6007: 0 no action, 1 fault, 2 disable voltage, 3 quick stop";
-        check(bad, "bus.abort_connection", within(b.abort_connection as f64, 0.0, 3.0, "", why));
-        let why = "CiA 301 0x1029: 0 pre-operational, 1 no change, 2 stopped";
-        check(bad, "bus.comm_error_behaviour", within(b.comm_error_behaviour as f64, 0.0, 2.0, "", why));
-        let why = "0 for none; a deadline of up to a second on the RPDOs (0x1400 sub 5)";
-        check(bad, "bus.rpdo_event_timer_ms", within(b.rpdo_event_timer_ms as f64, 0.0, 1000.0, "ms", why));
-    }
-
-    /// What the CiA 402 protocol refuses: its master's settings, then, when those
-    /// and every other value are sane, what a drive's profile lacks or bounds, and
-    /// the load its frame set puts on the bus.
-    pub fn canopen_problems(&self) -> Vec<Problem> {
-        let mut out = Vec::new();
-        self.canopen_value_problems(&mut |field, message| out.push(Problem { field, line: None, message }));
-        if out.is_empty() && self.value_problems().is_empty() {
-            self.profile_problems(&mut out);
-            self.bus_time_problems(&mut out);
-        }
-        out
-    }
-
-    /// Each drive's set-up plan from its profile: what the drive lacks, and the
-    /// profile's 0x6071 range against `limits.torque_max` (a drive clamps a target
-    /// beyond its range silently, so the gateway would log torques never applied).
-    fn profile_problems(&self, out: &mut Vec<Problem>) {
-        let units = self.units();
-        let profiles = self.drive_profiles();
-        let period = drivers::time::Duration::from_secs_f64(self.period);
-        let plans = drivers::master::setup_plans(&self.bus, &units, &profiles, period);
-        for (i, plan) in plans.iter().enumerate() {
-            if let Err(e) = plan {
-                out.push(Problem { field: format!("drives[{i}].profile"), line: None, message: e.to_string() });
-            }
-            let (u, p) = (&units[i], &profiles[i]);
-            let (Some((lo, hi)), Some(max)) = (p.range(0x6071, 0, u.node), self.limits.torque_max.get(i)) else {
-                continue;
-            };
-            let permille = lo.unsigned_abs().min(hi.unsigned_abs()) as f64;
-            let bound = permille * u.rated_torque_mnm as f64 * 1e-6;
-            if *max > bound + 1e-9 {
-                out.push(Problem {
-                    field: format!("limits.torque_max[{i}]"),
-                    line: None,
-                    message: format!(
-                        "{max} N·m is beyond what the drive takes: its 0x6071 range is {lo}..{hi} ‰ of {} N·m, \
-                         ±{} N·m (profile {}); at most {} N·m",
-                        sig(u.rated_torque_mnm as f64 * 1e-3),
-                        sig(bound),
-                        p.origin,
-                        sig(bound)
-                    ),
-                });
             }
         }
     }
@@ -803,421 +609,6 @@ impl Setup {
         let why = "at least 1024 slots for the logger's bursts; at most 4 Mi, already about a GB of locked memory";
         check(bad, "runtime.ring_capacity", within(r.ring_capacity as f64, 1024.0, RING_CAPACITY_MAX, "slots", why));
     }
-
-    /// The contour must be reachable, away from the stretched and folded postures.
-    fn reach_problems(&self, out: &mut Vec<Problem>) {
-        let reach = ((self.arm.l1 - self.arm.l2).abs(), self.arm.l1 + self.arm.l2);
-        let bad = unreachable_points(self.contour.get(), reach);
-        if let Some(p) = bad.first() {
-            out.push(Problem {
-                field: "contour".into(),
-                line: None,
-                message: format!(
-                    "the {} contour leaves the arm's reach ({:.3}..{:.3} m from the base) at {} of its points, \
-                     e.g. ({:.3}, {:.3}) m",
-                    self.contour.kind(),
-                    reach.0,
-                    reach.1,
-                    bad.len(),
-                    p[0],
-                    p[1]
-                ),
-            });
-        }
-    }
-
-    /// The whole contour must lie inside the workspace box: the supervisor stops the
-    /// trial the first time the tip leaves it, so a contour partly outside is a trial
-    /// that cannot complete a lap.
-    fn workspace_contour_problems(&self, out: &mut Vec<Problem>) {
-        let lim = &self.limits;
-        let points = self.contour.polyline(CONTOUR_SEGMENTS);
-        let corner = |p: &Vec2| {
-            (0..2).find_map(|i| {
-                (p[i] < lim.workspace_min[i])
-                    .then(|| format!("workspace_min[{i}]"))
-                    .or_else(|| (p[i] > lim.workspace_max[i]).then(|| format!("workspace_max[{i}]")))
-            })
-        };
-        let bad: Vec<_> = points.iter().filter_map(|p| corner(p).map(|c| (p, c))).collect();
-        if let Some((p, field)) = bad.first() {
-            out.push(Problem {
-                field: format!("limits.{field}"),
-                line: None,
-                message: format!(
-                    "the {} contour runs outside the workspace box {:?}..{:?} m at {} of its {} points, e.g. \
-                     ({:.3}, {:.3}) m: the supervisor would stop the trial there",
-                    self.contour.kind(),
-                    lim.workspace_min,
-                    lim.workspace_max,
-                    bad.len(),
-                    points.len(),
-                    p[0],
-                    p[1]
-                ),
-            });
-        }
-    }
-
-    /// The arm follows the contour on one elbow (the sign of q2 cannot change without
-    /// passing sin q2 = 0, which `limits.min_sin_q2` forbids). At least one elbow must
-    /// be able to follow it: postures within the joint limits and the singularity
-    /// margin all along, and torque enough at the field's speed
-    /// ([`Setup::contour_torque`]) within each limit. Within the limit but above
-    /// [`FEED_FORWARD_SHARE`] of it the set-up runs (the model may be good enough)
-    /// and [`Setup::cautions`] says so.
-    fn elbow_problems(&self, out: &mut Vec<Problem>) {
-        let mut reasons = Vec::new();
-        let mut torque_short = Vec::new();
-        for elbow in ELBOWS {
-            match self.contour_postures(elbow) {
-                Err(why) => reasons.push(format!("with q2 {}: {why}", elbow_name(elbow))),
-                Ok(postures) => match self.contour_torque(&postures) {
-                    Some(need) => torque_short.push(need),
-                    None => return,
-                },
-            }
-        }
-        if let Some(need) = torque_short.into_iter().min_by(|a, b| a.excess().total_cmp(&b.excess())) {
-            out.push(need.problem(self));
-        } else {
-            out.push(Problem {
-                field: "contour".into(),
-                line: None,
-                message: format!("neither elbow can follow the contour: {}", reasons.join("; ")),
-            });
-        }
-    }
-
-    /// What a set-up that runs should still hear before it does: the contour takes
-    /// more than [`FEED_FORWARD_SHARE`] of a joint's limit on every elbow that can
-    /// follow it, so the feedback has little left to correct the model's errors
-    /// (an exact model, as in the emulator, needs none; a real arm's does). Empty for
-    /// a set-up with problems: those are reported instead.
-    pub fn cautions(&self) -> Vec<String> {
-        if !self.problems().is_empty() {
-            return Vec::new();
-        }
-        let mut short = Vec::new();
-        for elbow in ELBOWS {
-            if let Ok(postures) = self.contour_postures(elbow) {
-                match self.contour_torque_within(&postures, FEED_FORWARD_SHARE) {
-                    Some(need) => short.push(need),
-                    None => return Vec::new(),
-                }
-            }
-        }
-        short
-            .into_iter()
-            .min_by(|a, b| a.excess().total_cmp(&b.excess()))
-            .map(|need| {
-                let p = need.problem(self);
-                format!("{}: {}", p.field, p.message)
-            })
-            .into_iter()
-            .collect()
-    }
-
-    /// Postures along the contour polyline with the elbow on `elbow`'s side, joint
-    /// angles unwrapped along the way and shifted by whole turns into the joint limits
-    /// where that is possible; or why this elbow cannot follow the contour.
-    pub fn contour_postures(&self, elbow: f64) -> Result<Vec<(Vec2, Vec2)>, String> {
-        let points = self.contour.polyline(CONTOUR_SEGMENTS);
-        let mut postures: Vec<(Vec2, Vec2)> = Vec::with_capacity(points.len());
-        for y in points {
-            let mut q = arm::inverse(&self.arm, &y, elbow)
-                .ok_or_else(|| format!("({:.3}, {:.3}) m is out of reach", y[0], y[1]))?;
-            if let Some((_, prev)) = postures.last() {
-                q[0] = prev[0] + wrap_angle(q[0] - prev[0]);
-            }
-            let s = arm::singularity_measure(&q).abs();
-            if s < self.limits.min_sin_q2 {
-                return Err(format!(
-                    "at ({:.3}, {:.3}) m |sin q2| = {s:.3} is below limits.min_sin_q2 = {}",
-                    y[0], y[1], self.limits.min_sin_q2
-                ));
-            }
-            postures.push((y, q));
-        }
-        let (first, last) = (postures[0].1[0], postures[postures.len() - 1].1[0]);
-        if (last - first).abs() > std::f64::consts::PI {
-            return Err("the contour goes round the base: joint 1 turns a whole revolution every lap, into its \
-                        limits within a lap or two"
-                .into());
-        }
-        for i in 0..2 {
-            let shift = self.turns_into_limits(&postures, i)?;
-            postures.iter_mut().for_each(|(_, q)| q[i] += shift);
-        }
-        Ok(postures)
-    }
-
-    /// The whole turns (−1, 0 or +1) that bring joint `i`'s angles along the contour
-    /// into its limits, in radians; or the span it would need.
-    fn turns_into_limits(&self, postures: &[(Vec2, Vec2)], i: usize) -> Result<f64, String> {
-        let (lo, hi) = postures.iter().fold((f64::MAX, f64::MIN), |(a, b), (_, q)| (a.min(q[i]), b.max(q[i])));
-        let (min, max) = (self.limits.q_min_deg[i].to_radians(), self.limits.q_max_deg[i].to_radians());
-        [0.0, 1.0, -1.0]
-            .into_iter()
-            .map(|k| k * std::f64::consts::TAU)
-            .find(|shift| lo + shift >= min && hi + shift <= max)
-            .ok_or_else(|| {
-                format!(
-                    "joint {} would sweep {:.1}°..{:.1}°, outside its limits [{}°, {}°]",
-                    i + 1,
-                    lo.to_degrees(),
-                    hi.to_degrees(),
-                    self.limits.q_min_deg[i],
-                    self.limits.q_max_deg[i]
-                )
-            })
-    }
-
-    /// The worst shortfall of torque moving along the contour at the field's speed,
-    /// if any joint needs more than `limits.torque_max` somewhere on it.
-    ///
-    /// At each posture the tip moves at ẏ = v(y), so q̇ = J⁻¹v; it accelerates at
-    /// ÿ = (∂v/∂y) v (the field's own acceleration along its flow: c0²κ towards the
-    /// inside where the contour's curvature is κ, c0²/r0 on a circle), so
-    /// q̈ = J⁻¹(ÿ − J̇q̇). The torque (2) asks is then
-    /// M q̈ + C q̇ (inertia) + g(q) (gravity) + Fv q̇ + fc (viscous and Coulomb friction,
-    /// the controller's estimates, Coulomb at its full level since the sign flips
-    /// where q̇ does). Feedback needs headroom beyond this, so this is a lower bound:
-    /// a contour refused here cannot be followed at all.
-    pub fn contour_torque(&self, postures: &[(Vec2, Vec2)]) -> Option<TorqueNeed> {
-        self.contour_torque_within(postures, 1.0)
-    }
-
-    /// As [`Setup::contour_torque`], against the fraction `share` of each limit.
-    pub fn contour_torque_within(&self, postures: &[(Vec2, Vec2)], share: f64) -> Option<TorqueNeed> {
-        let (a, fr) = (&self.arm, &self.control.friction);
-        let mut worst: Option<TorqueNeed> = None;
-        for (y, q) in postures {
-            let Some(j_inv) = arm::jacobian_inverse(a, q) else { continue };
-            let v = self.contour.velocity(y);
-            let qd = j_inv * v;
-            let ydd = self.contour.jacobian(y) * v;
-            // The curvature of the path the field takes here: |v × ÿ| / |v|³.
-            let speed3 = v.norm().powi(3);
-            let curvature = if speed3 > 0.0 { (v.x * ydd.y - v.y * ydd.x).abs() / speed3 } else { 0.0 };
-            let qdd = j_inv * (ydd - arm::jacobian_dot(a, q, &qd) * qd);
-            let inertia = arm::inertia(a, q) * qdd + arm::coriolis(a, q, &qd) * qd;
-            let gravity = arm::gravity(a, q);
-            for i in 0..2 {
-                let viscous = fr.fv[i] * qd[i];
-                let need = (inertia[i] + gravity[i] + viscous).abs() + fr.fc[i];
-                let here = TorqueNeed {
-                    joint: i,
-                    at: *y,
-                    speed: v.norm(),
-                    need,
-                    inertia: inertia[i],
-                    gravity: gravity[i],
-                    friction: viscous.abs() + fr.fc[i],
-                    limit: self.limits.torque_max[i],
-                    curvature,
-                    share,
-                };
-                if here.excess() > 0.0 && worst.as_ref().is_none_or(|w| here.excess() > w.excess()) {
-                    worst = Some(here);
-                }
-            }
-        }
-        worst
-    }
-
-    /// The field's pull back onto the contour must be slow against the sampling.
-    ///
-    /// Near the contour the tip's distance d from it obeys ḋ ≈ −L d with
-    /// L = −nᵀ(∂v/∂y)n, n the contour's normal: for the circle L = 4 r0² k0/ε, so a tiny
-    /// ε makes the normal field a switch. The kinematic loop (9) acts on that through
-    /// the inner velocity loop one period late, and like K and Λ it follows its
-    /// continuous-time design only at ten periods per time constant: L ≤ 1/(10T)
-    /// (the paper's field has 8.7 1/s against 100 1/s at 1 ms).
-    fn field_rate_problems(&self, out: &mut Vec<Problem>) {
-        let points = self.contour.polyline(CONTOUR_SEGMENTS);
-        let n = points.len() - 1;
-        let (mut worst, mut at) = (0.0f64, points[0]);
-        for k in 0..n {
-            let tangent = points[(k + 1) % n] - points[(k + n - 1) % n];
-            let Some(t) = tangent.try_normalize(1e-12) else { continue };
-            let normal = Vec2::new(-t[1], t[0]);
-            let rate = -normal.dot(&(self.contour.jacobian(&points[k]) * normal));
-            if rate > worst {
-                (worst, at) = (rate, points[k]);
-            }
-        }
-        let max = 1.0 / (crate::control::field_loop::RATE_PERIODS * self.period);
-        if worst > max {
-            out.push(Problem {
-                field: "contour".into(),
-                line: None,
-                message: format!(
-                    "the field pulls the tip back onto the contour at {} 1/s near ({:.3}, {:.3}) m (−nᵀ ∂v/∂y n), \
-                     faster than a loop sampled at T = {} ms follows: expected at most 1/(10T) = {} 1/s (the circle's \
-                     is 4 r0² k0/ε: raise eps or lower k0)",
-                    sig(worst),
-                    at[0],
-                    at[1],
-                    sig(self.period * 1e3),
-                    sig(max)
-                ),
-            });
-        }
-    }
-
-    /// The cycle's frames must fit the period on the bus (CiA 402 set: SYNC, then
-    /// one TPDO from and one RPDO to each drive, at worst-case bit stuffing, plus the
-    /// heartbeats): SYNC and every TPDO on the wire before `runtime.reply_deadline_us`,
-    /// every RPDO after it before the next SYNC. Otherwise the replies miss the
-    /// deadline every cycle, or the torques arrive after the SYNC they are for.
-    fn bus_time_problems(&self, out: &mut Vec<Problem>) {
-        if self.bus.protocol != "cia402" {
-            return;
-        }
-        let bits = |map: &[drivers::canopen::pdo::MapEntry]| {
-            drivers::frame::worst_case_bits(map.iter().map(|e| e.bits as usize / 8).sum()) as f64
-        };
-        let drives = self.drives.len() as f64;
-        let us_per_bit = 1e6 / self.bus.bitrate as f64;
-        let sync = drivers::frame::worst_case_bits(0) as f64;
-        let heartbeats = if self.bus.heartbeat_ms > 0 {
-            drives * drivers::frame::worst_case_bits(1) as f64 * self.period * 1e3 / self.bus.heartbeat_ms as f64
-        } else {
-            0.0
-        };
-        let replies_us = (sync + drives * bits(&TPDO1_MAP)) * us_per_bit;
-        let commands_us = drives * bits(&RPDO1_MAP) * us_per_bit;
-        let period_us = self.period * 1e6;
-        let deadline = self.runtime.reply_deadline_us as f64;
-        let cycle_us = replies_us + commands_us + heartbeats * us_per_bit;
-        if cycle_us > period_us {
-            out.push(Problem {
-                field: "period".into(),
-                line: None,
-                message: format!(
-                    "one cycle's frames take {} µs on a {} kbit/s bus (SYNC, {} TPDOs and RPDOs, heartbeats, worst-case \
-                     stuffing), more than the {} µs period: lengthen the period or raise bus.bitrate",
-                    sig(cycle_us),
-                    sig(self.bus.bitrate as f64 / 1e3),
-                    self.drives.len(),
-                    sig(period_us)
-                ),
-            });
-        } else if deadline < replies_us || deadline + commands_us > period_us {
-            out.push(Problem {
-                field: "runtime.reply_deadline_us".into(),
-                line: None,
-                message: format!(
-                    "{} µs: expected {}–{} (the SYNC and TPDOs take {} µs on the bus before it, the RPDOs {} µs after \
-                     it before the next SYNC)",
-                    self.runtime.reply_deadline_us,
-                    sig(replies_us.ceil()),
-                    sig((period_us - commands_us).floor()),
-                    sig(replies_us),
-                    sig(commands_us)
-                ),
-            });
-        }
-    }
-
-    /// Refuse gains whose joint-velocity loop is unstable in discrete time.
-    ///
-    /// In the inner loop the velocity error decays at rate a/T with
-    /// a = T·(λmax(M⁻¹Kv) + Λ) (from (16), ignoring the slow integral part). The loop
-    /// sees the torque one period late (synchronous PDOs) and a velocity differenced
-    /// over the last period, so per period v⁺⁺ = v⁺ − a (v + v⁻)/2, whose
-    /// characteristic polynomial is z³ − z² + (a/2) z + a/2. Its roots must lie inside
-    /// the unit circle; that holds for a below about 0.83, while a naïve
-    /// delay-free analysis would allow 2.
-    fn stability_problems(&self, out: &mut Vec<Problem>) {
-        let (a_max, kv_over_m) = self.velocity_loop_ratio();
-        let radius = delayed_loop_spectral_radius(a_max);
-        if radius >= 1.0 {
-            let i = if kv_over_m[1] > kv_over_m[0] { 1 } else { 0 };
-            out.push(Problem {
-                field: format!("control.gains.kv[{i}]"),
-                line: None,
-                message: format!(
-                    "the joint-velocity loop is unstable in discrete time at T = {} ms: \
-                     Kv{n}·T/M{n}{n} ≈ {:.2} and T·(λmax(M⁻¹Kv) + Λ) = {:.2}; with the one-period \
-                     PDO delay and differenced velocity the loop has a pole of modulus {:.2} > 1 \
-                     (stable only below {:.2}). Lower the gains or shorten the period",
-                    self.period * 1e3,
-                    kv_over_m[i] * self.period,
-                    a_max,
-                    radius,
-                    critical_gain_ratio(),
-                    n = i + 1
-                ),
-            });
-        }
-    }
-
-    /// (a, critical a): the inner loop's per-period decay ratio and where the
-    /// delayed discrete loop loses stability, for `check-config`.
-    pub fn stability_margin(&self) -> (f64, f64) {
-        (self.velocity_loop_ratio().0, critical_gain_ratio())
-    }
-
-    /// The inner loop's per-period decay a = T·(λmax(M⁻¹Kv) + Λmax), worst over the
-    /// elbow angle (M does not depend on q1), and the worst Kvᵢ·(M⁻¹)ᵢᵢ per joint.
-    pub fn velocity_loop_ratio(&self) -> (f64, [f64; 2]) {
-        let g = &self.control.gains;
-        self.loop_ratio(g.kv, g.lambda().max())
-    }
-
-    /// [`Setup::velocity_loop_ratio`] for a velocity gain `kv` and rate `lambda_max`.
-    fn loop_ratio(&self, kv_diag: [f64; 2], lambda_max: f64) -> (f64, [f64; 2]) {
-        let kv = Mat2::new(kv_diag[0], 0.0, 0.0, kv_diag[1]);
-        let (mut a_max, mut kv_over_m) = (0.0f64, [0.0f64; 2]);
-        for k in 0..=72 {
-            let q = Vec2::new(0.0, (k as f64 * 5.0).to_radians());
-            let Some(mi) = arm::inertia(&self.arm, &q).try_inverse() else {
-                continue;
-            };
-            let eig = (mi * kv).eigenvalues().map(|e| e.max()).unwrap_or(f64::INFINITY);
-            a_max = a_max.max(self.period * (eig + lambda_max));
-            for (i, r) in kv_over_m.iter_mut().enumerate() {
-                *r = r.max(kv_diag[i] * mi[(i, i)]);
-            }
-        }
-        (a_max, kv_over_m)
-    }
-
-    /// `[control.baseline]`'s gains against the same delayed-loop bound as the field
-    /// loop's ([`Setup::stability_problems`]): the tracker's sliding variable s obeys
-    /// M ṡ = −(C + K_D) s, as ω̃ + Λξ does in (16) with Kv, and q̃ follows at Λ, so
-    /// a = T·(λmax(M⁻¹K_D) + Λmax). Without the table the gains are the field loop's
-    /// rates (K_D = Kv, Λ = K), and a K faster than the field loop's own Λ is named.
-    fn baseline_stability_problems(&self, out: &mut Vec<Problem>) {
-        let b = self.control.baseline_gains();
-        if self.control.baseline.is_none() && out.iter().any(|p| p.field.starts_with("control.gains.kv")) {
-            return; // the same Kv, already refused
-        }
-        let (a, kd_over_m) = self.loop_ratio(b.kd, b.lambda().max());
-        let radius = delayed_loop_spectral_radius(a);
-        if radius >= 1.0 {
-            let i = if kd_over_m[1] > kd_over_m[0] { 1 } else { 0 };
-            out.push(Problem {
-                field: match self.control.baseline {
-                    Some(_) => format!("control.baseline.kd[{i}]"),
-                    None => "control.gains.k".into(),
-                },
-                line: None,
-                message: format!(
-                    "the trajectory baseline's joint loop{} is unstable in discrete time at T = {} ms: \
-                     T·(λmax(M⁻¹K_D) + Λ) = {:.2}; with the one-period PDO delay and differenced velocity the loop \
-                     has a pole of modulus {:.2} > 1 (stable only below {:.2}). Lower the gains or shorten the period",
-                    if self.control.baseline.is_some() { "" } else { " (Λ = K, K_D = Kv without [control.baseline])" },
-                    self.period * 1e3,
-                    a,
-                    radius,
-                    critical_gain_ratio()
-                ),
-            });
-        }
-    }
 }
 
 /// Control period T, s. At least 125 µs: 0x1006 holds the cycle in whole µs and
@@ -1243,29 +634,8 @@ pub const JOINT_LIMIT_DEG: f64 = 360.0;
 /// direct-drive motors.
 pub const TORQUE_MAX: f64 = 5000.0;
 
-/// 0x6076 rated torque, mN·m: at most that of the largest direct-drive motors.
-const RATED_TORQUE_MNM_MAX: f64 = 5e6;
-
-/// Fewest per-mille steps of 0x6071 up to `limits.torque_max`: coarser, each step
-/// is more than 1 % of the torque range and the command is a staircase.
-const TORQUE_STEPS_MIN: f64 = 100.0;
-
 /// Longest interface name, bytes (Linux IFNAMSIZ = 16 with the terminating NUL).
 const IFACE_NAME_MAX: usize = 15;
-
-/// Classic CAN bit rates, bit/s (ISO 11898: 10 kbit/s to 1 Mbit/s).
-const BITRATE: (f64, f64) = (10e3, 1e6);
-
-/// Shortest boot timeout, ms: after NMT reset communication a drive re-initialises
-/// its communication objects before its boot-up message, which takes tens to hundreds
-/// of ms.
-const BOOT_TIMEOUT_MIN_MS: f64 = 100.0;
-
-/// Longest heartbeat producer time, ms: a drive's death must show within a second.
-const HEARTBEAT_MAX_MS: f64 = 1000.0;
-
-/// Longest heartbeat consumer time, ms: a dead drive noticed within 3 s.
-const HEARTBEAT_TIMEOUT_MAX_MS: f64 = 3000.0;
 
 /// Longest time the loop may ride through on stale positions, s (`missing_reply_cycles`
 /// cycles of it): the stability check assumes one period of delay, and at the paper's
@@ -1283,30 +653,8 @@ const CPU_SETSIZE: f64 = 1024.0;
 /// 4 Mi slots of a few hundred bytes is already about a GB.
 const RING_CAPACITY_MAX: f64 = (1u64 << 22) as f64;
 
-/// Polyline segments the contour checks sample: 1° steps on a circle.
-const CONTOUR_SEGMENTS: usize = 360;
-
-/// The share of each joint's `limits.torque_max` that following the contour may
-/// take (inertia, gravity and friction at the field's speed, by the controller's
-/// model): the rest is the feedback's. Kv ω̃ + Ki ξ must correct what the model gets
-/// wrong; with a quarter of the limit left, estimates up to a third off the
-/// feed-forward (inertia or friction) are still corrected without saturating. The
-/// paper's circle takes 40 % of joint 1's.
-pub const FEED_FORWARD_SHARE: f64 = 0.75;
-
-/// The two elbows: q2 > 0 and q2 < 0.
-const ELBOWS: [f64; 2] = [1.0, -1.0];
-
-fn elbow_name(elbow: f64) -> &'static str {
-    if elbow > 0.0 {
-        "> 0"
-    } else {
-        "< 0"
-    }
-}
-
 /// Push `field`'s problem, if it has one.
-fn check(bad: &mut impl FnMut(String, String), field: impl Into<String>, problem: Option<String>) {
+pub(crate) fn check(bad: &mut impl FnMut(String, String), field: impl Into<String>, problem: Option<String>) {
     if let Some(message) = problem {
         bad(field.into(), message);
     }
@@ -1332,210 +680,13 @@ fn torque_max_problem(t: f64) -> Option<String> {
     above(t, 0.0, TORQUE_MAX, "N·m", "positive, and at most the 5 kN·m of the largest direct-drive motors")
 }
 
-/// An angle difference brought into (−π, π].
-fn wrap_angle(a: f64) -> f64 {
-    let w = a.rem_euclid(std::f64::consts::TAU);
-    if w > std::f64::consts::PI {
-        w - std::f64::consts::TAU
-    } else {
-        w
-    }
-}
-
-/// Where moving along the contour needs more torque than a joint may give.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TorqueNeed {
-    /// The joint, 0-based.
-    pub joint: usize,
-    /// The contour point, m.
-    pub at: Vec2,
-    /// The field's speed there, m/s.
-    pub speed: f64,
-    /// The torque needed, N·m (magnitude).
-    pub need: f64,
-    /// Its inertial part M q̈ + C q̇, N·m.
-    pub inertia: f64,
-    /// Its gravity part, N·m.
-    pub gravity: f64,
-    /// Its friction part |Fv q̇| + fc, N·m.
-    pub friction: f64,
-    /// `limits.torque_max` of the joint, N·m.
-    pub limit: f64,
-    /// The path's curvature there, 1/m (the tip accelerates at speed²·curvature).
-    pub curvature: f64,
-    /// The fraction of the limit the need was held against.
-    pub share: f64,
-}
-
-impl TorqueNeed {
-    /// By how much the need exceeds the usable part of the limit, as a fraction of it.
-    pub fn excess(&self) -> f64 {
-        self.need / (self.share * self.limit) - 1.0
-    }
-
-    fn problem(&self, s: &Setup) -> Problem {
-        Problem {
-            field: format!("limits.torque_max[{}]", self.joint),
-            line: None,
-            message: format!(
-                "following the {} contour at the field's {:.2} m/s needs about {:.1} N·m at joint {} near \
-                 ({:.3}, {:.3}) m, where its curvature is {} 1/m (tip acceleration {} m/s²; inertia {:.1}, gravity \
-                 {:.1}, friction {:.1} N·m), above {} % of the limit of {} N·m (= {} N·m{}) on every elbow that can \
-                 follow it: slow the contour, widen its bends or raise the limit",
-                s.contour.kind(),
-                self.speed,
-                self.need,
-                self.joint + 1,
-                self.at[0],
-                self.at[1],
-                sig(self.curvature),
-                sig(self.speed * self.speed * self.curvature),
-                self.inertia,
-                self.gravity,
-                self.friction,
-                sig(self.share * 100.0),
-                self.limit,
-                sig(self.share * self.limit),
-                if self.share < 1.0 { "; the rest is the feedback's, to correct the model's errors" } else { "" }
-            ),
-        }
-    }
-}
-
-/// The text of a config file, and its name for messages.
-pub fn read_config(path: &Path) -> Result<(String, String), ConfigError> {
-    let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-        origin: origin.clone(),
-        problems: vec![Problem { field: "<file>".into(), line: None, message: e.to_string() }],
-    })?;
-    Ok((text, origin))
-}
-
-/// `text` with each `KEY=VALUE` of `sets` applied: KEY a dotted path into the
-/// tables (`protocol.mit.wire`), VALUE a TOML value (`"exact"`, `[1.0, 2.0]`, `5`;
-/// a bare word is taken as a string). Every table on the path must exist; the
-/// last key may be new. The result is the whole document re-written (comments
-/// dropped), which is what the trial then logs.
-pub fn with_overrides(text: &str, sets: &[String]) -> Result<String, String> {
-    if sets.is_empty() {
-        return Ok(text.to_string());
-    }
-    let mut doc: toml::Table = toml::from_str(text).map_err(|e| format!("the config: {}", e.message().trim()))?;
-    for set in sets {
-        let (key, value) = set.split_once('=').ok_or_else(|| format!("--set {set}: expected KEY=VALUE"))?;
-        let (key, value) = (key.trim(), value.trim());
-        let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-            Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(value.into())),
-            Err(_) => toml::Value::String(value.into()),
-        };
-        let mut path: Vec<&str> = key.split('.').collect();
-        let last = path.pop().filter(|k| !k.is_empty()).ok_or_else(|| format!("--set {set}: no key"))?;
-        let mut table = &mut doc;
-        for (depth, k) in path.iter().enumerate() {
-            table = match table.get_mut(*k) {
-                Some(toml::Value::Table(t)) => t,
-                Some(_) => return Err(format!("--set {set}: `{}` is not a table", path[..=depth].join("."))),
-                None => return Err(format!("--set {set}: the config has no table `{}`", path[..=depth].join("."))),
-            };
-        }
-        if matches!(table.get(last), Some(toml::Value::Table(_))) {
-            return Err(format!("--set {set}: `{key}` is a table, not a value"));
-        }
-        table.insert(last.to_string(), value);
-    }
-    let body = toml::to_string(&doc).map_err(|e| format!("--set: {e}"))?;
-    Ok(format!("# edited by --set {}\n{body}", sets.join(" --set ")))
+/// Parse TOML text into `T`; a syntax or type error is at the parser's span.
+pub fn parse_toml<T: DeserializeOwned>(text: &str, origin: &str) -> Result<T, ConfigError> {
+    Spans::parse_as(text, origin)
 }
 
 /// How the embedded default names itself in messages.
 pub const EMBEDDED_ORIGIN: &str = "<embedded cicese-arm.toml>";
-
-/// Parse TOML text into `T`; a syntax or type error names the line.
-pub fn parse_toml<T: DeserializeOwned>(text: &str, origin: &str) -> Result<T, ConfigError> {
-    toml::from_str(text).map_err(|e| {
-        let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-        ConfigError {
-            origin: origin.to_string(),
-            problems: vec![Problem { field: "<syntax>".into(), line, message: e.message().trim().to_string() }],
-        }
-    })
-}
-
-/// `Ok` when there are no problems; otherwise all of them, each with the line where
-/// its field is written in `text`.
-pub fn located(text: &str, origin: &str, mut problems: Vec<Problem>) -> Result<(), ConfigError> {
-    if problems.is_empty() {
-        return Ok(());
-    }
-    for p in &mut problems {
-        if p.line.is_none() {
-            p.line = locate(text, &p.field);
-        }
-    }
-    Err(ConfigError { origin: origin.to_string(), problems })
-}
-
-/// Largest root modulus of z³ − z² + (a/2) z + a/2 (see `stability_problems`).
-pub fn delayed_loop_spectral_radius(a: f64) -> f64 {
-    let companion = nalgebra::Matrix3::new(1.0, -a / 2.0, -a / 2.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0);
-    companion.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max)
-}
-
-/// The a at which the delayed loop loses stability (bisection on the root modulus).
-pub fn critical_gain_ratio() -> f64 {
-    let (mut lo, mut hi) = (0.0, 2.0);
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if delayed_loop_spectral_radius(mid) < 1.0 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    lo
-}
-
-/// The line where a dotted field path is written, if it is (`a.b.c[1]` → key `c`
-/// under the `[a.b]` table).
-pub fn locate(text: &str, field: &str) -> Option<usize> {
-    let path = field.split('[').next().unwrap_or(field);
-    let (table, key) = match path.rsplit_once('.') {
-        Some((t, k)) => (t, k),
-        None => ("", path),
-    };
-    let mut current = String::new();
-    let mut table_line = None;
-    // Open brackets of a value that goes on over lines (`points = [` then one
-    // `[x, y],` a line): those lines are the value's, not table headers.
-    let mut depth = 0i32;
-    for (n, raw) in text.lines().enumerate() {
-        let line = raw.split('#').next().unwrap_or("").trim();
-        let brackets = line.matches('[').count() as i32 - line.matches(']').count() as i32;
-        if depth > 0 {
-            depth = (depth + brackets).max(0);
-            continue;
-        }
-        if let Some((_, value)) = line.split_once('=').filter(|_| !line.starts_with('[')) {
-            depth = (value.matches('[').count() as i32 - value.matches(']').count() as i32).max(0);
-        }
-        if line.starts_with('[') {
-            current = line.trim_matches(|c| c == '[' || c == ']').trim().to_string();
-            if current == path {
-                table_line = Some(n + 1);
-            }
-            continue;
-        }
-        if current == table {
-            if let Some((k, _)) = line.split_once('=') {
-                if k.trim() == key {
-                    return Some(n + 1);
-                }
-            }
-        }
-    }
-    table_line
-}
 
 #[cfg(test)]
 mod tests {
@@ -1547,6 +698,10 @@ mod tests {
         let s = Setup::parse(&text, "t.toml").unwrap();
         assert_eq!((s.control.gains.kv, s.trial.seconds), ([10.0, 30.0], 2.0));
         assert!(text.starts_with("# edited by --set control.gains.kv=[10.0, 30.0] --set trial.seconds=2"));
+        // The rest of the file as written: every comment line survives.
+        for comment in DEFAULT_TOML.lines().filter(|l| l.trim_start().starts_with('#')) {
+            assert!(text.contains(comment), "lost: {comment}");
+        }
         // A bare word is a string; a new key in an existing table is allowed.
         let t: toml::Table =
             toml::from_str(&with_overrides(DEFAULT_TOML, &sets(&["bus.iface=vcan7"])).unwrap()).unwrap();
@@ -1567,20 +722,19 @@ mod tests {
     use super::*;
 
     #[test]
-    fn delayed_loop_boundary() {
-        assert!(delayed_loop_spectral_radius(0.1) < 1.0);
-        assert!(delayed_loop_spectral_radius(3.15) > 1.0);
-        let c = critical_gain_ratio();
-        assert!(c > 0.3 && c < 1.0, "critical a = {c}");
-        assert!((delayed_loop_spectral_radius(c) - 1.0).abs() < 1e-6);
-    }
-
-    #[test]
-    fn locate_finds_keys_and_tables() {
-        let text = "period = 0.001\n[control.gains]\nk = [1, 2]\nkv = [3, 4]\n[field]\nradius = 1\n";
-        assert_eq!(locate(text, "period"), Some(1));
-        assert_eq!(locate(text, "control.gains.kv[1]"), Some(4));
-        assert_eq!(locate(text, "field.radius"), Some(6));
-        assert_eq!(locate(text, "field.center"), None);
+    fn profile_paths_made_absolute_in_place() {
+        let written = "profile = \"drives/epos4-like.eds\"  # the shoulder's data sheet";
+        let text = DEFAULT_TOML.replacen("profile = \"generic\"", written, 1);
+        let origin = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/cicese-arm.toml");
+        let s = Setup::read(&text, origin).unwrap();
+        let out = s.with_absolute_profiles(&text);
+        let abs =
+            std::fs::canonicalize(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/drives/epos4-like.eds")).unwrap();
+        let want = format!("profile = \"{}\"  # the shoulder's data sheet", abs.display());
+        // Only the value changed: its comment, the other drive's profile and the
+        // comments naming the same file stay as written.
+        assert_eq!(out, text.replacen(written, &want, 1));
+        let again = Setup::read(&out, "/elsewhere/copy.toml").unwrap();
+        assert_eq!(again.drives[0].profile.as_deref(), Some(abs.to_str().unwrap()));
     }
 }

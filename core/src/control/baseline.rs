@@ -53,7 +53,7 @@ impl BaselineGains {
     /// In the field loop (16) the velocity error ω̃ + Λξ decays at M⁻¹Kv, and with it
     /// gone ρ decays at K ((12) with ω̃ = 0); in the tracker s decays at M⁻¹K_D and, on
     /// s = 0, q̃ at Λ. So K_D = Kv gives the same inner rate (and the same
-    /// discrete-time margin of the delayed loop, `Setup::stability_problems`), and
+    /// discrete-time margin of the delayed loop, `control::stability`), and
     /// Λ = K the same position rate: on the default set-up Λ = 10 1/s (the field
     /// loop's K, and its Λ = Kv⁻¹Ki = [6.7, 10]), K_D = [15, 40] N·m·s/rad. The
     /// position stiffness K_D Λ = [150, 400] N·m/rad is then that of (13)'s Ki

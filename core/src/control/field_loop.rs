@@ -84,7 +84,7 @@ pub const RATE_MIN: f64 = 0.1;
 pub const RATE_PERIODS: f64 = 10.0;
 
 /// Largest velocity gain Kv, N·m·s/rad. The delayed joint-velocity loop is stable for
-/// T·Kv/M below about 0.83 (`Setup::stability_problems`); 10⁵ at 1 ms would need a joint
+/// T·Kv/M below about 0.83 (`control::stability`); 10⁵ at 1 ms would need a joint
 /// inertia of 120 kg·m², beyond any direct-drive arm (the CICESE shoulder has 2.4).
 pub const KV_MAX: f64 = 1e5;
 
