@@ -608,8 +608,19 @@ impl Setup {
         check(bad, "runtime.saturation_stop_cycles", within(r.saturation_stop_cycles as f64, 1.0, hi, "cycles", &why));
         let why = "at least 1024 slots for the logger's bursts; at most 4 Mi, already about a GB of locked memory";
         check(bad, "runtime.ring_capacity", within(r.ring_capacity as f64, 1024.0, RING_CAPACITY_MAX, "slots", why));
+        let hi = (STALL_BUDGET_MAX / t).floor().max(1.0);
+        let why = format!(
+            "at least 1 period; every period missed the drives hold the last torque, and at T = {} ms a second is {} periods",
+            sig(t * 1e3),
+            sig(hi)
+        );
+        check(bad, "runtime.stall_budget_periods", within(r.stall_budget_periods as f64, 1.0, hi, "periods", &why));
     }
 }
+
+/// The longest stall `runtime.stall_budget_periods` may allow, s: a second of the
+/// last torque held with no controller is already far beyond any drive's watchdog.
+const STALL_BUDGET_MAX: f64 = 1.0;
 
 /// Control period T, s. At least 125 µs: 0x1006 holds the cycle in whole µs and
 /// CiA 402 drives cycle at 125 µs at the fastest (the bus-time check refines it for
