@@ -9,11 +9,11 @@
 use crate::control::contour::{Contour, ContourConfig};
 use crate::control::stability::LoopContext;
 pub use crate::control::stability::{critical_gain_ratio, delayed_loop_spectral_radius};
-use crate::control::{BaselineGains, FieldLoop, Gains, OuterLoopSample};
+use crate::control::FieldLoop;
 use crate::protocols;
 use crate::rt::RuntimeConfig;
 use arm::range::{above, sig, within};
-use arm::{ArmParams, DahlParams, Vec2};
+use arm::{ArmParams, Vec2};
 use drivers::master::BusConfig;
 use drivers::profile::{Profile, GENERIC_NAME};
 use drivers::units::JointUnits;
@@ -90,37 +90,18 @@ pub struct Setup {
     pub disturbances: Option<toml::Value>,
 }
 
-/// `[control]`: what the controller uses.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ControlSection {
-    /// K, Ki, Kv.
-    pub gains: Gains,
-    /// The controller's friction estimates (Fv, fC, Σ0), not the plant's truth.
-    pub friction: DahlParams,
-    /// Step every controller on the state predicted one period ahead, when its
-    /// torque acts (`control::delay`). Off by default: the paper's loop as printed.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub delay_compensation: bool,
-    /// Conditional integration in the velocity-field loops: ρ and ξ hold while
-    /// the torque saturates (`control::FieldLoop::integrator_clamp`). Off by
-    /// default: the paper's loop as printed.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub anti_windup: bool,
-    /// Which sample's position (10) sets against the field's integral: `"current"`
-    /// (the default) or `"previous"` (`control::OuterLoopSample`).
-    #[serde(default, skip_serializing_if = "OuterLoopSample::is_current")]
-    pub outer_loop_sample: OuterLoopSample,
-    /// `[control.baseline]`: the trajectory baseline's gains; without the table,
-    /// the field loop's rates ([`BaselineGains::matching`]).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub baseline: Option<BaselineGains>,
+pub use crate::control::ControlSection;
+
+/// How a controller is made from a whole set-up: from the parts it reads
+/// ([`Setup::control_inputs`], [`crate::control::FromInputs`]).
+pub trait FromSetup: Sized {
+    /// The controller for `setup`, at rest before the first measurement.
+    fn from_setup(setup: &Setup) -> Self;
 }
 
-impl ControlSection {
-    /// The trajectory baseline's gains: `[control.baseline]`, or the field loop's rates.
-    pub fn baseline_gains(&self) -> BaselineGains {
-        self.baseline.unwrap_or_else(|| BaselineGains::matching(&self.gains))
+impl<T: crate::control::FromInputs> FromSetup for T {
+    fn from_setup(setup: &Setup) -> T {
+        T::from_inputs(&setup.control_inputs())
     }
 }
 
@@ -163,6 +144,23 @@ pub struct TrialSection {
 pub const DEFAULT_TOML: &str = include_str!("../../config/cicese-arm.toml");
 
 impl Setup {
+    /// What a trial of this set-up tells its sinks (the sinks take what they use
+    /// of the set-up, never the set-up whole).
+    pub fn trial_info<'a>(
+        &'a self,
+        log_path: &'a std::path::Path,
+        metadata: &'a std::collections::BTreeMap<String, String>,
+    ) -> crate::sinks::TrialInfo<'a> {
+        crate::sinks::TrialInfo {
+            log_path,
+            metadata,
+            period: self.period,
+            arm: &self.arm,
+            contour: &self.contour,
+            sinks: &self.sinks,
+        }
+    }
+
     /// Read, parse and validate a config file.
     pub fn load(path: &Path) -> Result<Setup, ConfigError> {
         let (text, origin) = read_config(path)?;
@@ -313,15 +311,32 @@ impl Setup {
 
     /// The velocity-field controllers' configuration of this set-up.
     pub fn field_loop(&self) -> FieldLoop {
-        FieldLoop {
-            arm: self.arm,
-            friction: self.control.friction,
-            gains: self.control.gains,
-            contour: self.contour.clone(),
+        self.control_inputs().field_loop()
+    }
+
+    /// What the drive protocols read of this set-up (`protocols::ProtocolInputs`).
+    pub fn protocol_inputs(&self) -> crate::protocols::ProtocolInputs<'_> {
+        crate::protocols::ProtocolInputs {
             period: self.period,
-            outer_loop_sample: self.control.outer_loop_sample,
-            delay_compensation: self.control.delay_compensation,
-            integrator_clamp: self.control.anti_windup.then_some(self.limits.torque_max),
+            bus: &self.bus,
+            drives: &self.drives,
+            protocol_settings: &self.protocol_settings,
+            torque_max: self.limits.torque_max,
+            reply_deadline_us: self.runtime.reply_deadline_us,
+            units: self.units(),
+            profiles: self.drive_profiles(),
+            values_sane: self.value_problems().is_empty(),
+        }
+    }
+
+    /// What a controller is built from: the parts of this set-up it reads.
+    pub fn control_inputs(&self) -> crate::control::ControlInputs<'_> {
+        crate::control::ControlInputs {
+            arm: &self.arm,
+            period: self.period,
+            control: &self.control,
+            contour: &self.contour,
+            torque_max: self.limits.torque_max,
         }
     }
 
@@ -331,7 +346,7 @@ impl Setup {
         let mut out = self.value_problems();
         // The protocol's own checks, whichever it is.
         if let Some(p) = protocols::find(&self.bus.protocol) {
-            out.extend((p.problems)(self));
+            out.extend((p.problems)(&self.protocol_inputs()));
         }
         if !out.is_empty() {
             // The checks below compute with these numbers; they only make sense on
@@ -664,12 +679,7 @@ const CPU_SETSIZE: f64 = 1024.0;
 /// 4 Mi slots of a few hundred bytes is already about a GB.
 const RING_CAPACITY_MAX: f64 = (1u64 << 22) as f64;
 
-/// Push `field`'s problem, if it has one.
-pub(crate) fn check(bad: &mut impl FnMut(String, String), field: impl Into<String>, problem: Option<String>) {
-    if let Some(message) = problem {
-        bad(field.into(), message);
-    }
-}
+pub(crate) use setup::check;
 
 fn period_problem(t: f64) -> Option<String> {
     let why = "0x1006 holds whole µs and drives cycle at 125 µs at the fastest; the controllers are designed at 1 ms \

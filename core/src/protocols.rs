@@ -8,19 +8,51 @@
 //! `[[drives]]` table is its own drive type (`DriveSpec::read`), read by its
 //! `build` and judged by its `problems`.
 
-use crate::config::{Problem, Setup};
 use drivers::drive::DriveSet;
 use drivers::master::plan::{RPDO1_MAP, TPDO1_MAP};
+use drivers::master::BusConfig;
 use drivers::master::Master;
 use drivers::mit::{Field, Mit, MitDrive, MitSettings, Wire};
 use drivers::odrive::{Odrive, OdriveAxis, OdriveSettings};
+use drivers::profile::Profile;
 use drivers::time::{Duration, Instant};
+use drivers::units::JointUnits;
 use serde::de::DeserializeOwned;
+use setup::{DriveSpec, Problem};
+use std::collections::BTreeMap;
 
 pub mod cia402;
 
+/// The parts of a set-up the protocols read: the period, the common `[bus]` and
+/// `[[drives]]`, the `[protocol.<name>]` tables, and what the composed set-up
+/// derived for them (the CiA 402 units and profiles, whether every value is sane).
+/// The composed set-up hands these over (`config::Setup::protocol_inputs`); a
+/// protocol never sees the set-up whole.
+#[derive(Debug, Clone)]
+pub struct ProtocolInputs<'a> {
+    /// Control period T, s.
+    pub period: f64,
+    /// `[bus]`.
+    pub bus: &'a BusConfig,
+    /// `[[drives]]`, joint order.
+    pub drives: &'a [DriveSpec],
+    /// `[protocol.<name>]` tables, by name.
+    pub protocol_settings: &'a BTreeMap<String, toml::Value>,
+    /// `limits.torque_max`, N·m.
+    pub torque_max: [f64; 2],
+    /// `runtime.reply_deadline_us`.
+    pub reply_deadline_us: u32,
+    /// The joints' CiA 402 units (empty unless the protocol is `cia402`).
+    pub units: Vec<JointUnits>,
+    /// Each drive's profile, joint order.
+    pub profiles: Vec<Profile>,
+    /// Every value of the set-up lies in its own range (the protocols' checks of
+    /// values against each other run only then).
+    pub values_sane: bool,
+}
+
 /// Builds the drives of a checked set-up, clocks starting at `now`.
-pub type Build = fn(setup: &Setup, now: Instant) -> Result<Box<dyn DriveSet + Send>, String>;
+pub type Build = fn(setup: &ProtocolInputs, now: Instant) -> Result<Box<dyn DriveSet + Send>, String>;
 
 /// One protocol.
 #[derive(Clone, Copy)]
@@ -34,12 +66,12 @@ pub struct Protocol {
     pub build: Build,
     /// What it refuses in a set-up whose values are each sane (its own timing, the
     /// load its frame set puts on the bus, …), by field.
-    pub problems: fn(setup: &Setup) -> Vec<Problem>,
+    pub problems: fn(setup: &ProtocolInputs) -> Vec<Problem>,
     /// The frames of one control cycle, for the bus-load figures.
-    pub cycle_frames: fn(setup: &Setup) -> Vec<CycleFrame>,
+    pub cycle_frames: fn(setup: &ProtocolInputs) -> Vec<CycleFrame>,
     /// What the protocol will do with the drives of a checked set-up, as lines for
     /// `check-config` (the set-up steps, the quanta, what a dead gateway leaves).
-    pub describe: fn(setup: &Setup) -> Vec<String>,
+    pub describe: fn(setup: &ProtocolInputs) -> Vec<String>,
 }
 
 /// Frames of one kind in a control cycle.
@@ -75,9 +107,7 @@ pub const PROTOCOLS: &[Protocol] = &[
     Protocol {
         name: "cia402",
         bus_keys: CANOPEN_BUS_KEYS,
-        build: |s, now| {
-            Ok(Box::new(Master::with_profiles(s.bus.clone(), &s.units(), &s.drive_profiles(), period(s), now)))
-        },
+        build: |s, now| Ok(Box::new(Master::with_profiles(s.bus.clone(), &s.units, &s.profiles, period(s), now))),
         problems: cia402_problems,
         cycle_frames: cia402_frames,
         describe: cia402_describe,
@@ -110,16 +140,15 @@ pub const PROTOCOLS: &[Protocol] = &[
 
 /// CiA 402: its checks on the set-up's master settings, units and profiles,
 /// with the rest of the set-up as their context.
-fn cia402_problems(s: &Setup) -> Vec<Problem> {
+fn cia402_problems(s: &ProtocolInputs) -> Vec<Problem> {
     let cx = cia402::Context {
         period: s.period,
         nodes: s.drives.iter().map(|d| d.node).collect(),
-        torque_max: s.limits.torque_max,
-        reply_deadline_us: s.runtime.reply_deadline_us,
-        values_sane: s.value_problems().is_empty(),
+        torque_max: s.torque_max,
+        reply_deadline_us: s.reply_deadline_us,
+        values_sane: s.values_sane,
     };
-    let (units, profiles) = (s.units(), s.drive_profiles());
-    cia402::Checks { bus: &s.bus, units: &units, profiles: &profiles, cx: &cx }.problems()
+    cia402::Checks { bus: s.bus, units: &s.units, profiles: &s.profiles, cx: &cx }.problems()
 }
 
 /// The keys of `[bus]` every protocol reads.
@@ -161,7 +190,7 @@ pub fn names() -> Vec<&'static str> {
 }
 
 /// The set-up's control period.
-pub fn period(setup: &Setup) -> Duration {
+pub fn period(setup: &ProtocolInputs) -> Duration {
     Duration::from_secs_f64(setup.period)
 }
 
@@ -170,14 +199,14 @@ fn problem(field: impl Into<String>, message: impl Into<String>) -> Problem {
 }
 
 /// `[protocol.<name>]` as `T`; `None` when the set-up has no such table.
-fn settings<T: DeserializeOwned>(s: &Setup, name: &str) -> Result<Option<T>, Problem> {
-    setup::common::protocol_table(&s.protocol_settings, name)
+fn settings<T: DeserializeOwned>(s: &ProtocolInputs, name: &str) -> Result<Option<T>, Problem> {
+    setup::common::protocol_table(s.protocol_settings, name)
 }
 
 /// Each `[[drives]]` table as this protocol's drive type, with every problem
 /// `check` finds in it.
 fn drives<T: DeserializeOwned>(
-    s: &Setup,
+    s: &ProtocolInputs,
     check: impl Fn(&T) -> Vec<(&'static str, String)>,
 ) -> Result<Vec<T>, Vec<Problem>> {
     let mut out = Vec::new();
@@ -200,7 +229,7 @@ fn drives<T: DeserializeOwned>(
 
 /// ODrive: `[protocol.odrive]` (required: its endpoint ids are the firmware's)
 /// and the axes.
-pub fn odrive_parts(s: &Setup) -> Result<(OdriveSettings, Vec<OdriveAxis>), Vec<Problem>> {
+pub fn odrive_parts(s: &ProtocolInputs) -> Result<(OdriveSettings, Vec<OdriveAxis>), Vec<Problem>> {
     let settings = match settings::<OdriveSettings>(s, "odrive") {
         Ok(Some(t)) => t,
         Ok(None) => {
@@ -216,7 +245,7 @@ pub fn odrive_parts(s: &Setup) -> Result<(OdriveSettings, Vec<OdriveAxis>), Vec<
     Ok((settings, axes))
 }
 
-fn odrive_problems(s: &Setup) -> Vec<Problem> {
+fn odrive_problems(s: &ProtocolInputs) -> Vec<Problem> {
     let (settings, _) = match odrive_parts(s) {
         Ok(p) => p,
         Err(p) => return p,
@@ -227,7 +256,7 @@ fn odrive_problems(s: &Setup) -> Vec<Problem> {
     out
 }
 
-fn odrive_frames(s: &Setup) -> Vec<CycleFrame> {
+fn odrive_frames(s: &ProtocolInputs) -> Vec<CycleFrame> {
     let n = s.drives.len() as f64;
     let (hb, enc) = odrive_parts(s).map(|(t, _)| (t.heartbeat_rate_ms, t.encoder_rate_ms)).unwrap_or((10, 1));
     let per_ms = s.period * 1e3;
@@ -251,13 +280,13 @@ fn odrive_frames(s: &Setup) -> Vec<CycleFrame> {
 }
 
 /// MIT mode: `[protocol.mit]` (its defaults when absent) and the motors.
-pub fn mit_parts(s: &Setup) -> Result<(MitSettings, Vec<MitDrive>), Vec<Problem>> {
+pub fn mit_parts(s: &ProtocolInputs) -> Result<(MitSettings, Vec<MitDrive>), Vec<Problem>> {
     let settings = settings::<MitSettings>(s, "mit").map_err(|p| vec![p])?.unwrap_or_default();
     let motors = drives(s, |d: &MitDrive| d.problems(&settings))?;
     Ok((settings, motors))
 }
 
-fn mit_problems(s: &Setup) -> Vec<Problem> {
+fn mit_problems(s: &ProtocolInputs) -> Vec<Problem> {
     let (settings, motors) = match mit_parts(s) {
         Ok(p) => p,
         Err(p) => return p,
@@ -270,7 +299,7 @@ fn mit_problems(s: &Setup) -> Vec<Problem> {
         let Some(r) = settings.models.get(&d.model) else { continue };
         let [lo, hi] = r.range(Field::T);
         let top = lo.abs().min(hi.abs());
-        if let Some(max) = s.limits.torque_max.get(i).filter(|m| **m > top + 1e-12) {
+        if let Some(max) = s.torque_max.get(i).filter(|m| **m > top + 1e-12) {
             out.push(problem(
                 format!("limits.torque_max[{i}]"),
                 format!("{max} N·m cannot be carried: model {} packs torques in {lo}..{hi} N·m", d.model),
@@ -278,7 +307,7 @@ fn mit_problems(s: &Setup) -> Vec<Problem> {
         }
         if settings.wire == Wire::Packed {
             let q = r.quantum(Field::T);
-            if let Some(max) = s.limits.torque_max.get(i).filter(|m| **m / q < 100.0) {
+            if let Some(max) = s.torque_max.get(i).filter(|m| **m / q < 100.0) {
                 out.push(problem(
                     format!("limits.torque_max[{i}]"),
                     format!(
@@ -293,7 +322,7 @@ fn mit_problems(s: &Setup) -> Vec<Problem> {
     out
 }
 
-fn mit_frames(s: &Setup) -> Vec<CycleFrame> {
+fn mit_frames(s: &ProtocolInputs) -> Vec<CycleFrame> {
     let n = s.drives.len() as f64;
     let (wire, reply) = mit_parts(s).map(|(t, _)| (t.wire, t.reply.bytes())).unwrap_or((Wire::Packed, 8));
     match wire {
@@ -316,7 +345,7 @@ fn mit_frames(s: &Setup) -> Vec<CycleFrame> {
 }
 
 /// CiA 402: SYNC, one RPDO to and one TPDO from each drive, the heartbeats.
-fn cia402_frames(s: &Setup) -> Vec<CycleFrame> {
+fn cia402_frames(s: &ProtocolInputs) -> Vec<CycleFrame> {
     let n = s.drives.len() as f64;
     let bytes = |map: &[drivers::canopen::pdo::MapEntry]| map.iter().map(|e| e.bits as usize / 8).sum();
     let hb = if s.bus.heartbeat_ms > 0 { n * s.period * 1e3 / s.bus.heartbeat_ms as f64 } else { 0.0 };
@@ -331,13 +360,13 @@ fn cia402_frames(s: &Setup) -> Vec<CycleFrame> {
 
 /// Each drive's CiA 402 set-up as its profile makes it: what is skipped and why,
 /// then every SDO step in order.
-fn cia402_describe(s: &Setup) -> Vec<String> {
-    let plans = drivers::master::setup_plans(&s.bus, &s.units(), &s.drive_profiles(), period(s));
+fn cia402_describe(s: &ProtocolInputs) -> Vec<String> {
+    let plans = drivers::master::setup_plans(s.bus, &s.units, &s.profiles, period(s));
     let mut out = Vec::new();
     for (i, plan) in plans.iter().enumerate() {
         let Ok(plan) = plan else { continue };
         let node = s.drives[i].node;
-        out.push(format!("drive node {node} (profile {}): {} set-up steps", s.profile(i).origin, plan.steps.len()));
+        out.push(format!("drive node {node} (profile {}): {} set-up steps", s.profiles[i].origin, plan.steps.len()));
         out.extend(plan.notes.iter().map(|n| format!("  note: {n}")));
         out.extend(plan.steps.iter().enumerate().map(|(k, st)| format!("  {k:>2}. {st}")));
     }
@@ -345,7 +374,7 @@ fn cia402_describe(s: &Setup) -> Vec<String> {
 }
 
 /// What the ODrive set-up writes to each axis (over RxSdo, each read back).
-fn odrive_describe(s: &Setup) -> Vec<String> {
+fn odrive_describe(s: &ProtocolInputs) -> Vec<String> {
     let Ok((t, axes)) = odrive_parts(s) else { return Vec::new() };
     let e = t.endpoints;
     let mut out = Vec::new();
@@ -369,7 +398,7 @@ fn odrive_describe(s: &Setup) -> Vec<String> {
 }
 
 /// What MIT mode carries for each motor, and what a dead gateway leaves.
-fn mit_describe(s: &Setup) -> Vec<String> {
+fn mit_describe(s: &ProtocolInputs) -> Vec<String> {
     let Ok((t, motors)) = mit_parts(s) else { return Vec::new() };
     let mut out = Vec::new();
     for m in &motors {
@@ -408,7 +437,7 @@ fn mit_describe(s: &Setup) -> Vec<String> {
 
 /// The id of the frame the gateway opens each cycle with: the SYNC on CiA 402,
 /// the first drive's command on ODrive (Set_Input_Torque) and MIT mode.
-pub fn cycle_start_id(setup: &Setup) -> u32 {
+pub fn cycle_start_id(setup: &ProtocolInputs) -> u32 {
     let first = setup.drives.first().map_or(0, |d| d.node as u32);
     match setup.bus.protocol.as_str() {
         "odrive" => first << 5 | drivers::odrive::frames::cmd::SET_INPUT_TORQUE as u32,
@@ -418,7 +447,7 @@ pub fn cycle_start_id(setup: &Setup) -> u32 {
 }
 
 /// Worst-case bits of one cycle of `setup`'s protocol on the wire.
-pub fn cycle_bits(setup: &Setup) -> f64 {
+pub fn cycle_bits(setup: &ProtocolInputs) -> f64 {
     find(&setup.bus.protocol).map_or(0.0, |p| (p.cycle_frames)(setup).iter().map(CycleFrame::bits).sum())
 }
 
@@ -440,11 +469,11 @@ pub struct BusLoad {
 impl BusLoad {
     /// The load of a set-up: its protocol's frames with its own drives, and with
     /// one drive fewer (every drive costs the same).
-    pub fn of(setup: &Setup) -> BusLoad {
+    pub fn of(setup: &ProtocolInputs) -> BusLoad {
         let n = setup.drives.len();
         let cycle_bits = cycle_bits(setup);
         let mut fewer = setup.clone();
-        fewer.drives.truncate(n.saturating_sub(1));
+        fewer.drives = &setup.drives[..n.saturating_sub(1)];
         let per_drive_bits = if n > 0 { cycle_bits - self::cycle_bits(&fewer) } else { 0.0 };
         BusLoad {
             cycle_bits,
@@ -469,7 +498,7 @@ impl BusLoad {
 }
 
 /// The cycle's frames must fit the period on the bus (worst-case stuffing).
-fn bus_load_problems(s: &Setup) -> Vec<Problem> {
+fn bus_load_problems(s: &ProtocolInputs) -> Vec<Problem> {
     let bits = cycle_bits(s);
     let budget = s.period * s.bus.bitrate as f64;
     if bits > budget {
@@ -491,6 +520,7 @@ fn bus_load_problems(s: &Setup) -> Vec<Problem> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Setup;
 
     fn shipped(name: &str) -> Setup {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config").join(name);
@@ -545,18 +575,18 @@ mod tests {
     #[test]
     fn the_bus_load_of_each_protocol_is_its_frames_bits() {
         // MIT mode: an 8-byte command and an 8-byte CubeMars reply per motor.
-        let mit = BusLoad::of(&shipped("mit-ak80-arm.toml"));
+        let mit = BusLoad::of(&shipped("mit-ak80-arm.toml").protocol_inputs());
         assert_eq!((mit.cycle_bits, mit.per_drive_bits, mit.fixed_bits), (2.0 * (135.0 + 135.0), 270.0, 0.0));
         assert_eq!(mit.drives_that_fit(), 3, "1000 bits / 270");
         // ODrive: a 4-byte Set_Input_Torque and 8-byte estimates every 1 ms, an
         // 8-byte heartbeat every 10 ms, per axis.
-        let od = BusLoad::of(&shipped("odrive-arm.toml"));
+        let od = BusLoad::of(&shipped("odrive-arm.toml").protocol_inputs());
         let per = 95.0 + 135.0 + 135.0 / 10.0;
         assert!((od.cycle_bits - 2.0 * per).abs() < 1e-9 && (od.per_drive_bits - per).abs() < 1e-9, "{od:?}");
         assert_eq!(od.drives_that_fit(), 4, "1000 bits / 243.5");
         // CiA 402: SYNC, a 4-byte RPDO and an 8-byte TPDO per drive, 1-byte
         // heartbeats every 100 ms per drive and every 50 ms from the gateway.
-        let cia = BusLoad::of(&shipped("cicese-arm.toml"));
+        let cia = BusLoad::of(&shipped("cicese-arm.toml").protocol_inputs());
         let per = 95.0 + 135.0 + 65.0 / 100.0;
         assert!((cia.per_drive_bits - per).abs() < 1e-9, "{cia:?}");
         assert!((cia.fixed_bits - (55.0 + 65.0 / 50.0)).abs() < 1e-9, "{cia:?}");

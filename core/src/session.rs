@@ -293,7 +293,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
         let period = Duration::from_secs_f64(setup.period);
         Ok(Session {
             bus,
-            drives: (protocol.build)(setup, t0)?,
+            drives: (protocol.build)(&setup.protocol_inputs(), t0)?,
             ctrl,
             sup: Supervisor::new(
                 setup.limits,

@@ -5,11 +5,10 @@
 //! replayed log shows what the live view showed; the report draws its picture
 //! of the scene from the same messages.
 
-use crate::config::Setup;
 use crate::control::contour::{Contour, ContourConfig};
 use crate::record::ControlRecord;
 use crate::trial_clock::TrialStart;
-use arm::Vec2;
+use arm::{ArmParams, Vec2};
 use live::arm_view::{self, colors, Links, Trail};
 use live::foxglove::{FrameTransforms, SceneUpdate};
 
@@ -40,20 +39,19 @@ pub struct ArmView {
 }
 
 impl ArmView {
-    /// The view of `setup`'s arm and contour.
-    pub fn of(setup: &Setup) -> ArmView {
-        let outline: Vec<[f64; 2]> =
-            setup.contour.get().polyline(CONTOUR_SEGMENTS).iter().map(|p| [p.x, p.y]).collect();
+    /// The view of an arm and the contour it follows.
+    pub fn of(arm: &ArmParams, contour: &ContourConfig) -> ArmView {
+        let outline: Vec<[f64; 2]> = contour.get().polyline(CONTOUR_SEGMENTS).iter().map(|p| [p.x, p.y]).collect();
         let extent = |k: usize| {
             let (lo, hi) = outline.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p[k]), hi.max(p[k])));
             (hi - lo).max(0.0)
         };
         let size = extent(0).max(extent(1));
-        let links = Links { l1: setup.arm.l1, l2: setup.arm.l2 };
+        let links = Links { l1: arm.l1, l2: arm.l2 };
         let spacing = if size > 0.0 { size / 10.0 } else { 0.05 * (links.l1 + links.l2) };
         ArmView {
             links,
-            contour: setup.contour.clone(),
+            contour: contour.clone(),
             outline,
             spacing,
             trail: Trail::new(TRAIL_SECONDS, TRAIL_SPACING),
@@ -132,7 +130,7 @@ mod tests {
     #[test]
     fn the_scene_draws_the_contour_the_set_up_gives() {
         let setup = crate::config::Setup::embedded_default();
-        let mut view = ArmView::of(&setup);
+        let mut view = ArmView::of(&setup.arm, &setup.contour);
         let q = [1.0471975511965976, 1.7453292519943295];
         let y = arm::forward(&setup.arm, &arm::Vec2::new(q[0], q[1]));
         let r = record(q, [y.x, y.y]);

@@ -53,7 +53,7 @@ pub fn run(data: &[u8]) {
     let basis = setup.as_ref().map(|s| gateway::report::summary::Basis {
         bitrate: s.bus.bitrate,
         period: s.period,
-        cycle_start_id: gateway::protocols::cycle_start_id(s),
+        cycle_start_id: gateway::protocols::cycle_start_id(&s.protocol_inputs()),
     });
     let s = gateway::report::summarize(&log, "fuzz.mcap", None, basis, setup.as_ref().map(|s| s.contour.get()));
     let _ = format!("{s:?}");

@@ -183,11 +183,11 @@ impl EmulatedSetup {
         let s = &self.setup;
         let (timeout, what) = match s.bus.protocol.as_str() {
             "odrive" => {
-                let (t, _) = protocols::odrive_parts(s).ok()?;
+                let (t, _) = protocols::odrive_parts(&s.protocol_inputs()).ok()?;
                 (t.watchdog_timeout_ms as f64, "the axes' watchdog protocol.odrive.watchdog_timeout_ms")
             }
             "mit" => {
-                let (t, _) = protocols::mit_parts(s).ok()?;
+                let (t, _) = protocols::mit_parts(&s.protocol_inputs()).ok()?;
                 (t.drive_can_timeout_ms as f64, "the motors' CAN timeout protocol.mit.drive_can_timeout_ms")
             }
             _ => {
@@ -241,11 +241,11 @@ impl EmulatedSetup {
         let s = &self.setup;
         match s.bus.protocol.as_str() {
             "odrive" => {
-                let (settings, axes) = protocols::odrive_parts(s).expect("a checked set-up");
+                let (settings, axes) = protocols::odrive_parts(&s.protocol_inputs()).expect("a checked set-up");
                 DriveModels::Odrive(OdriveDrives { settings, axes: [axes[0], axes[1]] })
             }
             "mit" => {
-                let (settings, drives) = protocols::mit_parts(s).expect("a checked set-up");
+                let (settings, drives) = protocols::mit_parts(&s.protocol_inputs()).expect("a checked set-up");
                 let can_timeout_ms = self.sim.sim.mit_can_timeout_ms;
                 DriveModels::Mit(MitDrives { settings, drives: [drives[0].clone(), drives[1].clone()], can_timeout_ms })
             }
@@ -270,7 +270,7 @@ impl EmulatedSetup {
         if s.bus.protocol != "mit" {
             return None;
         }
-        let (settings, _) = protocols::mit_parts(s).ok()?;
+        let (settings, _) = protocols::mit_parts(&s.protocol_inputs()).ok()?;
         let emulated = self.sim.sim.mit_can_timeout_ms;
         (settings.drive_can_timeout_ms != emulated).then(|| Problem {
             field: "protocol.mit.drive_can_timeout_ms".into(),

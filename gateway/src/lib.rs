@@ -11,7 +11,14 @@
 //! - `review` (its figures with the `review` feature): the log reader, metrics,
 //!   report, identification, replay.
 
-pub use gateway_core::{bus_faults, config, control, protocols, record, rt, safety, session, sinks, trial_clock, view};
+pub use gateway_core::{bus_faults, config, protocols, record, rt, safety, session, sinks, trial_clock, view};
+
+/// The controllers, with the composed set-up's way of building one
+/// (`FromSetup`, from `config`; the controllers themselves take only their inputs).
+pub mod control {
+    pub use gateway_core::config::FromSetup;
+    pub use gateway_core::control::*;
+}
 pub use review::{identify, metrics};
 #[cfg(feature = "review")]
 pub use review::{replay, report};

@@ -769,7 +769,7 @@ fn check_config(a: CheckConfigArgs) -> Result<(), String> {
         );
     }
     if let Some(p) = gateway::protocols::find(&setup.bus.protocol) {
-        for line in (p.describe)(&setup) {
+        for line in (p.describe)(&setup.protocol_inputs()) {
             println!("  {line}");
         }
     }

@@ -8,7 +8,6 @@ use crate::log::{read_log_with, LogStats, Logger, Sink, StopReason};
 use crate::metrics::{contouring, ContouringSummary};
 use crate::rt::Pacing;
 use crate::session::{Outcome, Session};
-use crate::sinks::TrialInfo;
 use drivers::bus::iface;
 use drivers::bus::Bus;
 use schemars::JsonSchema;
@@ -230,7 +229,7 @@ fn stop_child(mut child: Child) -> String {
 /// The sinks a trial's records go to (see [`crate::sinks`]).
 pub fn sinks<R: Serialize + JsonSchema + Send + 'static>(spec: &TrialSpec) -> Result<Vec<Box<dyn Sink<R>>>, String> {
     let metadata = metadata(spec);
-    crate::sinks::for_trial(&TrialInfo { log_path: &spec.log_path, metadata: &metadata, setup: &spec.setup })
+    crate::sinks::for_trial(&spec.setup.trial_info(&spec.log_path, &metadata))
 }
 
 fn loop_thread<B: Bus + Send + 'static, C: Controller>(
@@ -255,7 +254,7 @@ pub fn run_trial(
     stop: Arc<AtomicBool>,
     mut on_progress: impl FnMut(u64),
 ) -> Result<TrialResult, String> {
-    spec.controller.with(&spec.setup, Trial { spec, stop, on_progress: &mut on_progress })
+    spec.controller.with(&spec.setup.control_inputs(), Trial { spec, stop, on_progress: &mut on_progress })
 }
 
 /// [`run_trial`] for the concrete controller type.

@@ -789,7 +789,7 @@ fn the_foot_from_a_hint_is_the_full_searchs_foot() {
             let mut setup = e.setup.clone();
             setup.control.delay_compensation = delay;
             for kind in ControllerKind::ALL {
-                let ys = kind.with(&setup, Tips { setup: &setup, plant: &e.sim.plant });
+                let ys = kind.with(&setup.control_inputs(), Tips { setup: &setup, plant: &e.sim.plant });
                 assert!(ys.len() > 9000, "{path} {}: {} cycles", kind.name(), ys.len());
                 // Each tip and the tip a period ahead at the same velocity, as the
                 // delay compensation's predicted search and its measured one alternate.

@@ -151,7 +151,7 @@ fn odrive_trials_converge_deterministically_with_the_wires_torque_logged() {
 fn mit_trials_converge_deterministically_with_the_wires_torque_logged() {
     // The set-up's model table and directions are the ones `mit_wire` assumes.
     let e = EmulatedSetup::load(std::path::Path::new(MIT)).unwrap();
-    let (settings, drives) = gateway::protocols::mit_parts(&e.setup).unwrap();
+    let (settings, drives) = gateway::protocols::mit_parts(&e.setup.protocol_inputs()).unwrap();
     for (j, model) in ["AK80-9", "AK60-6"].into_iter().enumerate() {
         assert_eq!((drives[j].model.as_str(), drives[j].direction), (model, 1));
         assert_eq!(settings.models[model], ModelRanges::cubemars(model).unwrap());

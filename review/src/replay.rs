@@ -41,7 +41,7 @@ pub struct Replay {
 
 /// Replay `records` through `kind` built for `setup`.
 pub fn replay(records: &[LoggedControl], setup: &Setup, kind: ControllerKind) -> Replay {
-    kind.with(setup, Run { records, torque_max: setup.limits.torque_max })
+    kind.with(&setup.control_inputs(), Run { records, torque_max: setup.limits.torque_max })
 }
 
 /// Replay the log's records with the controller and set-up it names (its
@@ -169,7 +169,7 @@ mod tests {
                     .collect()
             }
         }
-        ControllerKind::Dahl.with(setup, Make(setup, n))
+        ControllerKind::Dahl.with(&setup.control_inputs(), Make(setup, n))
     }
 
     #[test]

@@ -15,6 +15,6 @@ pub mod value;
 
 pub use common::{drive_problems, unread_problems, Common, DriveSpec};
 pub use edit::{with_overrides, with_strings};
-pub use problem::{read_config, ConfigError, Location, Problem};
+pub use problem::{check, read_config, ConfigError, Location, Problem};
 pub use spans::{location, Spans};
 pub use value::{read_as, Unread};

@@ -90,6 +90,14 @@ impl std::fmt::Display for ConfigError {
 impl std::error::Error for ConfigError {}
 
 /// The text of a config file, and its name for messages.
+/// Push `field`'s problem, if it has one: the shape of every range check (a
+/// field, and `Some(why)` when its value is out of range).
+pub fn check(bad: &mut impl FnMut(String, String), field: impl Into<String>, problem: Option<String>) {
+    if let Some(message) = problem {
+        bad(field.into(), message);
+    }
+}
+
 pub fn read_config(path: &Path) -> Result<(String, String), ConfigError> {
     let origin = path.display().to_string();
     let text =

@@ -3,11 +3,9 @@
 //! each can be read, tested and moved with what it uses and nothing that uses it.
 //! (Between crates, cargo refuses a cycle itself.)
 //!
-//! One circle is known and listed ([`KNOWN`]): the composed set-up (`config`) and
-//! the rooms that still take it whole (controllers through `FromSetup`, the
-//! protocol registry's `build`, the sinks' `TrialInfo`, the arm's view). The test
-//! fails on any other circle, and on the known one changing, so that its list is
-//! kept true as it shrinks.
+//! In the core, the composed set-up (`config`) uses every room and no room uses
+//! it: each takes its own inputs (`control::ControlInputs`,
+//! `protocols::ProtocolInputs`, `sinks::TrialInfo`, `view::ArmView::of`).
 //!
 //! Read from the sources: a module uses another when its code (test modules left
 //! out: a test may use anything; comments too: a doc link is no use) names
@@ -145,22 +143,13 @@ fn the_cycle_finder_finds_a_cycle() {
     assert_eq!(cycles(&g), vec![vec!["a".to_string(), "b".into(), "c".into()]]);
 }
 
-/// The circles known today: (crate, modules in it).
-const KNOWN: &[(&str, &[&str])] = &[("core", &["config", "control", "protocols", "sinks", "view"])];
-
 #[test]
-fn no_crate_has_an_import_circle_but_the_known_one() {
+fn no_crate_has_an_import_circle() {
     let mut found = Vec::new();
-    let mut seen = Vec::new();
     for k in CRATES {
         let g = graph(k);
         assert!(g.len() > 1 || *k == "arm", "{k}: no modules found");
         for c in cycles(&g) {
-            if KNOWN.iter().any(|(kk, ms)| kk == k && ms.iter().copied().eq(c.iter().map(String::as_str))) {
-                println!("known circle in {k}: {}", c.join(", "));
-                seen.push(*k);
-                continue;
-            }
             let edges: Vec<String> = c
                 .iter()
                 .flat_map(|m| g[m].iter().filter(|u| c.contains(u)).map(move |u| format!("{m} → {u}")))
@@ -169,5 +158,4 @@ fn no_crate_has_an_import_circle_but_the_known_one() {
         }
     }
     assert!(found.is_empty(), "import circles:\n  {}", found.join("\n  "));
-    assert_eq!(seen.len(), KNOWN.len(), "a known circle is gone: take it off KNOWN");
 }

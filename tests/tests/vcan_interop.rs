@@ -128,7 +128,7 @@ fn the_mit_driver_drives_independent_motors() {
     assert_eq!(line.trim(), "ready", "mit_motors.py: {line}");
 
     let setup = gateway::config::Setup::load(&repo_root().join("config/mit-ak80-arm.toml")).unwrap();
-    let (settings, drives) = gateway::protocols::mit_parts(&setup).unwrap();
+    let (settings, drives) = gateway::protocols::mit_parts(&setup.protocol_inputs()).unwrap();
     let period = drivers::time::Duration::from_millis(1);
     let clock = Clock::wall();
     let mit = drivers::mit::Mit::new(&settings, &drives, period, 5, clock.now()).unwrap();

@@ -26,8 +26,7 @@ use super::contour::{Contour, ContourConfig, FootHint};
 use super::delay;
 use super::field_loop::{diag, differenced, Gains, KV_MAX, RATE_MIN, RATE_PERIODS};
 use super::trajectory::{ContourTrajectory, Desired, Plan};
-use super::{Controller, FromSetup, Measurement, Output, StepError};
-use crate::config::Setup;
+use super::{ControlInputs, Controller, FromInputs, Measurement, Output, StepError};
 use arm::range::{above, sig, within};
 use arm::{ArmParams, DahlParams, Vec2};
 use schemars::JsonSchema;
@@ -120,16 +119,17 @@ pub struct Baseline {
 }
 
 impl Baseline {
-    /// The baseline of `setup`: its arm, estimates, contour, period and options.
-    pub fn of(setup: &Setup) -> Baseline {
+    /// The baseline of a set-up's `inputs`: its arm, estimates, contour, period and
+    /// options.
+    pub fn of(inputs: &ControlInputs<'_>) -> Baseline {
         Baseline {
-            arm: setup.arm,
-            friction: setup.control.friction,
-            gains: setup.control.baseline_gains(),
-            contour: setup.contour.clone(),
-            trajectory: ContourTrajectory::new(&setup.contour),
-            period: setup.period,
-            delay_compensation: setup.control.delay_compensation,
+            arm: *inputs.arm,
+            friction: inputs.control.friction,
+            gains: inputs.control.baseline_gains(),
+            contour: inputs.contour.clone(),
+            trajectory: ContourTrajectory::new(inputs.contour),
+            period: inputs.period,
+            delay_compensation: inputs.control.delay_compensation,
         }
     }
 }
@@ -236,9 +236,9 @@ impl<F: Compensation> BaselineController<F> {
     }
 }
 
-impl<F: Compensation> FromSetup for BaselineController<F> {
-    fn from_setup(setup: &Setup) -> Self {
-        BaselineController::new(Baseline::of(setup))
+impl<F: Compensation> FromInputs for BaselineController<F> {
+    fn from_inputs(inputs: &ControlInputs<'_>) -> Self {
+        BaselineController::new(Baseline::of(inputs))
     }
 }
 
@@ -311,6 +311,7 @@ impl<F: Compensation> Controller for BaselineController<F> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::{FromSetup, Setup};
     use crate::control::baseline_dahl::BaselineDahl;
     use crate::control::baseline_viscous::BaselineViscous;
 

@@ -12,8 +12,7 @@
 
 use super::contour::{Contour, ContourConfig, FootHint};
 use super::delay::{self, Predictor};
-use super::{Controller, FromSetup, Measurement, Output, StepError};
-use crate::config::Setup;
+use super::{ControlInputs, Controller, FromInputs, Measurement, Output, StepError};
 use arm::range::{above, sig, within};
 use arm::{ArmParams, DahlParams, Mat2, Vec2};
 use schemars::JsonSchema;
@@ -391,9 +390,9 @@ impl<I: InnerLoop> FieldController<I> {
     }
 }
 
-impl<I: InnerLoop> FromSetup for FieldController<I> {
-    fn from_setup(setup: &Setup) -> Self {
-        FieldController::new(setup.field_loop())
+impl<I: InnerLoop> FromInputs for FieldController<I> {
+    fn from_inputs(inputs: &ControlInputs<'_>) -> Self {
+        FieldController::new(inputs.field_loop())
     }
 }
 

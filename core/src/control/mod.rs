@@ -22,8 +22,8 @@ pub mod field_loop;
 pub mod stability;
 pub mod trajectory;
 
-use crate::config::Setup;
 use arm::Vec2;
+use arm::{ArmParams, DahlParams};
 use schemars::JsonSchema;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -88,10 +88,79 @@ pub trait Controller: Send + 'static {
     fn step(&mut self, m: &Measurement) -> Result<Output<Self::Record>, StepError>;
 }
 
-/// How a controller is made from a set-up.
-pub trait FromSetup {
-    /// The controller for `setup`, at rest before the first measurement.
-    fn from_setup(setup: &Setup) -> Self;
+/// `[control]`: what the controller uses.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSection {
+    /// K, Ki, Kv.
+    pub gains: Gains,
+    /// The controller's friction estimates (Fv, fC, Σ0), not the plant's truth.
+    pub friction: DahlParams,
+    /// Step every controller on the state predicted one period ahead, when its
+    /// torque acts (`control::delay`). Off by default: the paper's loop as printed.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub delay_compensation: bool,
+    /// Conditional integration in the velocity-field loops: ρ and ξ hold while
+    /// the torque saturates (`control::FieldLoop::integrator_clamp`). Off by
+    /// default: the paper's loop as printed.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub anti_windup: bool,
+    /// Which sample's position (10) sets against the field's integral: `"current"`
+    /// (the default) or `"previous"` (`control::OuterLoopSample`).
+    #[serde(default, skip_serializing_if = "OuterLoopSample::is_current")]
+    pub outer_loop_sample: OuterLoopSample,
+    /// `[control.baseline]`: the trajectory baseline's gains; without the table,
+    /// the field loop's rates ([`BaselineGains::matching`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baseline: Option<BaselineGains>,
+}
+
+impl ControlSection {
+    /// The trajectory baseline's gains: `[control.baseline]`, or the field loop's rates.
+    pub fn baseline_gains(&self) -> BaselineGains {
+        self.baseline.unwrap_or_else(|| BaselineGains::matching(&self.gains))
+    }
+}
+
+/// The parts of a set-up a controller is built from: its own section, the arm's
+/// model, the contour, the period, and the torque limits (for anti-windup). The
+/// composed set-up hands these over (`config::Setup::control_inputs`); a
+/// controller never sees the set-up whole.
+#[derive(Debug, Clone, Copy)]
+pub struct ControlInputs<'a> {
+    /// The arm's model (the controller's, the plant's truth being elsewhere).
+    pub arm: &'a ArmParams,
+    /// Control period T, s.
+    pub period: f64,
+    /// `[control]`.
+    pub control: &'a ControlSection,
+    /// The contour to follow.
+    pub contour: &'a ContourConfig,
+    /// Torque limits, N·m.
+    pub torque_max: [f64; 2],
+}
+
+impl ControlInputs<'_> {
+    /// The velocity-field loop of these inputs, (9)–(10).
+    pub fn field_loop(&self) -> FieldLoop {
+        let c = self.control;
+        FieldLoop {
+            arm: *self.arm,
+            friction: c.friction,
+            gains: c.gains,
+            contour: self.contour.clone(),
+            period: self.period,
+            outer_loop_sample: c.outer_loop_sample,
+            delay_compensation: c.delay_compensation,
+            integrator_clamp: c.anti_windup.then_some(self.torque_max),
+        }
+    }
+}
+
+/// How a controller is made from the parts of a set-up it reads.
+pub trait FromInputs {
+    /// The controller for `inputs`, at rest before the first measurement.
+    fn from_inputs(inputs: &ControlInputs<'_>) -> Self;
 }
 
 /// Something to do with a controller whose type is chosen at run time (a trial
@@ -132,10 +201,10 @@ macro_rules! controllers {
                 ControllerKind::ALL.iter().copied().find(|k| k.name() == name)
             }
 
-            /// Build it for `setup` and hand it to `w`.
-            pub fn with<W: WithController>(self, setup: &Setup, w: W) -> W::Out {
+            /// Build it from `inputs` and hand it to `w`.
+            pub fn with<W: WithController>(self, inputs: &ControlInputs<'_>, w: W) -> W::Out {
                 match self {
-                    $(ControllerKind::$variant => w.run(<$module::$ty as FromSetup>::from_setup(setup)),)*
+                    $(ControllerKind::$variant => w.run(<$module::$ty as FromInputs>::from_inputs(inputs)),)*
                 }
             }
         }

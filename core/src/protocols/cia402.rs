@@ -4,12 +4,12 @@
 //! section (the master's [`BusConfig`], the joints' [`JointUnits`], the drives'
 //! profiles) and a small [`Context`] of the rest of the set-up, never the set-up.
 
-use crate::config::{check, Problem};
 use arm::range::{sig, within};
 use drivers::master::plan::{RPDO1_MAP, TPDO1_MAP};
 use drivers::master::BusConfig;
 use drivers::profile::Profile;
 use drivers::units::{JointUnits, COUNTS_PER_REV};
+use setup::{check, Problem};
 
 /// What the CiA 402 checks need of the rest of the set-up.
 #[derive(Debug, Clone, PartialEq)]

@@ -209,9 +209,9 @@ impl<R: Serialize + JsonSchema + Send + 'static> TrialSink<R> for LiveSink<R> {
     fn for_trial(t: &TrialInfo<'_>) -> Result<Option<Self>, String> {
         let Some(v) = t.settings("live") else { return Ok(None) };
         let s: LiveSettings = v.clone().try_into().map_err(|e| format!("[sinks.live]: {e}"))?;
-        let every = s.rate_hz.every(t.setup.period)?;
+        let every = s.rate_hz.every(t.period)?;
         // /scene on cycles that also carry /tf, at most SCENE_HZ.
-        let scene_min = (1.0 / (SCENE_HZ * t.setup.period)).ceil() as u64;
+        let scene_min = (1.0 / (SCENE_HZ * t.period)).ceil() as u64;
         let scene_every = scene_min.div_ceil(every).max(1) * every;
         let server = server_for(&s)?;
         let schemas = [
@@ -227,7 +227,7 @@ impl<R: Serialize + JsonSchema + Send + 'static> TrialSink<R> for LiveSink<R> {
             channels,
             every,
             scene_every,
-            view: ArmView::of(t.setup),
+            view: ArmView::of(t.arm, t.contour),
             start: TrialStart::default(),
             buf: Vec::with_capacity(4096),
             record: PhantomData,

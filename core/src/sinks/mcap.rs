@@ -136,7 +136,7 @@ impl<R> super::SinkSettings for McapSink<R> {}
 impl<R: Serialize + JsonSchema + Send + 'static> TrialSink<R> for McapSink<R> {
     /// Every trial writes its log.
     fn for_trial(t: &TrialInfo<'_>) -> Result<Option<Self>, String> {
-        McapSink::create(t.log_path, t.metadata, Some(crate::view::ArmView::of(t.setup))).map(Some)
+        McapSink::create(t.log_path, t.metadata, Some(crate::view::ArmView::of(t.arm, t.contour))).map(Some)
     }
 }
 

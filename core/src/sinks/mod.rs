@@ -12,7 +12,6 @@ pub mod logger;
 
 pub use logger::{LogStats, Logger};
 
-use crate::config::Setup;
 use crate::log::LogItem;
 use schemars::JsonSchema;
 use serde::Serialize;
@@ -53,15 +52,21 @@ pub struct TrialInfo<'a> {
     pub log_path: &'a Path,
     /// The `trial` metadata: config, controller, versions.
     pub metadata: &'a BTreeMap<String, String>,
-    /// The set-up; a sink's own settings are its `[sinks.<name>]` table
+    /// The control period, s.
+    pub period: f64,
+    /// The arm and the contour, for the sinks that draw the scene.
+    pub arm: &'a arm::ArmParams,
+    /// The contour the arm follows.
+    pub contour: &'a crate::control::contour::ContourConfig,
+    /// The set-up's `[sinks.*]` tables: a sink's own settings
     /// ([`TrialInfo::settings`]).
-    pub setup: &'a Setup,
+    pub sinks: &'a BTreeMap<String, toml::Value>,
 }
 
 impl TrialInfo<'_> {
     /// The `[sinks.<name>]` table of the set-up, if it has one.
     pub fn settings(&self, name: &str) -> Option<&toml::Value> {
-        self.setup.sinks.get(name)
+        self.sinks.get(name)
     }
 }
 

@@ -71,7 +71,7 @@ pub fn run_loop(
         drives: Drives::InProcess,
         realtime: false,
     };
-    kind.with(&setup.setup, Loop { spec: &spec, emulated: setup, keep, stop })
+    kind.with(&setup.setup.control_inputs(), Loop { spec: &spec, emulated: setup, keep, stop })
 }
 
 struct Loop<'a> {

@@ -122,7 +122,7 @@ pub fn review(log: &TrialLog, file: &str, steady_from: Option<f64>) -> Reviewed 
     let basis = setup.as_ref().map(|s| Basis {
         bitrate: s.bus.bitrate,
         period: s.period,
-        cycle_start_id: gateway_core::protocols::cycle_start_id(s),
+        cycle_start_id: gateway_core::protocols::cycle_start_id(&s.protocol_inputs()),
     });
     let mut summary = summarize_with_arm(
         log,

@@ -717,7 +717,7 @@ mod tests {
     /// arc to angles `q`, as the log carries it, and the last record.
     fn snapshot(q: [f64; 2], seconds: f64) -> (Setup, SceneSnapshot, ControlRecord<()>) {
         let setup = Setup::embedded_default();
-        let mut view = ArmView::of(&setup);
+        let mut view = ArmView::of(&setup.arm, &setup.contour);
         let mut r = ControlRecord::<()>::default();
         let n = (seconds * 1000.0) as u64;
         for k in 0..=n {
@@ -858,7 +858,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("gateway-scene-report-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         for (name, with_view) in [("with", true), ("without", false)] {
-            let view = with_view.then(|| ArmView::of(&setup));
+            let view = with_view.then(|| ArmView::of(&setup.arm, &setup.contour));
             let path = dir.join(format!("{name}.mcap"));
             let mut sink =
                 McapSink::<gateway_core::control::FieldLoopRecord>::create(&path, &Default::default(), view).unwrap();

@@ -72,14 +72,14 @@ fn bus_load_rows() {
             }
         };
         let p = gateway::protocols::find(&setup.bus.protocol).expect("a shipped protocol");
-        let frames: Vec<String> = (p.cycle_frames)(&setup)
+        let frames: Vec<String> = (p.cycle_frames)(&setup.protocol_inputs())
             .iter()
             .map(|f| {
                 let n = format!("{:.3}", f.per_cycle);
                 format!("{} × {} ({} B)", n.trim_end_matches('0').trim_end_matches('.'), f.what, f.len)
             })
             .collect();
-        let load = gateway::protocols::BusLoad::of(&setup);
+        let load = gateway::protocols::BusLoad::of(&setup.protocol_inputs());
         println!(
             "  {:<9} {:<20} {:<92} {:>5.0} {:>5.1} % {:>6}",
             p.name,
