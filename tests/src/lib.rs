@@ -87,6 +87,11 @@ pub const HIL_SLACK: [&str; 4] = ["--set", "bus.missing_reply_cycles=15", "--set
 /// stop itself is tested at its own budgets (`gateway/tests/time_faults.rs`).
 pub const REALTIME_SLACK: [&str; 2] = ["--set", "runtime.stall_budget_periods=50"];
 
+/// The benches' stall budget, periods: the most `check-config` allows (a second
+/// at 1 kHz). A bench measures the host's stalls, so its loop must ride them out
+/// (the stall stop is tested at its own budgets); `bench_system` prints it.
+pub const BENCH_STALL_BUDGET: u32 = 1000;
+
 /// The repository's root folder.
 pub fn repo_root() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

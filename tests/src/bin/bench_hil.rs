@@ -45,6 +45,8 @@ fn trial(cfg: &str, hil: bool, seconds: f64, out: &Path) -> Result<Vec<(String, 
         cmd.arg("--hil");
     }
     cmd.args(system_tests::HIL_SLACK);
+    // After the slack's own budget, so that this one holds: a bench rides stalls out.
+    cmd.args(["--set", &format!("runtime.stall_budget_periods={}", system_tests::BENCH_STALL_BUDGET)]);
     let o = cmd.output().map_err(|e| e.to_string())?;
     let mut rows = Vec::new();
     for name in ["dahl", "viscous"] {

@@ -120,6 +120,7 @@ use gateway::metrics::{median, quantile_of as pct};
 
 fn run_case(e: &EmulatedSetup, case: &Case, seconds: f64, rate: &str, f: &mut Figures) {
     let mut setup = e.setup.clone();
+    setup.runtime.stall_budget_periods = system_tests::BENCH_STALL_BUDGET;
     if case.viewers > 0 {
         let table =
             format!("addr = \"{ADDR}\"\nrate_hz = {}", if rate == "all" { "\"all\"".into() } else { rate.to_string() });

@@ -191,6 +191,10 @@ fn timed_loop<B: Bus + Send + 'static>(
     probe: bool,
 ) -> (Vec<TimingRecord>, Vec<StageTimes>, Vec<String>) {
     let (producer, mut consumer) = rtrb::RingBuffer::new(setup.runtime.ring_capacity);
+    // The bench measures stalls: its loop rides them out.
+    let mut setup = setup.clone();
+    setup.runtime.stall_budget_periods = system_tests::BENCH_STALL_BUDGET;
+    let setup = &setup;
     let mut session =
         Session::new(setup, DahlLoop::from_setup(setup), Pacing::Realtime, seconds, bus, producer).expect("session");
     let (stage_in, mut stage_out) = rtrb::RingBuffer::new(65536);
@@ -501,6 +505,7 @@ fn main() {
     let emulated = EmulatedSetup::embedded_default();
     let setup = &emulated.setup;
     let period_us = setup.period * 1e6;
+    println!("stall budget for the benches' loops: {} periods", system_tests::BENCH_STALL_BUDGET);
     println!("bench_system: {} (2 cores here: see BENCHMARKS.md)", chrono_free_date());
     if reply_wait_only {
         reply_wait_rows(&emulated, rounds, reply_seconds);
