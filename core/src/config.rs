@@ -27,9 +27,6 @@ use std::path::Path;
 
 pub use setup::{read_config, with_overrides, ConfigError, DriveSpec, Location, Problem};
 
-/// The CiA 402 protocol's name in `[bus] protocol`.
-pub const CIA402: &str = "cia402";
-
 /// The whole set-up.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -235,7 +232,7 @@ impl Setup {
         if !out.is_empty() {
             return out;
         }
-        let cia = self.bus.protocol == CIA402;
+        let cia = protocols::find(&self.bus.protocol).is_some_and(|p| p.canopen);
         self.joint_units.clear();
         for (i, d) in self.drives.iter().enumerate() {
             if cia {
@@ -244,7 +241,7 @@ impl Setup {
                     Err(p) => out.push(p),
                 }
             } else if d.profile.is_some() {
-                let message = format!("only CiA 402 drives have a profile, not {} ones", self.bus.protocol);
+                let message = format!("only CANopen (CiA 402) drives have a profile, not {} ones", self.bus.protocol);
                 out.push(Problem::new(format!("drives[{i}].profile"), message));
             }
         }

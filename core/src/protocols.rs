@@ -62,6 +62,10 @@ pub struct Protocol {
     /// The keys of `[bus]` it reads beyond every protocol's [`COMMON_BUS_KEYS`]; a
     /// set-up of another protocol that writes one is refused at that key.
     pub bus_keys: &'static [&'static str],
+    /// Its drives are CANopen nodes: each `[[drives]]` table is a drive's CiA 402
+    /// units with its profile (EDS/DCF), and an SDO scan (`gateway probe`) only
+    /// reads them. On another protocol's bus the scan's ids could be commands.
+    pub canopen: bool,
     /// The drives of a set-up.
     pub build: Build,
     /// What it refuses in a set-up whose values are each sane (its own timing, the
@@ -107,6 +111,7 @@ pub const PROTOCOLS: &[Protocol] = &[
     Protocol {
         name: "cia402",
         bus_keys: CANOPEN_BUS_KEYS,
+        canopen: true,
         build: |s, now| Ok(Box::new(Master::with_profiles(s.bus.clone(), &s.units, &s.profiles, period(s), now))),
         problems: cia402_problems,
         cycle_frames: cia402_frames,
@@ -116,6 +121,7 @@ pub const PROTOCOLS: &[Protocol] = &[
     Protocol {
         name: "odrive",
         bus_keys: &[],
+        canopen: false,
         build: |s, now| {
             let (settings, axes) = odrive_parts(s).map_err(|p| format!("{}: {}", p[0].field, p[0].message))?;
             Ok(Box::new(Odrive::new(&settings, &axes, period(s), s.bus.missing_reply_cycles, now)))
@@ -128,6 +134,7 @@ pub const PROTOCOLS: &[Protocol] = &[
     Protocol {
         name: "mit",
         bus_keys: &[],
+        canopen: false,
         build: |s, now| {
             let (settings, drives) = mit_parts(s).map_err(|p| format!("{}: {}", p[0].field, p[0].message))?;
             Ok(Box::new(Mit::new(&settings, &drives, period(s), s.bus.missing_reply_cycles, now)?))

@@ -87,7 +87,7 @@ impl EmulatedSetup {
         out.extend(self.torque_limit_problems());
         out.extend(self.disturbance_time_problems());
         out.extend(self.watchdog_problem());
-        out.extend(self.can_timeout_problem());
+        out.extend(self.agreement_problem());
         out
     }
 
@@ -181,19 +181,7 @@ impl EmulatedSetup {
     /// instead of the silent one (see `RuntimeConfig::lockstep_reply_timeout_ms`).
     fn watchdog_problem(&self) -> Option<Problem> {
         let s = &self.setup;
-        let (timeout, what) = match s.bus.protocol.as_str() {
-            "odrive" => {
-                let (t, _) = protocols::odrive_parts(&s.protocol_inputs()).ok()?;
-                (t.watchdog_timeout_ms as f64, "the axes' watchdog protocol.odrive.watchdog_timeout_ms")
-            }
-            "mit" => {
-                let (t, _) = protocols::mit_parts(&s.protocol_inputs()).ok()?;
-                (t.drive_can_timeout_ms as f64, "the motors' CAN timeout protocol.mit.drive_can_timeout_ms")
-            }
-            _ => {
-                (self.sim.sim.vendor_rpdo_watchdog_ms as f64, "the drive's vendor watchdog sim.vendor_rpdo_watchdog_ms")
-            }
-        };
+        let (timeout, what) = (self.emulated()?.watchdog)(self)?;
         let misses = s.bus.missing_reply_cycles.saturating_sub(1) as f64;
         let noticed = s.runtime.lockstep_reply_timeout_ms as f64 + misses * s.period * 1e3;
         (timeout > 0.0 && noticed >= timeout).then(|| Problem {
@@ -236,52 +224,102 @@ impl EmulatedSetup {
     }
 
     /// The emulated drives of the set-up's protocol (a checked set-up: its
-    /// protocol's tables read).
+    /// protocol's tables read, and a protocol the emulator has).
     fn drive_models(&self) -> DriveModels {
-        let s = &self.setup;
-        match s.bus.protocol.as_str() {
-            "odrive" => {
-                let (settings, axes) = protocols::odrive_parts(&s.protocol_inputs()).expect("a checked set-up");
-                DriveModels::Odrive(OdriveDrives { settings, axes: [axes[0], axes[1]] })
-            }
-            "mit" => {
-                let (settings, drives) = protocols::mit_parts(&s.protocol_inputs()).expect("a checked set-up");
-                let can_timeout_ms = self.sim.sim.mit_can_timeout_ms;
-                DriveModels::Mit(MitDrives { settings, drives: [drives[0].clone(), drives[1].clone()], can_timeout_ms })
-            }
-            _ => {
-                let u = s.units();
-                DriveModels::Cia402(CiaDrives {
-                    units: [u[0], u[1]],
-                    profiles: [s.profile(0).eds().clone(), s.profile(1).eds().clone()],
-                    vendor_rpdo_watchdog_syncs: self.sim.sim.vendor_rpdo_watchdog_syncs,
-                    vendor_rpdo_watchdog_ms: self.sim.sim.vendor_rpdo_watchdog_ms,
-                    sdo_reply_delay_ms: self.sim.sim.sdo_reply_delay_ms,
-                })
-            }
-        }
+        (self.emulated().expect("a checked set-up: a protocol the emulator has").models)(self)
     }
 
-    /// MIT-mode motors: the CAN timeout the gateway's set-up declares for the
-    /// motors must be the one the emulated firmware has, or the trial would report
-    /// a master-loss behaviour the drives do not have.
-    fn can_timeout_problem(&self) -> Option<Problem> {
-        let s = &self.setup;
-        if s.bus.protocol != "mit" {
-            return None;
-        }
-        let (settings, _) = protocols::mit_parts(&s.protocol_inputs()).ok()?;
-        let emulated = self.sim.sim.mit_can_timeout_ms;
-        (settings.drive_can_timeout_ms != emulated).then(|| Problem {
-            field: "protocol.mit.drive_can_timeout_ms".into(),
-            at: None,
-            message: format!(
-                "{} ms, but the emulated motors' firmware has sim.mit_can_timeout_ms = {emulated} ms: declare what the \
-                 motors have",
-                settings.drive_can_timeout_ms
-            ),
-        })
+    /// The set-up's protocol's entry in [`EMULATED`].
+    fn emulated(&self) -> Option<&'static EmulatedProtocol> {
+        EMULATED.iter().find(|p| p.name == self.setup.bus.protocol)
     }
+
+    /// What the gateway's and the emulator's sections must agree on, as the
+    /// protocol's entry in [`EMULATED`] says (MIT mode: the motors' CAN timeout).
+    fn agreement_problem(&self) -> Option<Problem> {
+        (self.emulated()?.problem)(self)
+    }
+}
+
+/// One protocol's emulated drives, as the gateway wires them: how a set-up's
+/// drives become the emulator's, the drives' own wall-clock timeout (which a
+/// lockstep wait must not outlast), and what the two halves of the set-up must
+/// agree on. One entry per protocol, beside the core's registry
+/// (`protocols::PROTOCOLS`) and the emulator's (`sim_drive`'s `fronts!`).
+struct EmulatedProtocol {
+    /// Its name in `[bus] protocol`.
+    name: &'static str,
+    /// The emulator's drives of a checked set-up.
+    models: fn(&EmulatedSetup) -> DriveModels,
+    /// The drives' own timeout on a silent master, ms, and its name (None: it
+    /// cannot be read, a problem named elsewhere).
+    watchdog: fn(&EmulatedSetup) -> Option<(f64, &'static str)>,
+    /// What the gateway's and the emulator's sections must agree on.
+    problem: fn(&EmulatedSetup) -> Option<Problem>,
+}
+
+/// Every protocol the emulator has.
+const EMULATED: &[EmulatedProtocol] = &[
+    EmulatedProtocol {
+        name: "cia402",
+        models: |e| {
+            let (s, sim) = (&e.setup, &e.sim.sim);
+            let u = s.units();
+            DriveModels::Cia402(CiaDrives {
+                units: [u[0], u[1]],
+                profiles: [s.profile(0).eds().clone(), s.profile(1).eds().clone()],
+                vendor_rpdo_watchdog_syncs: sim.vendor_rpdo_watchdog_syncs,
+                vendor_rpdo_watchdog_ms: sim.vendor_rpdo_watchdog_ms,
+                sdo_reply_delay_ms: sim.sdo_reply_delay_ms,
+            })
+        },
+        watchdog: |e| {
+            Some((e.sim.sim.vendor_rpdo_watchdog_ms as f64, "the drive's vendor watchdog sim.vendor_rpdo_watchdog_ms"))
+        },
+        problem: |_| None,
+    },
+    EmulatedProtocol {
+        name: "odrive",
+        models: |e| {
+            let (settings, axes) = protocols::odrive_parts(&e.setup.protocol_inputs()).expect("a checked set-up");
+            DriveModels::Odrive(OdriveDrives { settings, axes: [axes[0], axes[1]] })
+        },
+        watchdog: |e| {
+            let (t, _) = protocols::odrive_parts(&e.setup.protocol_inputs()).ok()?;
+            Some((t.watchdog_timeout_ms as f64, "the axes' watchdog protocol.odrive.watchdog_timeout_ms"))
+        },
+        problem: |_| None,
+    },
+    EmulatedProtocol {
+        name: "mit",
+        models: |e| {
+            let (settings, drives) = protocols::mit_parts(&e.setup.protocol_inputs()).expect("a checked set-up");
+            let can_timeout_ms = e.sim.sim.mit_can_timeout_ms;
+            DriveModels::Mit(MitDrives { settings, drives: [drives[0].clone(), drives[1].clone()], can_timeout_ms })
+        },
+        watchdog: |e| {
+            let (t, _) = protocols::mit_parts(&e.setup.protocol_inputs()).ok()?;
+            Some((t.drive_can_timeout_ms as f64, "the motors' CAN timeout protocol.mit.drive_can_timeout_ms"))
+        },
+        problem: mit_can_timeout_problem,
+    },
+];
+
+/// MIT-mode motors: the CAN timeout the gateway's set-up declares for the motors
+/// must be the one the emulated firmware has, or the trial would report a
+/// master-loss behaviour the drives do not have.
+fn mit_can_timeout_problem(e: &EmulatedSetup) -> Option<Problem> {
+    let (settings, _) = protocols::mit_parts(&e.setup.protocol_inputs()).ok()?;
+    let emulated = e.sim.sim.mit_can_timeout_ms;
+    (settings.drive_can_timeout_ms != emulated).then(|| Problem {
+        field: "protocol.mit.drive_can_timeout_ms".into(),
+        at: None,
+        message: format!(
+            "{} ms, but the emulated motors' firmware has sim.mit_can_timeout_ms = {emulated} ms: declare what the \
+             motors have",
+            settings.drive_can_timeout_ms
+        ),
+    })
 }
 
 /// What an in-process closed loop produced.

@@ -185,7 +185,8 @@ pub fn configured(drives: &[JointUnits], nodes: &[NodeReport]) -> Vec<Configured
 /// could not run.
 pub fn run(a: ProbeArgs) -> Result<(), String> {
     let setup = a.config.as_deref().map(Setup::load).transpose().map_err(|e| e.to_string())?;
-    if let Some(s) = setup.as_ref().filter(|s| s.bus.protocol != crate::config::CIA402) {
+    let canopen = |s: &Setup| crate::protocols::find(&s.bus.protocol).is_some_and(|p| p.canopen);
+    if let Some(s) = setup.as_ref().filter(|s| !canopen(s)) {
         // The scan's SDO uploads go to 0x601–0x67F: on a bus of ODrive axes those
         // ids are commands to nodes 48–51 (id = node << 5 | cmd), and MIT-mode
         // motors answer any frame on their id. Read-only on CANopen is not

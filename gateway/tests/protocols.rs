@@ -460,7 +460,7 @@ fn a_profile_on_a_drive_of_another_protocol_is_refused() {
         let t = text(path);
         assert_eq!(t.matches("\nnode = 2\n").count(), 1);
         let t = t.replace("\nnode = 2\n", "\nnode = 2\nprofile = \"generic\"\n");
-        let want = format!("only CiA 402 drives have a profile, not {} ones", protocol(path));
+        let want = format!("only CANopen (CiA 402) drives have a profile, not {} ones", protocol(path));
         for p in [problems(Setup::parse(&t, path)), problems(EmulatedSetup::parse(&t, path))] {
             assert!(has(&p, "drives[1].profile", &want), "{path}: {p:?}");
         }
