@@ -23,6 +23,14 @@ use std::sync::atomic::{AtomicBool, AtomicU64};
 
 type Record = gateway::control::FieldLoopRecord;
 
+/// One real-time trial at a time: two at once on a 2-core machine would stall
+/// each other, which is what some of these tests look for.
+static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    REAL_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("gw-timefaults-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -60,16 +68,17 @@ fn stop_event(log: &TrialLog) -> Option<StopReason> {
     log.stop_reason()
 }
 
-/// A 1 s real-time Dahl trial stalled for `ms` after about 0.3 s of control;
-/// `budget` periods allowed.
+/// A 1 s real-time Dahl trial stalled for `ms` about half-way (the gateway sends
+/// three frames a cycle); `budget` periods allowed.
 fn stalled(ms: u64, budget: u32) -> (Outcome, u64) {
+    let _one = one_at_a_time();
     let mut e = EmulatedSetup::embedded_default();
     e.setup.runtime.stall_budget_periods = budget;
     let (producer, _consumer) = rtrb::RingBuffer::new(1 << 20);
-    // Set-up and enable take well under 2000 frames; a cycle sends 3.
+    // Set-up and enable take a few dozen frames; a cycle sends 3.
     let bus = Stalling {
         inner: DirectBus::new(e.emulator_config()),
-        after: 3000,
+        after: 1500,
         sent: 0,
         stall: std::time::Duration::from_millis(ms),
     };
@@ -85,6 +94,11 @@ fn a_stall_beyond_its_budget_ends_in_the_safe_stop_named_with_its_length() {
     for ms in [50u64, 500] {
         let (outcome, _) = stalled(ms, 20);
         match outcome.reason {
+            // Past the drives' heartbeat timeout (300 ms) their own master-loss
+            // reaction may come first: EMCY 0x8130 in the same cycle.
+            StopReason::DriveFault { detail, .. } if ms > 300 && format!("{detail:?}").contains("33072") => {
+                println!("{ms} ms stall: the drives' heartbeat timeout named it first ({detail:?})");
+            }
             // The periods missed: the stall's length, give or take the cycle it hit.
             StopReason::Stalled { periods } => {
                 assert!(periods + 2 >= ms && periods <= ms + 20, "{ms} ms stall: {periods} periods");
@@ -96,7 +110,7 @@ fn a_stall_beyond_its_budget_ends_in_the_safe_stop_named_with_its_length() {
             r => panic!("{ms} ms stall: stopped for {r:?}"),
         }
         assert!(outcome.stopped_cleanly, "{ms} ms stall: the drives did not confirm the stop");
-        assert!(outcome.control_cycles < 1000, "{ms} ms stall: the trial ran on");
+        assert!(outcome.control_cycles < 600, "{ms} ms stall: the trial ran on: {outcome:?}");
     }
 }
 
@@ -172,8 +186,11 @@ impl<R> Sink<R> for Slow {
 
 /// A real-time trial of `seconds` through a small ring to a starved logger.
 fn starved(policy: LogLossPolicy, seconds: f64, dir: &std::path::Path) -> (Outcome, TrialLog) {
+    let _one = one_at_a_time();
     let mut e = EmulatedSetup::embedded_default();
     e.setup.runtime.on_log_loss = policy;
+    // The subject is the logger, not the host's stalls: the longest budget.
+    e.setup.runtime.stall_budget_periods = 1000;
     let spec = spec(&e, dir, seconds);
     let mut sinks = gateway::run::sinks::<Record>(&spec).unwrap();
     sinks.push(Box::new(Slow(std::time::Duration::from_millis(3))));
