@@ -822,7 +822,7 @@ impl<B: Bus, C: Controller> Session<B, C> {
             self.begin_stop(StopReason::Signal);
         }
         self.supervise_deadlines(wake);
-        if self.on_log_loss == LogLossPolicy::Stop && self.loss.total() > 0 {
+        if self.on_log_loss == LogLossPolicy::Stop && self.drops > 0 {
             self.begin_stop(StopReason::LogLost);
         }
         if self.stop_after.is_some_and(|last| self.drives.cycle() >= last) {

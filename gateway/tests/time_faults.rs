@@ -230,3 +230,38 @@ fn a_starved_logger_stops_the_trial_when_the_set_up_says_so() {
     assert!(log.complete);
     assert!(outcome.control_cycles < 1000);
 }
+
+#[test]
+fn a_trial_is_complete_only_with_its_whole_log() {
+    // The verdict `gateway trial` and `run` print and exit with: a completed stop
+    // and a whole log. Lost records, a failed sink or a log that does not read back
+    // complete each make it incomplete, and say why.
+    let dir = tmp("verdict");
+    let (outcome, _) = starved(LogLossPolicy::Mark, 0.5, &dir);
+    assert!(outcome.log_loss.total() > 0);
+    let mut r = gateway::run::TrialResult {
+        log_path: dir.join("dahl.mcap"),
+        outcome: Outcome { log_loss: Default::default(), ring_drops: 0, ..outcome.clone() },
+        log_stats: Default::default(),
+        contouring: None,
+        records: 0,
+        wall: 0.0,
+        warnings: Vec::new(),
+        emulator: None,
+        log_state: gateway::log::LogState::Complete,
+    };
+    assert!(r.complete() && r.log_problems().is_empty(), "{:?}", r.log_problems());
+    r.outcome = outcome.clone();
+    assert!(!r.complete());
+    let why = r.log_problems().join("; ");
+    assert!(
+        why.contains(&format!("the log lost {} records", outcome.log_loss.total())) && why.contains("/control"),
+        "{why}"
+    );
+    r.outcome.log_loss = Default::default();
+    r.log_stats.sink_errors.push("mcap: disk full".into());
+    assert!(!r.complete() && r.log_problems()[0].contains("a sink failed: mcap: disk full"));
+    r.log_stats.sink_errors.clear();
+    r.log_state = gateway::log::LogState::Truncated;
+    assert!(!r.complete() && r.log_problems()[0].contains("truncated"));
+}
